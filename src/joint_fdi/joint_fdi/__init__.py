@@ -1,0 +1,1 @@
+"""FDI on measured signals: limits, observers, parity, isolation, thresholds; nodes/: FDI node."""

@@ -1,0 +1,1 @@
+"""Joint interfaces: topic names, QoS profiles, message <-> array conversions, MCAP bag I/O."""

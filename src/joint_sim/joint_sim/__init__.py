@@ -1,0 +1,1 @@
+"""Simulated flexible torque-controlled joint: plant, drive, sensors, controller, offline run."""

@@ -1,0 +1,247 @@
+"""Offline closed-loop simulation of the joint: plant + sensors + torque controller.
+
+The loop per control period k (t_k = k / rate): sample the true signals and the sensors at t_k,
+compute the controller's command from the measured signals, advance the plant (drive, inverter,
+BLDC, mechanics) over the period at the PWM rate.  Everything runs in one compiled loop; the same
+kernels are what the ROS nodes call one period at a time.  Noise comes from two generators
+spawned from the seed (``SeedSequence(seed).spawn(2)``: sensors, drive ADCs), drawn per period.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from joint_sim.controller import (C_LEN, C_TAU_M_DES, COMMAND_NAMES, COMMAND_UNITS,
+                                  controller_kernel, controller_step)
+from joint_sim.params import JointParams, ParameterError, dump_params, load_params
+from joint_sim.plant.core import (N_DRIVE_NOISE, P_LEN, PERIOD_NAMES, PERIOD_UNITS, TR_I1,
+                                  TR_I2, TR_I3, TR_LEN, TR_Q, TR_TAU_J, TR_THETA_M, TR_UDC,
+                                  TRUE_NAMES, TRUE_UNITS, X_Q, X_TH, advance_period,
+                                  initial_drive, initial_state, plant_kernel, true_signals)
+from joint_sim.sensors import (MEAS_NAMES, MEAS_UNITS, N_MEAS, N_NOISE, N_TRUE, T_I1, T_I2,
+                               T_I3, T_Q, T_TAU_J, T_THETA_M, T_UDC, bank_sample,
+                               draw_sensor_noise, new_bank_state)
+
+
+class SimulationError(RuntimeError):
+    """The simulation diverged (non-finite state) or was asked for something impossible."""
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """A run at the sensor rate: arrays of shape (n,) per signal, with names and units."""
+
+    t: NDArray[np.float64]
+    true: dict
+    measured: dict
+    command: dict
+    period: dict
+    units: dict
+    params: JointParams
+
+    def save_npz(self, path: str | Path) -> None:
+        """Write all signals to one .npz file (keys '<group>/<name>')."""
+        arrays = {'t': self.t}
+        for group in ('true', 'measured', 'command', 'period'):
+            for name, arr in getattr(self, group).items():
+                arrays[f'{group}/{name}'] = arr
+        np.savez_compressed(path, **arrays)
+
+
+def noise_generators(seed: int):
+    """The two independent noise streams of a run: (sensors, drive ADCs)."""
+    s_sens, s_drive = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(s_sens), np.random.default_rng(s_drive)
+
+
+def draw_drive_noise(rng: np.random.Generator, n_periods: int, n_sub: int) -> NDArray:
+    """Standard normals of the drive ADCs, shape (n_periods, n_sub, 4); row-by-row equal."""
+    return rng.standard_normal((n_periods, n_sub, N_DRIVE_NOISE))
+
+
+@numba.njit(cache=True)
+def true_to_sensor_input(tr: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """Pick the sensor-bank inputs (T_* slots) out of the true-signal vector (TR_* slots)."""
+    out[T_Q] = tr[TR_Q]
+    out[T_THETA_M] = tr[TR_THETA_M]
+    out[T_TAU_J] = tr[TR_TAU_J]
+    out[T_I1] = tr[TR_I1]
+    out[T_I2] = tr[TR_I2]
+    out[T_I3] = tr[TR_I3]
+    out[T_UDC] = tr[TR_UDC]
+
+
+@numba.njit(cache=True)
+def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health, enabled,
+             tau_in, true_out, meas_out, cmd_out, per_out) -> int:
+    """Closed loop over ``true_out.shape[0]`` periods; returns the periods completed.
+
+    Stops early (returning the count) if the plant state becomes non-finite.
+    """
+    n = true_out.shape[0]
+    tr = np.empty(TR_LEN)
+    tv = np.empty(N_TRUE)
+    meas = np.empty(N_MEAS)
+    cmd = np.empty(C_LEN)
+    per = np.empty(P_LEN)
+    line_force = np.full((2, 3), -1, dtype=np.int64)
+    freeze = np.zeros(2, dtype=np.int64)
+    for k in range(n):
+        t = k * dt_c
+        true_signals(x, pk, tr)
+        true_to_sensor_input(tr, tv)
+        bank_sample(sstate, sk, tv, sensor_noise[k], dt_c, line_force, freeze, meas)
+        controller_step(ck, t, meas, cmd)
+        advance_period(x, dstate, pk, cmd[C_TAU_M_DES], tau_in[k], drive_noise[k], health,
+                       enabled, per)
+        true_out[k] = tr
+        meas_out[k] = meas
+        cmd_out[k] = cmd
+        per_out[k] = per
+        for j in range(x.shape[0]):
+            if not np.isfinite(x[j]):
+                return k + 1
+    return n
+
+
+def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0.0,
+             tau_ext_nm: NDArray[np.float64] | None = None) -> SimResult:
+    """Run the closed loop for ``duration_s`` (default: ``params.sim.duration_s``).
+
+    Parameters
+    ----------
+    params
+        Full parameter set.
+    duration_s
+        Simulated time in s (> 0).
+    q0
+        Initial link angle in rad (joint at rest, spring pre-loaded against gravity).
+    tau_ext_nm
+        Optional external link torque per control period, N m, shape (n_periods,).
+    """
+    dur = params.sim.duration_s if duration_s is None else float(duration_s)
+    if not np.isfinite(dur) or dur <= 0:
+        raise SimulationError(f'duration_s must be a positive number of seconds, got {dur!r}')
+    dt_c = params.dt_control_s
+    n = int(round(dur / dt_c))
+    pk = plant_kernel(params)
+    sk = params.sensors.kernel()
+    ck = controller_kernel(params)
+    x = initial_state(pk, q0)
+    dstate = initial_drive(x)
+    sstate = new_bank_state(sk, x[X_Q], x[X_TH])
+    rng_s, rng_d = noise_generators(params.sim.seed)
+    sensor_noise = draw_sensor_noise(rng_s, n)
+    drive_noise = draw_drive_noise(rng_d, n, pk.n_sub)
+    if tau_ext_nm is None:
+        tau_in = np.zeros(n)
+    else:
+        tau_in = np.asarray(tau_ext_nm, dtype=np.float64)
+        if tau_in.shape != (n,) or not np.all(np.isfinite(tau_in)):
+            raise SimulationError(f'tau_ext_nm must be {n} finite values (one per period)')
+    health = np.zeros(6, dtype=np.int64)
+    enabled = np.ones(3, dtype=np.bool_)
+    true_out = np.empty((n, TR_LEN))
+    meas_out = np.empty((n, N_MEAS))
+    cmd_out = np.empty((n, C_LEN))
+    per_out = np.empty((n, P_LEN))
+    done = run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health,
+                    enabled, tau_in, true_out, meas_out, cmd_out, per_out)
+    if done < n:
+        raise SimulationError(f'plant state became non-finite at t = {done * dt_c:.4f} s')
+    units = {}
+    for names, unit_list in ((TRUE_NAMES, TRUE_UNITS), (MEAS_NAMES, MEAS_UNITS),
+                             (COMMAND_NAMES, COMMAND_UNITS), (PERIOD_NAMES, PERIOD_UNITS)):
+        units.update({f'{nm}': u for nm, u in zip(names, unit_list)})
+    return SimResult(
+        t=np.arange(n) * dt_c,
+        true={nm: true_out[:, i].copy() for i, nm in enumerate(TRUE_NAMES)},
+        measured={nm: meas_out[:, i].copy() for i, nm in enumerate(MEAS_NAMES)},
+        command={nm: cmd_out[:, i].copy() for i, nm in enumerate(COMMAND_NAMES)},
+        period={nm: per_out[:, i].copy() for i, nm in enumerate(PERIOD_NAMES)},
+        units=units, params=params)
+
+
+def tracking_summary(res: SimResult) -> dict:
+    """Tracking error figures of a run (rad and s): RMS, max, and the lag behind q_d."""
+    q = res.true['q']
+    q_d = res.command['q_d']
+    err = q_d - q
+    dt = float(res.t[1] - res.t[0]) if res.t.size > 1 else 0.0
+    # lag: shift of q that best matches q_d (cross-correlation over +-200 ms)
+    best, lag = np.inf, 0
+    for s in range(0, min(200, q.size // 2)):
+        e = np.mean((q[s:] - q_d[:q.size - s]) ** 2)
+        if e < best:
+            best, lag = e, s
+    return {'rms_error_rad': float(np.sqrt(np.mean(err ** 2))),
+            'max_error_rad': float(np.max(np.abs(err))),
+            'lag_s': lag * dt,
+            'rms_error_after_lag_rad': float(np.sqrt(best))}
+
+
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog='simulate', description=(
+        'Simulate the flexible joint in closed loop and write the thesis Figs. 4.8-4.11 '
+        '(positions, velocities, coupling torque, line currents) as PNG files.'))
+    ap.add_argument('--params', help='ROS 2 parameter YAML (default: the reference joint)')
+    ap.add_argument('--duration', type=float, default=None, help='simulated time in s')
+    ap.add_argument('--trajectory', choices=('thesis', 'prototype'), default=None,
+                    help='reference trajectory (default: from the parameter file)')
+    ap.add_argument('--seed', type=int, default=None, help='noise seed')
+    ap.add_argument('--out', default='bags/sim_default', help='output folder')
+    ap.add_argument('--no-plots', action='store_true', help='skip the PNG files')
+    return ap.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``simulate``."""
+    args = _parse(argv)
+    overrides = {}
+    if args.duration is not None:
+        overrides['sim.duration_s'] = args.duration
+    if args.trajectory is not None:
+        overrides['trajectory.kind'] = args.trajectory
+    if args.seed is not None:
+        overrides['sim.seed'] = args.seed
+    try:
+        params = load_params(args.params, overrides)
+    except ParameterError as err:
+        print(f'simulate: {err}', file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    try:
+        res = simulate(params)
+    except SimulationError as err:
+        print(f'simulate: {err}', file=sys.stderr)
+        return 1
+    wall = time.perf_counter() - t0
+    res.save_npz(out / 'run.npz')
+    dump_params(params, out / 'params.yaml')
+    summ = tracking_summary(res)
+    print(f'simulated {params.sim.duration_s:.3f} s ({params.trajectory.kind} trajectory, '
+          f'seed {params.sim.seed}) in {wall:.2f} s wall (incl. compile/cache load)')
+    print(f'tracking error q_d - q*: rms {np.degrees(summ["rms_error_rad"]):.4f} deg, '
+          f'max {np.degrees(summ["max_error_rad"]):.4f} deg; q* lags q_d by '
+          f'{summ["lag_s"] * 1e3:.0f} ms')
+    print(f'peak |tau_J*| {np.max(np.abs(res.true["tau_j"])):.2f} N m, peak |i_line*| '
+          f'{max(np.max(np.abs(res.true[k])) for k in ("i1", "i2", "i3")):.2f} A')
+    if not args.no_plots:
+        from joint_sim.plots import write_thesis_figures
+        for path in write_thesis_figures(res, out):
+            print(f'wrote {path}')
+    print(f'wrote {out / "run.npz"} and {out / "params.yaml"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
