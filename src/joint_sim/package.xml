@@ -3,7 +3,7 @@
 <package format="3">
   <name>joint_sim</name>
   <version>0.1.0</version>
-  <description>Simulation of a flexible, torque-controlled robot joint (BLDC motor, inverter, harmonic-drive gear with nonlinear stiffness and hysteresis, LuGre friction, link) with its sensors, cascaded controller and reference trajectories; runs offline at 20 kHz and writes rosbag2 MCAP bags.</description>
+  <description>Simulation of a flexible, torque-controlled robot joint (BLDC motor, inverter, harmonic-drive gear with nonlinear stiffness and hysteresis, LuGre friction, link) with its sensors, inner current loop, torque controller and reference trajectories; runs offline at the 20 kHz PWM rate, faster than real time.</description>
   <maintainer email="joint-fdi@example.com">Joint FDI maintainers</maintainer>
   <license>Apache-2.0</license>
 

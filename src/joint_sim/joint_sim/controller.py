@@ -55,7 +55,7 @@ def controller_kernel(p: JointParams) -> ControllerKernelParams:
         traj=trajectory_kernel(p.trajectory))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def controller_step(ck: ControllerKernelParams, t: float, meas: NDArray[np.float64],
                     out: NDArray[np.float64]) -> None:
     """Compute the command of the period starting at t from the measured signals ``meas``."""

@@ -45,7 +45,7 @@ def speed_filter_coefficient(h_s: float) -> float:
     return math.exp(-2.0 * math.pi * SPEED_FILTER_HZ * h_s)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def drive_init(state: NDArray[np.float64], theta_m0: float) -> None:
     """Reset the drive: integrators zero, 50 % duties (zero phase voltage)."""
     state[:] = 0.0
@@ -55,7 +55,7 @@ def drive_init(state: NDArray[np.float64], theta_m0: float) -> None:
     state[DRV_THETA_PREV] = theta_m0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def drive_step(state: NDArray[np.float64], theta_m_meas: float, i1: float, i2: float, i3: float,
                u_dc_meas: float, tau_m_des: float, h: float, pole_pairs: int, k_m: float,
                r_ohm: float, l_eff_h: float, bandwidth_hz: float, i_limit_a: float,

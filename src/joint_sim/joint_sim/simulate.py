@@ -66,7 +66,7 @@ def draw_drive_noise(rng: np.random.Generator, n_periods: int, n_sub: int) -> ND
     return rng.standard_normal((n_periods, n_sub, N_DRIVE_NOISE))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def true_to_sensor_input(tr: NDArray[np.float64], out: NDArray[np.float64]) -> None:
     """Pick the sensor-bank inputs (T_* slots) out of the true-signal vector (TR_* slots)."""
     out[T_Q] = tr[TR_Q]
@@ -78,7 +78,7 @@ def true_to_sensor_input(tr: NDArray[np.float64], out: NDArray[np.float64]) -> N
     out[T_UDC] = tr[TR_UDC]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health, enabled,
              tau_in, true_out, meas_out, cmd_out, per_out) -> int:
     """Closed loop over ``true_out.shape[0]`` periods; returns the periods completed.

@@ -39,7 +39,7 @@ def trajectory_kernel(p: TrajectoryParams) -> TrajectoryKernelParams:
         dwell_time=p.dwell_time_s)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def reference(tk: TrajectoryKernelParams, t: float):
     """Reference ``(q_d, dq_d, ddq_d)`` at time t (rad, rad/s, rad/s^2)."""
     if tk.kind == KIND_THESIS:

@@ -171,7 +171,7 @@ def initial_drive(x: NDArray[np.float64]) -> NDArray[np.float64]:
     return dstate
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def back_emf(kp: PlantKernelParams, theta_m: float, omega: float,
              e_out: NDArray[np.float64]) -> None:
     """Phase BEMF (eq. 4.1) in V."""
@@ -180,7 +180,7 @@ def back_emf(kp: PlantKernelParams, theta_m: float, omega: float,
         e_out[k] = omega * kp.k_m * periodic_lookup(kp.bemf[k], th_e)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def motor_torque(kp: PlantKernelParams, theta_m: float, i_ph: NDArray[np.float64]) -> float:
     """Electromagnetic plus cogging torque (eq. 4.4) in N m."""
     th_e = kp.pole_pairs * theta_m
@@ -190,7 +190,7 @@ def motor_torque(kp: PlantKernelParams, theta_m: float, i_ph: NDArray[np.float64
     return kp.k_m * s + periodic_lookup(kp.cog, theta_m)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def electrical_step(x: NDArray[np.float64], kp: PlantKernelParams, duty: NDArray[np.float64],
                     enabled: NDArray[np.bool_], health: NDArray[np.int64], u_dc: float,
                     e0: float, e1: float, e2: float) -> float:
@@ -232,14 +232,14 @@ def electrical_step(x: NDArray[np.float64], kp: PlantKernelParams, duty: NDArray
     return f_st
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def _rhs(kp, th, w, q, dq, tau_m, tau_h, tau_bm, tau_bl, tau_in):
     return rigid_rhs(th, w, q, dq, tau_m, tau_h, tau_bm, tau_bl, tau_in, kp.n, kp.bm, kp.ml,
                      kp.d, kp.a1, kp.a2, kp.a3, kp.dmax, kp.k3, kp.m_s2, kp.l_s2, kp.mgl,
                      kp.g_off, kp.tau_load)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def mechanical_step(x: NDArray[np.float64], kp: PlantKernelParams, tau_m: float,
                     tau_in: float, h: float) -> None:
     """Advance the mechanics over one step h (s) with constant motor torque ``tau_m`` (N m)."""
@@ -269,7 +269,7 @@ def mechanical_step(x: NDArray[np.float64], kp: PlantKernelParams, tau_m: float,
     x[X_TAU_H] = th_e
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def fast_step(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKernelParams,
               tau_m_des: float, tau_in: float, noise4: NDArray[np.float64],
               health: NDArray[np.int64], enabled: NDArray[np.bool_], all_normal: bool,
@@ -343,7 +343,7 @@ def fast_step(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKern
     return tau_m
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def advance_period(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKernelParams,
                    tau_m_des: float, tau_in: float, noise: NDArray[np.float64],
                    health: NDArray[np.int64], enabled: NDArray[np.bool_],
@@ -367,7 +367,7 @@ def advance_period(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: Plan
         period_out[k] /= kp.n_sub
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def true_signals(x: NDArray[np.float64], kp: PlantKernelParams,
                  out: NDArray[np.float64]) -> None:
     """The true ('*') signals at the current instant (TR_* slots)."""
@@ -396,7 +396,7 @@ def true_signals(x: NDArray[np.float64], kp: PlantKernelParams,
     out[TR_UDC] = kp.u_dc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def _lugre_torque(z: float, w: float, tc: float, ts: float, ws: float, s0: float, s1: float,
                   s2: float) -> float:
     if s0 <= 0.0:

@@ -36,7 +36,7 @@ LEG_FLOATING = 3     # off part: no conduction, line current held at zero
 I_ZERO_A = 1e-6
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def leg_fractions(duty: float, enabled: bool, h_hi: int, h_lo: int, u_dc: float):
     """Split one PWM period of a leg: (driven voltage part V, off fraction, shoot-through fraction).
 
@@ -81,7 +81,7 @@ def leg_fractions(duty: float, enabled: bool, h_hi: int, h_lo: int, u_dc: float)
     return v, f_off, f_st
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def _g_and_r(l_inv, r_ohm, i_ph, e, g, r):
     """G = T L^-1 M_T (terminal 'admittance' of di_line/dt) and r = T L^-1 (R i + e)."""
     tmp = np.empty(3)
@@ -100,7 +100,7 @@ def _g_and_r(l_inv, r_ohm, i_ph, e, g, r):
             g[k, j] = (l_inv[k, j] - l_inv[k, jm]) - (l_inv[km, j] - l_inv[km, jm])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def terminal_voltages(duty: NDArray[np.float64], enabled: NDArray[np.bool_],
                       health: NDArray[np.int64], i_ph: NDArray[np.float64],
                       e: NDArray[np.float64], u_dc: float, v_f: float, r_ohm: float,
@@ -239,7 +239,7 @@ def terminal_voltages(duty: NDArray[np.float64], enabled: NDArray[np.bool_],
     return f_st_total
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def project_zero_line_currents(i_ph: NDArray[np.float64], l_inv: NDArray[np.float64],
                                mask: NDArray[np.bool_]) -> None:
     """Force the masked line currents to zero with the least change of magnetic energy.

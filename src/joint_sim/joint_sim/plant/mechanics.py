@@ -33,7 +33,7 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def spring_torque(defl: float, a1: float, a2: float, a3: float, d_max: float,
                   k3: float) -> float:
     """Elastic joint torque (N m) of the deflection ``defl`` (rad), eq. 4.11 without tau_h."""
@@ -46,7 +46,7 @@ def spring_torque(defl: float, a1: float, a2: float, a3: float, d_max: float,
     return math.copysign(edge + k3 * (ad - d_max), defl)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def spring_energy(defl: float, a1: float, a2: float, a3: float, d_max: float,
                   k3: float) -> float:
     """Potential energy (J) of the spring at deflection ``defl`` (integral of spring_torque)."""
@@ -60,7 +60,7 @@ def spring_energy(defl: float, a1: float, a2: float, a3: float, d_max: float,
     return e
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def relax_exact(x0: float, drive: float, rate: float, h: float):
     """Exact solution of ``dx/dt = drive - rate * x`` over h (drive, rate >= 0 constant).
 
@@ -76,7 +76,7 @@ def relax_exact(x0: float, drive: float, rate: float, h: float):
     return xe, x_ss + (x0 - x_ss) * (-em1 / lam_h)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def lugre_g(w: float, tc: float, ts: float, ws: float) -> float:
     """Stribeck curve g(w) (eq. 4.10) in N m."""
     r2 = (w / ws) ** 2
@@ -85,7 +85,7 @@ def lugre_g(w: float, tc: float, ts: float, ws: float) -> float:
     return tc + (ts - tc) * math.exp(-r2)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def lugre_step(z0: float, w0: float, h: float, tc: float, ts: float, ws: float, s0: float,
                s1: float):
     """Exact bristle update for the speed w0 over h.
@@ -101,13 +101,13 @@ def lugre_step(z0: float, w0: float, h: float, tc: float, ts: float, ws: float, 
     return ze, s0 * zm + s1 * (ze - z0) / h
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def hysteresis_step(th0: float, rate_defl: float, h: float, alpha: float, a: float):
     """Exact update of eq. 4.12 for a constant deflection rate; returns (tau_h_end, mean)."""
     return relax_exact(th0, a * rate_defl, alpha * abs(rate_defl), h)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def rigid_rhs(th: float, w: float, q: float, dq: float, tau_m: float, tau_h: float,
               tau_bm: float, tau_bl: float, tau_in: float, n: float, bm: float, ml: float,
               d: float, a1: float, a2: float, a3: float, dmax: float, k3: float, s2m: float,

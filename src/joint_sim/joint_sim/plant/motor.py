@@ -45,7 +45,7 @@ def discretize(r_ohm: float, l_h: float, m_h: float, h_s: float):
     return phi, gamma, l_inv
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def line_currents(i_ph: NDArray[np.float64], out: NDArray[np.float64]) -> None:
     """Line currents (eq. 4.3) from phase currents, written into ``out`` (A)."""
     out[0] = i_ph[0] - i_ph[2]
@@ -53,7 +53,7 @@ def line_currents(i_ph: NDArray[np.float64], out: NDArray[np.float64]) -> None:
     out[2] = i_ph[2] - i_ph[1]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def phase_from_line(i1: float, i2: float, i3: float):
     """Zero-circulation phase currents from line currents (inverse of eq. 4.3 on sum(i) = 0)."""
     return (i1 - i2) / 3.0, (i2 - i3) / 3.0, (i3 - i1) / 3.0
@@ -62,7 +62,7 @@ def phase_from_line(i1: float, i2: float, i3: float):
 SQRT3_2 = math.sqrt(3.0) / 2.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def park(x0: float, x1: float, x2: float, theta_e: float):
     """dq components of a phase quantity: ``x_k = x_d cos(theta_e - phi_k) + x_q sin(...)``.
 
@@ -81,7 +81,7 @@ def park(x0: float, x1: float, x2: float, theta_e: float):
     return d, q
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def inverse_park(x_d: float, x_q: float, theta_e: float):
     """Phase quantities (ab, bc, ca) from dq components (inverse of :func:`park`)."""
     c = math.cos(theta_e)

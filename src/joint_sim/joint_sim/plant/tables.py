@@ -21,7 +21,7 @@ class TableError(ValueError):
     """A lookup-table file is missing, malformed or not periodic."""
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def periodic_lookup(table: NDArray[np.float64], angle_rad: float) -> float:
     """Linear interpolation in a table sampled uniformly over [0, 2 pi), angle wrapped."""
     n = table.shape[0]
@@ -37,7 +37,7 @@ def periodic_lookup(table: NDArray[np.float64], angle_rad: float) -> float:
     return table[i] + frac * (table[j] - table[i])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def periodic_lookup_row(table: NDArray[np.float64], row: int, n: int, angle_rad: float) -> float:
     """:func:`periodic_lookup` in row ``row`` of a flattened (rows * n) table, without a view."""
     x = (angle_rad / TWO_PI) * n
