@@ -18,8 +18,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 EXECUTABLES = {
-    'joint_msgs_py': set(),
-    'joint_sim': {'simulate', 'benchmark'},
+    'joint_msgs_py': {'bag_reindex'},
+    'joint_sim': {'simulate', 'benchmark', 'recorder', 'plant', 'sensors', 'controller',
+                  'run_graph', 'graph_benchmark'},
     'joint_faults': set(),
     'joint_fdi': set(),
 }

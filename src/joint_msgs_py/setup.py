@@ -19,5 +19,7 @@ setup(
     description='Topic names, QoS, message conversions and bag I/O of the joint workspace.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': [
+        'bag_reindex = joint_msgs_py.bag:main',
+    ]},
 )

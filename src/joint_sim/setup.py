@@ -18,6 +18,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob(package_name + '/config/*.yaml'))),
+        ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -30,6 +31,12 @@ setup(
         'console_scripts': [
             'simulate = joint_sim.simulate:main',
             'benchmark = joint_sim.benchmark:main',
+            'plant = joint_sim.nodes.plant_node:main',
+            'sensors = joint_sim.nodes.sensors_node:main',
+            'controller = joint_sim.nodes.controller_node:main',
+            'run_graph = joint_sim.launcher:main',
+            'graph_benchmark = joint_sim.graph_benchmark:main',
+            'recorder = joint_sim.nodes.recorder_node:main',
         ],
     },
 )

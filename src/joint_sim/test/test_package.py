@@ -22,6 +22,8 @@ MANIFEST: Package = parse_package(str(PKG_DIR))  # validates the manifest, raise
 
 # rosdep keys whose Python module is not the key without its 'python3-' prefix
 MODULE_OF_ROSDEP_KEY = {'python3-yaml': 'yaml'}
+# needed only by the launch file, for users with a ROS 2 install; no PyPI wheel exists
+ROS_INSTALL_ONLY = {'launch', 'launch_ros'}
 
 
 @pytest.fixture(scope='module')
@@ -99,4 +101,6 @@ def test_console_scripts_point_at_modules_of_this_package(dist: Distribution) ->
 
 @pytest.mark.parametrize('key', [d.name for d in MANIFEST.exec_depends])
 def test_exec_depend_imports(key: str) -> None:
+    if key in ROS_INSTALL_ONLY:
+        pytest.skip(f'{key} comes with a ROS 2 install (used by launch/*.launch.py only)')
     importlib.import_module(_module_of(key))

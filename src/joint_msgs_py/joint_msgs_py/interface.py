@@ -1,0 +1,342 @@
+"""The one interface module of the joint graph: topic names, message types, QoS, conversions.
+
+Only common_interfaces types travel on the wire.  Every message is stamped with the *plant time*
+it belongs to (``header.stamp``; in lock-step mode this is the simulated time that /clock
+carries).  Units are SI (REP-103).  The README has the table of all topics.
+
+Two message flavours are used:
+
+- physical joint quantities as ``sensor_msgs/JointState`` with joint names ``link`` (q, link
+  side) and ``motor`` (theta_m, motor side): position rad, velocity rad/s, effort N m;
+- *named vectors* (true signals, drive state): a ``JointState`` whose ``name`` lists the signal
+  names and whose ``position`` holds their values (SI, units in the README table);
+  :func:`named_vector_msg` / :func:`named_vector_values` convert them.
+"""
+from __future__ import annotations
+
+import math
+from array import array
+from typing import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Vector3Stamped
+from numpy.typing import NDArray
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import BatteryState, JointState
+from std_msgs.msg import String
+
+
+class InterfaceError(ValueError):
+    """A message does not have the layout this interface defines."""
+
+
+# ----------------------------------------------------------------------------- topic names
+TOPIC_CLOCK = '/clock'
+TOPIC_RUN_PARAMETERS = '/joint/run/parameters'      # std_msgs/String (YAML), latched
+TOPIC_PLANT_STATUS = '/joint/plant/status'          # diagnostic_msgs/DiagnosticArray
+TOPIC_READY = '/joint/ready'                        # std_msgs/String node name, latched
+# plant: true signals ("*" in the thesis), published each control period at t_k
+TOPIC_TRUE_SIGNALS = '/joint/true/signals'          # named vector: every true signal
+TOPIC_DRIVE_STATE = '/joint/drive/state'            # named vector: duties, i_q, ... of period k
+# sensor publishers: measured signals at t_k (behind the sensor models, thesis Fig. 4.12)
+TOPIC_LINK_ENCODER = '/joint/sensors/link_encoder'    # JointState link: q, dq
+TOPIC_MOTOR_ENCODER = '/joint/sensors/motor_encoder'  # JointState motor: theta_m, dtheta_m
+TOPIC_JOINT_TORQUE = '/joint/sensors/joint_torque'    # JointState link: effort tau_J
+TOPIC_LINE_CURRENTS = '/joint/sensors/line_currents'  # Vector3Stamped (i1, i2, i3)
+TOPIC_BUS_VOLTAGE = '/joint/sensors/bus_voltage'      # BatteryState.voltage
+# torque controller
+TOPIC_COMMAND = '/joint/command'    # JointState motor: effort tau_m,des; link: q_d, dq_d, ddq_d
+
+SENSOR_TOPICS = (TOPIC_MOTOR_ENCODER, TOPIC_LINK_ENCODER, TOPIC_JOINT_TORQUE,
+                 TOPIC_LINE_CURRENTS, TOPIC_BUS_VOLTAGE)
+
+#: message type of every topic, as the rosbag2 type string
+TOPIC_TYPES = {
+    TOPIC_CLOCK: 'rosgraph_msgs/msg/Clock',
+    TOPIC_RUN_PARAMETERS: 'std_msgs/msg/String',
+    TOPIC_PLANT_STATUS: 'diagnostic_msgs/msg/DiagnosticArray',
+    TOPIC_READY: 'std_msgs/msg/String',
+    TOPIC_TRUE_SIGNALS: 'sensor_msgs/msg/JointState',
+    TOPIC_DRIVE_STATE: 'sensor_msgs/msg/JointState',
+    TOPIC_LINK_ENCODER: 'sensor_msgs/msg/JointState',
+    TOPIC_MOTOR_ENCODER: 'sensor_msgs/msg/JointState',
+    TOPIC_JOINT_TORQUE: 'sensor_msgs/msg/JointState',
+    TOPIC_LINE_CURRENTS: 'geometry_msgs/msg/Vector3Stamped',
+    TOPIC_BUS_VOLTAGE: 'sensor_msgs/msg/BatteryState',
+    TOPIC_COMMAND: 'sensor_msgs/msg/JointState',
+}
+
+JOINT_LINK = 'link'
+JOINT_MOTOR = 'motor'
+FRAME_ID = 'joint'
+
+def msg_class(type_string: str):
+    """Message class of a rosbag2 type string such as ``'sensor_msgs/msg/JointState'``."""
+    import importlib
+    try:
+        pkg, kind, name = type_string.split('/')
+        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+    except (ValueError, ImportError, AttributeError) as err:
+        raise InterfaceError(f'unknown message type {type_string!r}') from err
+
+
+# ----------------------------------------------------------------------------- QoS
+#: signal streams: reliable (lock-step and lossless recording need every sample), volatile
+QOS_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+#: commands of the controller
+QOS_COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+#: latched state: late joiners get the last value (run parameters, fault sets)
+QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: /clock as rclpy's time source expects it
+QOS_CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+#: monitors and recorders: deep queue so that nothing is dropped under load
+QOS_RECORDER_DEPTH = 100000
+
+TOPIC_QOS = {t: QOS_STREAM for t in TOPIC_TYPES}
+TOPIC_QOS.update({TOPIC_CLOCK: QOS_CLOCK, TOPIC_RUN_PARAMETERS: QOS_LATCHED, TOPIC_READY: QOS_LATCHED,
+                  TOPIC_COMMAND: QOS_COMMAND})
+
+
+def recorder_qos(topic: str) -> QoSProfile:
+    """QoS for a recorder/monitor subscription of ``topic``: deep and reliable."""
+    base = TOPIC_QOS.get(topic, QOS_STREAM)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_RECORDER_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=base.durability)
+
+
+# ----------------------------------------------------------------------------- time
+NS_PER_S = 1_000_000_000
+
+
+def time_msg(t_ns: int) -> Time:
+    """``builtin_interfaces/Time`` of an integer time in ns (>= 0)."""
+    if t_ns < 0:
+        raise InterfaceError(f'stamp must be >= 0 ns, got {t_ns}')
+    return Time(sec=int(t_ns // NS_PER_S), nanosec=int(t_ns % NS_PER_S))
+
+
+def stamp_ns(stamp: Time) -> int:
+    """Integer ns of a ``builtin_interfaces/Time``."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def restamp(msg, t_ns: int):
+    """Set ``msg.header.stamp`` (or ``msg.clock`` of a Clock) to ``t_ns`` in place; returns msg.
+
+    Nodes build each outgoing message once and restamp/refill it per sample: constructing
+    messages is the dominant cost of a 1 kHz Python node.
+    """
+    if t_ns < 0:
+        raise InterfaceError(f'stamp must be >= 0 ns, got {t_ns}')
+    st = msg.clock if isinstance(msg, Clock) else msg.header.stamp
+    st.sec = int(t_ns // NS_PER_S)
+    st.nanosec = int(t_ns % NS_PER_S)
+    return msg
+
+
+def fill_joint_state(msg: JointState, position=None, velocity=None, effort=None) -> JointState:
+    """Replace the value arrays of a JointState built by this module (lengths must match)."""
+    n = len(msg.name)
+    for field, values in (('position', position), ('velocity', velocity), ('effort', effort)):
+        if values is None:
+            continue
+        arr = array('d', values)
+        if len(arr) != n:
+            raise InterfaceError(f'JointState.{field}: {len(arr)} values for {n} names')
+        setattr(msg, field, arr)
+    return msg
+
+
+def clock_msg(t_ns: int) -> Clock:
+    """/clock message for plant time ``t_ns``."""
+    return Clock(clock=time_msg(t_ns))
+
+
+def _header(msg, t_ns: int):
+    msg.header.stamp = time_msg(t_ns)
+    msg.header.frame_id = FRAME_ID
+    return msg
+
+
+def _finite(name: str, values) -> None:
+    for v in values:
+        if not math.isfinite(v):
+            raise InterfaceError(f'{name}: non-finite value {v!r}')
+
+
+# ----------------------------------------------------------------------------- named vectors
+def named_vector_msg(t_ns: int, names: Sequence[str], values) -> JointState:
+    """A named vector (signal names in ``name``, values in ``position``) stamped ``t_ns``."""
+    vals = [float(v) for v in values]
+    if len(vals) != len(names):
+        raise InterfaceError(f'{len(names)} names but {len(vals)} values')
+    msg = _header(JointState(), t_ns)
+    msg.name = list(names)
+    msg.position = vals
+    return msg
+
+
+def named_vector_values(msg: JointState, names: Sequence[str]) -> NDArray[np.float64]:
+    """Values of a named vector in the order of ``names`` (every name must be present)."""
+    index = {n: i for i, n in enumerate(msg.name)}
+    if len(msg.position) != len(msg.name):
+        raise InterfaceError(f'named vector: {len(msg.name)} names, {len(msg.position)} values')
+    try:
+        return np.array([msg.position[index[n]] for n in names], dtype=np.float64)
+    except KeyError as err:
+        raise InterfaceError(f'named vector lacks signal {err.args[0]!r}') from err
+
+
+# ----------------------------------------------------------------------------- joint states
+def joint_state_msg(t_ns: int, joint: str, position: float | None = None,
+                    velocity: float | None = None, effort: float | None = None) -> JointState:
+    """A one-joint JointState; fields left ``None`` stay empty (not measured)."""
+    msg = _header(JointState(), t_ns)
+    msg.name = [joint]
+    if position is not None:
+        msg.position = [float(position)]
+    if velocity is not None:
+        msg.velocity = [float(velocity)]
+    if effort is not None:
+        msg.effort = [float(effort)]
+    return msg
+
+
+def joint_state_fields(msg: JointState, joint: str) -> tuple[float | None, float | None,
+                                                               float | None]:
+    """(position, velocity, effort) of ``joint`` in ``msg``; ``None`` where a field is empty."""
+    try:
+        i = list(msg.name).index(joint)
+    except ValueError as err:
+        raise InterfaceError(f'JointState has no joint {joint!r} (has {list(msg.name)})') from err
+
+    def pick(arr):
+        if len(arr) == 0:
+            return None
+        if len(arr) != len(msg.name):
+            raise InterfaceError(f'JointState field length {len(arr)} != {len(msg.name)} names')
+        return float(arr[i])
+    return pick(msg.position), pick(msg.velocity), pick(msg.effort)
+
+
+def vector3_msg(t_ns: int, x: float, y: float, z: float) -> Vector3Stamped:
+    """Vector3Stamped (three line currents i1, i2, i3 in A)."""
+    msg = _header(Vector3Stamped(), t_ns)
+    msg.vector.x, msg.vector.y, msg.vector.z = float(x), float(y), float(z)
+    return msg
+
+
+def vector3_values(msg: Vector3Stamped) -> tuple[float, float, float]:
+    """(x, y, z) of a Vector3Stamped."""
+    return msg.vector.x, msg.vector.y, msg.vector.z
+
+
+def bus_voltage_msg(t_ns: int, u_v: float) -> BatteryState:
+    """Bus voltage as ``BatteryState.voltage`` (V); everything else unknown (NaN)."""
+    msg = _header(BatteryState(), t_ns)
+    msg.voltage = float(u_v)
+    msg.current = math.nan
+    msg.charge = math.nan
+    msg.capacity = math.nan
+    msg.design_capacity = math.nan
+    msg.percentage = math.nan
+    msg.present = True
+    return msg
+
+
+# ----------------------------------------------------------------------------- controller
+def command_msg(t_ns: int, tau_m_des: float, q_d: float = math.nan, dq_d: float = math.nan,
+                ddq_d: float = math.nan) -> JointState:
+    """Controller command of the period starting at ``t_ns``.
+
+    Joint ``motor``: effort = desired motor torque (N m; position/velocity NaN, not commanded).
+    Joint ``link``: the reference of the period, position q_d (rad), velocity dq_d (rad/s),
+    effort carries ddq_d (rad/s^2).
+    """
+    msg = _header(JointState(), t_ns)
+    msg.name = [JOINT_MOTOR, JOINT_LINK]
+    msg.position = [math.nan, float(q_d)]
+    msg.velocity = [math.nan, float(dq_d)]
+    msg.effort = [float(tau_m_des), float(ddq_d)]
+    return msg
+
+
+def command_value(msg: JointState) -> float:
+    """Desired motor torque (N m) of a command message."""
+    _, _, eff = joint_state_fields(msg, JOINT_MOTOR)
+    if eff is None or not math.isfinite(eff):
+        raise InterfaceError(f'command has no finite effort (desired motor torque): {eff!r}')
+    return eff
+
+
+def command_reference(msg: JointState) -> tuple[float, float, float]:
+    """(q_d, dq_d, ddq_d) of a command message (NaN when the sender gave none)."""
+    pos, vel, eff = joint_state_fields(msg, JOINT_LINK)
+    return (math.nan if pos is None else pos, math.nan if vel is None else vel,
+            math.nan if eff is None else eff)
+
+
+# ----------------------------------------------------------------------------- sensors
+def sensor_msgs_of(t_ns: int, q: float, dq: float, theta_m: float, dtheta_m: float,
+                   tau_j: float, i1: float, i2: float, i3: float, u_dc: float) -> dict:
+    """The five sensor messages of one sample, keyed by topic."""
+    return {
+        TOPIC_LINK_ENCODER: joint_state_msg(t_ns, JOINT_LINK, position=q, velocity=dq),
+        TOPIC_MOTOR_ENCODER: joint_state_msg(t_ns, JOINT_MOTOR, position=theta_m,
+                                             velocity=dtheta_m),
+        TOPIC_JOINT_TORQUE: joint_state_msg(t_ns, JOINT_LINK, effort=tau_j),
+        TOPIC_LINE_CURRENTS: vector3_msg(t_ns, i1, i2, i3),
+        TOPIC_BUS_VOLTAGE: bus_voltage_msg(t_ns, u_dc),
+    }
+
+
+def sensor_values(topic: str, msg) -> tuple:
+    """The values a sensor message carries, in the order of :func:`sensor_msgs_of`."""
+    if topic == TOPIC_LINK_ENCODER:
+        p, v, _ = joint_state_fields(msg, JOINT_LINK)
+        return p, v
+    if topic == TOPIC_MOTOR_ENCODER:
+        p, v, _ = joint_state_fields(msg, JOINT_MOTOR)
+        return p, v
+    if topic == TOPIC_JOINT_TORQUE:
+        return (joint_state_fields(msg, JOINT_LINK)[2],)
+    if topic == TOPIC_LINE_CURRENTS:
+        return vector3_values(msg)
+    if topic == TOPIC_BUS_VOLTAGE:
+        return (float(msg.voltage),)
+    raise InterfaceError(f'{topic} is not a sensor topic')
+
+
+# ----------------------------------------------------------------------------- status
+def status_msg(t_ns: int, name: str, level: int, message: str,
+               values: dict[str, object]) -> DiagnosticArray:
+    """A DiagnosticArray with one status (units belong in the keys, e.g. 'misses (-)')."""
+    arr = DiagnosticArray()
+    arr.header.stamp = time_msg(t_ns)
+    st = DiagnosticStatus(level=bytes([level]), name=name, message=message,
+                          hardware_id='joint')
+    st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    arr.status = [st]
+    return arr
+
+
+def parameters_msg(yaml_text: str) -> String:
+    """The run's parameter file (YAML text), published latched."""
+    return String(data=yaml_text)
+
+
+__all__ = [n for n in dir() if n.isupper() or n.endswith('_msg') or n.endswith('_values')
+           or n in ('InterfaceError', 'msg_class', 'restamp', 'fill_joint_state',
+                    'command_reference', 'stamp_ns', 'recorder_qos', 'joint_state_fields',
+                    'command_value', 'sensor_msgs_of')]

@@ -1,0 +1,257 @@
+"""Start the joint graph as separate processes, run a scenario, stop everything, summarize.
+
+This is what ``ros2 launch joint_sim joint_graph.launch.py`` does for users with a ROS 2
+install, for machines without ``ros2 launch``: it starts the recorder, the sensor publishers,
+the torque controller and the plant (each its console script, in its own process group, on a
+private ROS_DOMAIN_ID), waits for the plant to finish the scenario, stops the other processes
+with SIGINT (SIGKILL only after a bounded wait), checks that the recorder got every published
+message, prints a summary and writes the plots from the recorded bag.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from joint_sim.params import ParameterError, default_params_path, load_params
+
+NODES = ('sensors', 'controller', 'plant')
+_COUNT = re.compile(r'^(published|recorded) (\S+) (\d+)$')
+_PLANT = re.compile(r'^plant: (.*)$')
+
+
+class LaunchError(RuntimeError):
+    """A process of the graph could not be started or did not end as expected."""
+
+
+@dataclass
+class Proc:
+    """One started process with its log file."""
+
+    name: str
+    popen: subprocess.Popen
+    log: Path
+    exit_code: int | None = None
+    killed: bool = False
+
+
+@dataclass
+class RunSummary:
+    """What a graph run produced."""
+
+    bag: Path | None
+    mode: str
+    sim_s: float
+    wall_s: float
+    misses: int
+    plant_line: str
+    published: dict = field(default_factory=dict)
+    recorded: dict = field(default_factory=dict)
+    exit_codes: dict = field(default_factory=dict)
+    killed: list = field(default_factory=list)
+    cpu_s: dict = field(default_factory=dict)
+
+    @property
+    def lost(self) -> dict:
+        """Messages published but not recorded, per topic (empty when lossless)."""
+        if self.bag is None:
+            return {}
+        return {t: n - self.recorded.get(t, 0) for t, n in self.published.items()
+                if self.recorded.get(t, 0) != n}
+
+
+def _script(name: str) -> list[str]:
+    exe = Path(sys.executable).parent / name
+    if exe.exists():
+        return [str(exe)]
+    raise LaunchError(f'console script {name!r} not found next to {sys.executable}')
+
+
+def _start(name: str, argv: list[str], env: dict, log_dir: Path) -> Proc:
+    log = log_dir / f'{name}.log'
+    fh = log.open('w')
+    try:
+        p = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, env=env,
+                             start_new_session=True)
+    except OSError as err:
+        raise LaunchError(f'cannot start {name}: {err}') from err
+    finally:
+        fh.close()
+    return Proc(name, p, log)
+
+
+def stop(proc: Proc, timeout_s: float = 10.0) -> None:
+    """SIGINT the process group, wait up to ``timeout_s``, then SIGKILL (recorded as killed)."""
+    if proc.popen.poll() is None:
+        try:
+            os.killpg(proc.popen.pid, signal.SIGINT)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.popen.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.killed = True
+            os.killpg(proc.popen.pid, signal.SIGKILL)
+            proc.popen.wait(timeout=5.0)
+    proc.exit_code = proc.popen.returncode
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time (s) a running process used so far (all its threads)."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return float('nan')
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _parse_counts(log: Path, kind: str) -> dict:
+    out = {}
+    for line in log.read_text(errors='replace').splitlines():
+        m = _COUNT.match(line.strip())
+        if m and m.group(1) == kind:
+            out[m.group(2)] = out.get(m.group(2), 0) + int(m.group(3))
+    return out
+
+
+def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None = None,
+              bag: str | Path | None = None, domain_id: int | None = None,
+              timeout_s: float | None = None, log_dir: Path | None = None) -> RunSummary:
+    """Run the graph once; ``bag=None`` runs without the recorder."""
+    if mode not in ('lockstep', 'realtime'):
+        raise LaunchError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
+    if not duration_s > 0:
+        raise LaunchError(f'duration must be > 0 s, got {duration_s!r}')
+    pfile = str(params_file or default_params_path())
+    load_params(pfile)                          # fail early with the field name
+    bag_path = Path(bag) if bag is not None else None
+    if bag_path is not None and bag_path.exists() and any(bag_path.iterdir()):
+        raise LaunchError(f'bag folder {bag_path} exists and is not empty')
+    if log_dir is None:
+        log_dir = (bag_path.parent / f'{bag_path.name}.logs') if bag_path else \
+            Path('bags') / 'logs'
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id if domain_id is not None else 100 + os.getpid() % 100)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    observers = 1 if bag_path is not None else 0
+    common = ['--ros-args', '--params-file', pfile, '-p', f'observers:={observers}']
+    procs: list[Proc] = []
+    t0 = time.perf_counter()
+    try:
+        if bag_path is not None:
+            procs.append(_start('recorder', _script('recorder') + [
+                '--ros-args', '-p', f'bag_path:={bag_path}', '-p', f'params_file:={pfile}',
+                '-p', 'use_sim_time:=true'], env, log_dir))
+        procs.append(_start('sensors', _script('sensors') + common +
+                            ['-p', 'use_sim_time:=true'], env, log_dir))
+        procs.append(_start('controller', _script('controller') + common +
+                            ['-p', 'use_sim_time:=true'], env, log_dir))
+        plant = _start('plant', _script('plant') + common + [
+            '-p', f'mode:={mode}', '-p', f'duration_s:={float(duration_s)}'], env, log_dir)
+        procs.append(plant)
+        limit = timeout_s if timeout_s is not None else \
+            (60.0 + duration_s * (30.0 if mode == 'lockstep' else 1.5))
+        try:
+            plant.popen.wait(timeout=limit)
+        except subprocess.TimeoutExpired:
+            raise LaunchError(f'plant did not finish within {limit:.0f} s; logs in {log_dir}')
+        for p in procs:
+            if p is not plant and p.popen.poll() is not None:
+                raise LaunchError(f'{p.name} ended early (exit {p.popen.returncode}); see '
+                                  f'{p.log}')
+        cpu = {p.name: cpu_seconds(p.popen.pid) for p in procs if p is not plant}
+    finally:
+        # stop the consumers first and the recorder last, so that it drains everything
+        for p in [p for p in procs if p.name != 'recorder'] + \
+                [p for p in procs if p.name == 'recorder']:
+            stop(p)
+    wall = time.perf_counter() - t0
+    published: dict = {}
+    for p in procs:
+        if p.name != 'recorder':
+            for t, n in _parse_counts(p.log, 'published').items():
+                published[t] = published.get(t, 0) + n
+    recorded = _parse_counts(procs[0].log, 'recorded') if bag_path is not None else {}
+    plant_line = ''
+    misses = 0
+    sim_s = 0.0
+    for line in plant.log.read_text(errors='replace').splitlines():
+        m = _PLANT.match(line.strip())
+        if m:
+            plant_line = m.group(1)
+            kv = dict(zip(plant_line.split()[::2], plant_line.split()[1::2]))
+            misses = int(kv.get('misses', 0))
+            sim_s = int(kv.get('periods', 0)) / load_params(pfile).controller.rate_hz
+            wall = float(kv.get('wall_s', wall))
+    cpu['plant'] = _plant_cpu(plant.log)
+    return RunSummary(bag=bag_path, mode=mode, sim_s=sim_s, wall_s=wall, misses=misses,
+                      plant_line=plant_line, published=published, recorded=recorded,
+                      exit_codes={p.name: p.exit_code for p in procs},
+                      killed=[p.name for p in procs if p.killed], cpu_s=cpu)
+
+
+def _plant_cpu(log: Path) -> float:
+    for line in log.read_text(errors='replace').splitlines():
+        if line.startswith('plant: ') and ' cpu_s ' in line:
+            return float(line.split(' cpu_s ')[1].split()[0])
+    return float('nan')
+
+
+def print_summary(s: RunSummary) -> None:
+    """Human-readable summary of a run."""
+    print(f'mode {s.mode}: {s.sim_s:.3f} s simulated in {s.wall_s:.3f} s wall '
+          f'({s.sim_s / s.wall_s if s.wall_s else 0.0:.2f}x real time), deadline misses '
+          f'{s.misses}')
+    print(f'{"topic":40s} {"published":>10s} {"recorded":>10s}')
+    for t in sorted(set(s.published) | set(s.recorded)):
+        rec = s.recorded.get(t, '-') if s.bag is not None else '-'
+        print(f'{t:40s} {s.published.get(t, "-")!s:>10s} {rec!s:>10s}')
+    print('CPU (s): ' + ', '.join(f'{k} {v:.2f}' for k, v in s.cpu_s.items()))
+    print(f'exit codes: {s.exit_codes}' + (f'; SIGKILLed: {s.killed}' if s.killed else ''))
+    if s.bag is not None:
+        print(f'bag: {s.bag}' + ('  (lossless)' if not s.lost else f'  LOST: {s.lost}'))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``run_graph`` (the main job)."""
+    ap = argparse.ArgumentParser(prog='run_graph', description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=3.0, help='simulated time in s')
+    ap.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    ap.add_argument('--params', help='ROS 2 parameter YAML (default: the reference joint)')
+    ap.add_argument('--bag', help='bag folder (default: bags/<date>_<time>_<mode>)')
+    ap.add_argument('--no-record', action='store_true', help='run without the recorder')
+    ap.add_argument('--no-plots', action='store_true', help='do not write the figures')
+    ap.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: 100 + pid % 100)')
+    args = ap.parse_args(argv)
+    bag = None if args.no_record else (
+        args.bag or f'bags/{time.strftime("%Y%m%d_%H%M%S")}_{args.mode}')
+    try:
+        summary = run_graph(args.duration, args.mode, args.params, bag, args.domain_id)
+    except (LaunchError, ParameterError) as err:
+        print(f'run_graph: {err}', file=sys.stderr)
+        return 1
+    print_summary(summary)
+    bad = [n for n, c in summary.exit_codes.items() if c not in (0, None)]
+    if summary.bag is not None and not args.no_plots:
+        from joint_sim.bagdata import result_from_bag
+        from joint_sim.plots import write_thesis_figures
+        res = result_from_bag(summary.bag)
+        for p in write_thesis_figures(res, summary.bag.parent / f'{summary.bag.name}.plots'):
+            print(f'wrote {p}')
+    if bad or summary.lost or summary.killed:
+        print(f'run_graph: problems: exit codes {bad}, lost {summary.lost}, '
+              f'killed {summary.killed}', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

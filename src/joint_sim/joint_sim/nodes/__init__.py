@@ -1,0 +1,1 @@
+"""ROS 2 nodes of the joint: each one small file wiring topics, parameters and timers to a core."""

@@ -1,0 +1,94 @@
+"""Shared plumbing of the joint nodes: the jazzy main() pattern and the start-up handshake.
+
+Start-up (both modes): every node waits until each of its publishers is matched by its consumer
+node(s) plus ``observers`` monitors (the recorder when one runs),
+then announces itself on the latched ``/joint/ready`` topic.  The plant starts stepping only when
+the nodes named in its ``wait_for`` parameter have announced themselves and its own publishers
+are matched, so no sample of a run is published into the void.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from joint_msgs_py.interface import QOS_LATCHED, TOPIC_READY
+from joint_sim.params import ParameterError
+
+
+def steady_clock() -> Clock:
+    """A steady wall clock for start-up and watchdog timers (independent of /clock)."""
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def declare_observers(node: Node) -> int:
+    """Declare ``observers``: monitor nodes (recorder) that must be matched on every topic."""
+    return node.declare_parameter('observers', 0).value
+
+
+class ReadyAnnouncer:
+    """Announce ``node`` on /joint/ready once its publishers have their readers matched.
+
+    ``publishers`` is a list of ``(publisher, consumers)``: each needs ``consumers`` matched
+    subscriptions of the graph's own nodes plus ``observers`` monitors (the recorder);
+    every subscription in ``inputs`` needs a matched publisher.
+    """
+
+    def __init__(self, node: Node, publishers: list, observers: int,
+                 inputs: list | None = None) -> None:
+        self._node = node
+        self._pubs = publishers
+        self._observers = observers
+        self._inputs = inputs or []
+        self.ready = False
+        self._pub = node.create_publisher(String, TOPIC_READY, QOS_LATCHED)
+        # a steady (wall) timer: with use_sim_time nothing ticks before the plant's first /clock
+        self._timer = node.create_timer(0.01, self._check, clock=steady_clock())
+
+    def matched(self) -> bool:
+        """True when every publisher has at least the expected number of subscriptions."""
+        return all(p.get_subscription_count() >= n + self._observers for p, n in self._pubs) \
+            and all(s.get_publisher_count() >= 1 for s in self._inputs)
+
+    def _check(self) -> None:
+        if self.ready or not self.matched():
+            return
+        self.ready = True
+        self._timer.cancel()
+        self._pub.publish(String(data=self._node.get_name()))
+        self._node.get_logger().info('ready: all publishers matched')
+
+
+def run(make_node: Callable[[], Node], argv: list[str] | None = None) -> int:
+    """Jazzy main pattern with an EventsExecutor; returns the process exit code."""
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+        executor.add_node(node)
+        # spin_once in a loop: EventsExecutor.spin() / spin_until_future_complete() were seen to
+        # hang here (no timers, SIGTERM not honoured) with rclpy 7.1 from the PyPI wheels
+        while rclpy.ok() and not getattr(node, 'finished', False):
+            executor.spin_once(timeout_sec=0.1)
+        code = getattr(node, 'exit_code', 0)
+    except ParameterError as err:
+        print(f'{make_node.__name__}: invalid parameters: {err}', file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

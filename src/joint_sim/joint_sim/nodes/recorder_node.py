@@ -1,0 +1,208 @@
+"""Recorder node: every subscribed topic, serialized and unchanged, into a rosbag2 MCAP bag.
+
+The subscriptions (raw bytes; deep, reliable, TRANSIENT_LOCAL where latched) sit in a callback
+group the executor never schedules: a steady-clock timer takes everything they hold every
+``poll_period_s``.  That costs one executor round per poll instead of one per message (~70 us each
+in rclpy's Python executor), which is what keeps 12 topics at 1 kHz well inside one core.
+
+Log time: each message is stamped with the node clock when it is taken (``get_clock().now()``, at
+most one poll period after it arrived).  With ``use_sim_time:=true`` that is the plant's simulated
+time from /clock (0 before the first /clock message), otherwise the system time; the signal's own
+time is its ``header.stamp``.  The bag layer (``joint_msgs_py.bag``) writes a chunk out at least
+every 0.25 s, so a killed recorder leaves a bag that ``bag_reindex`` repairs.  On SIGINT/SIGTERM
+the node takes what the middleware already holds, closes the bag, prints ``recorded <topic>
+<count>`` per topic and writes ``<bag>/record_summary.yaml``.
+"""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+import signal
+import sys
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+import yaml
+
+from joint_msgs_py import interface
+from joint_msgs_py.bag import BagError, BagWriter
+
+DISCOVERY_PERIOD_S = 0.5
+#: never picked up by discovery (name them in ``topics`` to record them anyway)
+DISCOVERY_EXCLUDED = ('/rosout', '/parameter_events')
+DRAIN_LIMIT = interface.QOS_RECORDER_DEPTH   # messages taken per poll at most
+
+
+def _msg_class(msgtype: str) -> type:
+    """Message class of 'pkg/msg/Type'."""
+    pkg, _, name = msgtype.partition('/msg/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+class _Polled(CallbackGroup):
+    """Callback group whose entities the executor neither waits on nor runs: they are polled."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+class RecorderNode(Node):
+    """Record the interface topics, and discovered ones, into a bag."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('recorder', **kwargs)
+
+        def declare(name: str, default, text: str, **extra):
+            return self.declare_parameter(name, default, ParameterDescriptor(
+                description=text, read_only=True, **extra)).value
+        bag_path = declare('bag_path', '', 'bag folder to create (must not exist or be empty)')
+        topics = declare('topics', list(interface.TOPIC_TYPES),
+                         'topics to record (default: every topic of joint_msgs_py.interface)')
+        self._discover = declare('discover', True, 'also record every other topic that appears '
+                                 f'in the graph (polled every {DISCOVERY_PERIOD_S} s)')
+        params_file = declare('params_file', '', "path of the run's parameter file, stored as "
+                              'params.yaml in the bag ("" = none)')
+        poll_s = declare('poll_period_s', 0.002, 'period (s, steady clock) of taking the '
+                         'received messages: log-time resolution vs. CPU', floating_point_range=[
+                             FloatingPointRange(from_value=0.0005, to_value=0.1)])
+        if not bag_path:
+            raise BagError('parameter bag_path is required (the bag folder to create)')
+        try:
+            params_yaml = Path(params_file).read_text() if params_file else None
+        except OSError as err:
+            raise BagError(f'params_file {params_file}: {err}') from err
+        self._bag = BagWriter(bag_path, params_yaml=params_yaml)
+        self._polled = _Polled()
+        self._subs: list = []
+        self._wanted = set(topics)
+        self._skipped: set[str] = set()
+        for topic in topics:
+            if topic in interface.TOPIC_TYPES:      # others wait for discovery to know the type
+                self._subscribe(topic, interface.TOPIC_TYPES[topic], interface.recorder_qos(topic),
+                                interface.TOPIC_QOS[topic])
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(poll_s, self._poll, clock=steady)
+        self.create_timer(DISCOVERY_PERIOD_S, self._discover_topics, clock=steady)
+        self.get_logger().info(f'recording {len(self._subs)} topics to {bag_path}')
+
+    def _subscribe(self, topic: str, msgtype: str, qos: QoSProfile, offered) -> None:
+        try:
+            cls = _msg_class(msgtype)
+            self._bag.add_topic(topic, msgtype, offered)
+        except (ImportError, AttributeError, BagError) as err:
+            self._skipped.add(topic)
+            self.get_logger().warning(f'not recording {topic} ({msgtype}): {err}')
+            return
+        sub = self.create_subscription(cls, topic, lambda _: None, qos, raw=True,
+                                       callback_group=self._polled)
+        self._subs.append((sub, topic))
+
+    def _discover_topics(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._bag.topics or topic in self._skipped or not (
+                    topic in self._wanted or self._discover and topic not in DISCOVERY_EXCLUDED
+                    and not topic_or_service_is_hidden(topic)):
+                continue
+            offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)]
+            if not offered:
+                continue        # only subscribers so far: wait for a publisher and its QoS
+            if len(types) != 1:
+                self._skipped.add(topic)
+                self.get_logger().warning(f'not recording {topic}: several types {types}')
+                continue
+            qos = interface.recorder_qos(topic)     # match every publisher
+            if any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered):
+                qos.reliability = ReliabilityPolicy.BEST_EFFORT
+            latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+            qos.durability = (DurabilityPolicy.TRANSIENT_LOCAL if latched
+                              else DurabilityPolicy.VOLATILE)
+            self._subscribe(topic, types[0], qos, offered)
+
+    def _poll(self) -> None:
+        self.drain()
+        self._bag.flush_if_due()    # an idle bag still gets its last chunk out in time
+
+    def drain(self) -> int:
+        """Take and write whatever the subscriptions hold now (works after rclpy shut down)."""
+        write, clock, taken_n, busy = self._bag.write, self.get_clock(), 0, True
+        while busy and taken_n < DRAIN_LIMIT:
+            busy = False
+            for sub, topic in self._subs:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is not None:
+                    write(topic, clock.now().nanoseconds, taken[0])
+                    taken_n += 1
+                    busy = True
+        return taken_n
+
+    def close(self) -> None:
+        """Drain, close the bag, print one line per topic and write record_summary.yaml."""
+        if self._bag.closed:
+            return
+        try:
+            drained = self.drain()
+        finally:
+            self._bag.close()
+        counts = self._bag.counts
+        self.get_logger().info(f'closed {self._bag.path}: {sum(counts.values())} messages '
+                               f'({drained} taken at shutdown)')
+        for topic, count in counts.items():
+            print(f'recorded {topic} {count}')
+        sys.stdout.flush()
+        summary = {'bag': str(self._bag.path), 'duration_s': self._bag.duration_ns * 1e-9,
+                   'message_count': sum(counts.values()), 'topics': counts}
+        (self._bag.path / 'record_summary.yaml').write_text(
+            yaml.safe_dump(summary, sort_keys=False))
+
+
+def _after_rclpy_sigint(signum: int, frame) -> None:
+    """Do nothing: the Python SIGINT handler below rclpy's.
+
+    rclpy's handler shuts the context down, then calls this one instead of raising
+    KeyboardInterrupt, which could otherwise cut a bag write in half.
+    """
+
+
+def main(args: list[str] | None = None) -> int:
+    """Record until SIGINT/SIGTERM; returns the exit code (2: bad parameters or bag path)."""
+    signal.signal(signal.SIGINT, _after_rclpy_sigint)   # before rclpy.init, which chains to it
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RecorderNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise       # otherwise the shutdown raced the executor building its wait set
+    except (BagError, ParameterException) as err:
+        print(f'recorder: {err}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,52 @@
+"""ROS 2 launch file of the joint graph (for users with a ROS 2 install and launch_ros).
+
+    ros2 launch joint_sim joint_graph.launch.py mode:=lockstep duration_s:=3.0 bag:=bags/run1
+
+Starts the recorder (unless ``record:=false``), the sensor publishers, the torque controller and
+the plant, all with the same parameter file; the plant ends the run after ``duration_s`` and
+the launch shuts the rest down (SIGINT).  Without ``ros2 launch`` use the ``run_graph`` console
+script, which does the same and also checks the recording and writes the plots.
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.conditions import IfCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def generate_launch_description():
+    params = os.path.join(get_package_share_directory('joint_sim'), 'config',
+                          'joint_params.yaml')
+    params_file = LaunchConfiguration('params_file')
+    record = LaunchConfiguration('record')
+    observers = LaunchConfiguration('observers')
+    common = [params_file, {'observers': observers}]
+    plant = Node(package='joint_sim', executable='plant', name='joint_plant', output='screen',
+                 parameters=common + [{'mode': LaunchConfiguration('mode'),
+                                       'duration_s': LaunchConfiguration('duration_s')}])
+    return LaunchDescription([
+        DeclareLaunchArgument('params_file', default_value=params),
+        DeclareLaunchArgument('mode', default_value='lockstep',
+                              description="'lockstep' or 'realtime'"),
+        DeclareLaunchArgument('duration_s', default_value='3.0'),
+        DeclareLaunchArgument('record', default_value='true'),
+        DeclareLaunchArgument('observers', default_value='1',
+                              description='monitor nodes every publisher waits for (recorder)'),
+        DeclareLaunchArgument('bag', default_value='bags/launch_run'),
+        Node(package='joint_sim', executable='recorder', name='joint_recorder', output='screen',
+             condition=IfCondition(record),
+             parameters=[{'bag_path': LaunchConfiguration('bag'), 'params_file': params_file,
+                          'use_sim_time': True}]),
+        Node(package='joint_sim', executable='sensors', name='joint_sensors', output='screen',
+             parameters=common + [{'use_sim_time': True}]),
+        Node(package='joint_sim', executable='controller', name='joint_controller',
+             output='screen', parameters=common + [{'use_sim_time': True}]),
+        plant,
+        RegisterEventHandler(OnProcessExit(target_action=plant,
+                                           on_exit=[EmitEvent(event=Shutdown())])),
+    ])

@@ -1,0 +1,109 @@
+"""The node graph as real processes: lock-step equals the offline core, counts, clean shutdown."""
+from __future__ import annotations
+
+import os
+
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from numpy.testing import assert_array_equal
+
+from joint_msgs_py import interface as itf
+from joint_sim.bagdata import result_from_bag
+from joint_sim.launcher import run_graph
+from joint_sim.params import load_params
+from joint_sim.simulate import simulate
+
+DURATION = 1.0
+
+
+def _domain(offset: int) -> int:
+    return 150 + (os.getpid() + offset) % 80
+
+
+@pytest.fixture(scope='module')
+def lockstep_run(tmp_path_factory):
+    bag = tmp_path_factory.mktemp('graph') / 'run'
+    summary = run_graph(DURATION, 'lockstep', bag=bag, domain_id=_domain(0))
+    return summary, bag
+
+
+def test_all_processes_end_cleanly(lockstep_run):
+    summary, _ = lockstep_run
+    assert summary.exit_codes == {'recorder': 0, 'sensors': 0, 'controller': 0, 'plant': 0}
+    assert summary.killed == []
+    assert summary.misses == 0
+
+
+def test_message_counts_and_lossless(lockstep_run):
+    summary, _ = lockstep_run
+    n = int(DURATION * 1000)
+    for topic in (itf.TOPIC_TRUE_SIGNALS, itf.TOPIC_DRIVE_STATE, itf.TOPIC_COMMAND,
+                  itf.TOPIC_CLOCK, *itf.SENSOR_TOPICS):
+        assert summary.published[topic] == n, topic
+    assert summary.published[itf.TOPIC_RUN_PARAMETERS] == 1
+    assert summary.lost == {}
+    assert summary.recorded[itf.TOPIC_TRUE_SIGNALS] == n
+
+
+def test_lockstep_bag_equals_offline_run(lockstep_run):
+    """Same parameters and seed: the recorded run is bit-identical to the offline core run."""
+    _, bag = lockstep_run
+    rec = result_from_bag(bag)
+    off = simulate(load_params(), DURATION)
+    assert_array_equal(rec.t, off.t)
+    for group in ('true', 'measured', 'command', 'period'):
+        for name, arr in getattr(off, group).items():
+            assert_array_equal(getattr(rec, group)[name], arr, err_msg=f'{group}/{name}')
+
+
+def test_bag_has_rosbag2_mcap_schemas(lockstep_run):
+    _, bag = lockstep_run
+    files = sorted(bag.glob('*.mcap'))
+    assert (bag / 'metadata.yaml').exists() and files
+    with files[0].open('rb') as f:
+        summary = make_reader(f).get_summary()
+    topics = {c.topic: c for c in summary.channels.values()}
+    for topic, msgtype in itf.TOPIC_TYPES.items():
+        if topic in topics:
+            ch = topics[topic]
+            schema = summary.schemas[ch.schema_id]
+            assert schema.name == msgtype
+            assert schema.encoding == 'ros2msg' and schema.data
+            assert ch.message_encoding == 'cdr'
+    assert itf.TOPIC_TRUE_SIGNALS in topics and itf.TOPIC_COMMAND in topics
+
+
+def test_no_process_left_behind(lockstep_run, tmp_path):
+    """After a run, none of the graph's process groups exists any more."""
+    summary = run_graph(0.2, 'lockstep', bag=None, domain_id=_domain(1), log_dir=tmp_path)
+    assert set(summary.exit_codes.values()) == {0}
+    out = os.popen('ps -eo pid,args').read()
+    for name in ('joint_sim.nodes', '/plant --ros-args', '/sensors --ros-args',
+                 '/controller --ros-args'):
+        assert not [ln for ln in out.splitlines() if name in ln and str(_domain(1)) in ln]
+
+
+def test_realtime_mode_runs_and_counts_deadlines(tmp_path):
+    bag = tmp_path / 'rt'
+    summary = run_graph(2.0, 'realtime', bag=bag, domain_id=_domain(2))
+    assert summary.exit_codes['plant'] == 0 and summary.killed == []
+    assert summary.published[itf.TOPIC_TRUE_SIGNALS] == 2000
+    assert summary.lost == {}
+    assert 0 <= summary.misses <= 2000
+    assert 'late_ticks' in summary.plant_line
+    rec = result_from_bag(bag)
+    # the joint still follows the reference in real-time mode (ZOH on late commands)
+    err = rec.command['q_d'] - rec.true['q']
+    assert np.nanmax(np.abs(err[200:])) < np.radians(1.0)
+
+
+def test_bad_parameter_file_refused(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    text = open(load_params.__globals__['default_params_path']()).read()
+    bad.write_text(text.replace('link_inertia_kgm2: 2.07', 'link_inertia_kgm2: -2.07'))
+    with pytest.raises(ValueError, match='link_inertia_kgm2'):
+        run_graph(0.1, 'lockstep', params_file=str(bad), bag=None, domain_id=_domain(3),
+                  log_dir=tmp_path)
+
