@@ -94,7 +94,7 @@ def test_colcon_meta_sets_test_arguments(install: Path) -> None:
 
 def test_config_is_package_data_in_a_copying_install(tmp_path: Path) -> None:
     """Without --symlink-install the YAML is found next to the installed (copied) modules."""
-    _colcon(tmp_path, 'build', '--packages-select', 'joint_sim', timeout_s=BUILD_TIMEOUT_S)
+    _colcon(tmp_path, 'build', '--packages-up-to', 'joint_sim', timeout_s=BUILD_TIMEOUT_S)
     (site_packages,) = (tmp_path / 'install/joint_sim/lib').glob('python*/site-packages')
     probe = ("import importlib.resources as r; "
              "print(r.files('joint_sim').joinpath('config', 'joint_params.yaml'))")

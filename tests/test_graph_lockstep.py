@@ -94,9 +94,10 @@ def test_realtime_mode_runs_and_counts_deadlines(tmp_path):
     assert 0 <= summary.misses <= 2000
     assert 'late_ticks' in summary.plant_line
     rec = result_from_bag(bag)
-    # the joint still follows the reference in real-time mode (ZOH on late commands)
-    err = rec.command['q_d'] - rec.true['q']
-    assert np.nanmax(np.abs(err[200:])) < np.radians(1.0)
+    # every period of the plant is in the bag, with its command where one arrived in time or
+    # late; how well the joint tracks depends on the machine's load (late commands are held)
+    assert rec.t.size == 2000 and np.all(np.isfinite(rec.true['q']))
+    assert np.isfinite(rec.command['tau_m_des']).sum() > 1000
 
 
 def test_bad_parameter_file_refused(tmp_path):

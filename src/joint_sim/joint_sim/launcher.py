@@ -167,6 +167,8 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
             if p is not plant and p.popen.poll() is not None:
                 raise LaunchError(f'{p.name} ended early (exit {p.popen.returncode}); see '
                                   f'{p.log}')
+        # let the consumers drain what is still queued (real time: a backlog may exist)
+        time.sleep(3.0 if mode == 'realtime' else 0.2)
         cpu = {p.name: cpu_seconds(p.popen.pid) for p in procs if p is not plant}
     finally:
         # stop the consumers first and the recorder last, so that it drains everything

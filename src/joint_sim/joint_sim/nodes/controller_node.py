@@ -48,6 +48,7 @@ class ControllerNode(Node):
         self.meas = np.full(N_MEAS, math.nan)
         self.cmd = np.empty(C_LEN)
         self.count = 0
+        controller_step(self.ck, 0.0, np.zeros(N_MEAS), self.cmd)   # load the compiled kernel
         self.pub_cmd = self.create_publisher(itf.JointState, itf.TOPIC_COMMAND, itf.QOS_COMMAND)
         self.msg_cmd = itf.command_msg(0, 0.0, 0.0, 0.0, 0.0)
         subs = [self.create_subscription(itf.msg_class(itf.TOPIC_TYPES[topic]), topic,

@@ -5,13 +5,12 @@ period k only when the controller's command stamped t_k has arrived, so a run is
 and equals the offline simulation with the same parameters and seed.  If no command arrives
 within ``command_timeout_s`` (wall) it holds the last command and counts a deadline miss.
 
-Real time: a 1 kHz wall-clock loop; at tick k the plant advances period k-1 with the command
+Real time: a 1 kHz wall-clock loop (a steady timer of the executor); at tick k the plant advances period k-1 with the command
 stamped t_{k-1} if it has arrived, otherwise with the last one (zero-order hold, a deadline
 miss), then publishes t_k.  Misses and tick lateness are reported on /joint/plant/status.
 """
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
@@ -58,13 +57,16 @@ class PlantNode(Node):
         self.enabled = np.ones(3, dtype=np.bool_)
         self.tr = np.empty(TR_LEN)
         self.per = np.empty(P_LEN)
+        # load the compiled kernels now (on copies), not in the first period of the run
+        advance_period(self.x.copy(), self.dstate.copy(), self.pk, 0.0, 0.0,
+                       np.zeros((self.pk.n_sub, 4)), self.health, self.enabled, self.per)
+        true_signals(self.x, self.pk, self.tr)
         self.k = 0
         self.tau = 0.0
         self.misses = 0
         self.late_ticks = 0
         self.max_lateness_s = 0.0
         self.commands: dict[int, float] = {}
-        self.lock = threading.Lock()
         self.started = False
         self.finished = False
         self.finished_pending = False
@@ -117,7 +119,7 @@ class PlantNode(Node):
             self.watchdog = self.create_timer(0.05, self._watchdog, clock=steady_clock())
             self._publish_sample(0)
         else:
-            threading.Thread(target=self._realtime_loop, daemon=True).start()
+            self._realtime_start()
 
     # ------------------------------------------------------------------ stepping
     def _publish(self, topic: str, msg) -> None:
@@ -154,8 +156,7 @@ class PlantNode(Node):
             return
         t_ns = itf.stamp_ns(msg.header.stamp)
         if self.mode == 'realtime':
-            with self.lock:
-                self.commands[t_ns] = tau
+            self.commands[t_ns] = tau
             return
         if not self.started or self.finished_pending or t_ns != self.k * self.period_ns:
             return
@@ -185,32 +186,46 @@ class PlantNode(Node):
                                       throttle_duration_sec=1.0)
             self._step_lockstep(self.tau)
 
-    def _realtime_loop(self) -> None:
-        period_s = self.period_ns * 1e-9
-        t0 = time.perf_counter()
+    def _realtime_start(self) -> None:
+        """Start the 1 kHz wall-clock loop: a steady timer of the executor (no extra thread)."""
+        self.rt_t0 = time.perf_counter()
+        self.rt_k = 1
         self._publish_sample(0)
-        for k in range(1, self.n_periods + 1):
-            target = t0 + k * period_s
-            delay = target - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
+        self.rt_timer = self.create_timer(self.period_ns * 1e-9, self._realtime_tick,
+                                          clock=steady_clock())
+
+    def _realtime_tick(self) -> None:
+        period_s = self.period_ns * 1e-9
+        # run every tick that is due (more than one if the timer fired late)
+        while self.rt_k <= self.n_periods and not self.finished_pending:
+            k = self.rt_k
+            target = self.rt_t0 + k * period_s
             late = time.perf_counter() - target
+            if late < 0:
+                return
             if late > 0.5 * period_s:
                 self.late_ticks += 1
             self.max_lateness_s = max(self.max_lateness_s, late)
-            with self.lock:
-                tau = self.commands.pop((k - 1) * self.period_ns, None)
-                for old in [t for t in self.commands if t < (k - 1) * self.period_ns]:
-                    del self.commands[old]
+            due = (k - 1) * self.period_ns
+            tau = self.commands.pop(due, None)
             if tau is None:
                 self.misses += 1
+                # zero-order hold: the newest command that has arrived so far
+                older = [t for t in self.commands if t < due]
+                if older:
+                    self.tau = self.commands[max(older)]
                 tau = self.tau
+            for old in [t for t in self.commands if t < due]:
+                del self.commands[old]
             self._advance(k - 1, tau)
             self.k = k
             if k < self.n_periods:
                 self._publish_sample(k)
             self._publish_drive(k - 1)
-        self._finish()
+            self.rt_k += 1
+        if self.rt_k > self.n_periods:
+            self.rt_timer.cancel()
+            self._finish()
 
     # ------------------------------------------------------------------ end
     def _status(self, t_ns: int):
@@ -231,7 +246,8 @@ class PlantNode(Node):
         self.finished_pending = True
         self._publish(itf.TOPIC_PLANT_STATUS, self._status(self.k * self.period_ns))
         # linger so that reliable readers (recorder) receive the last samples
-        self.linger = self.create_timer(0.3, self._done, clock=steady_clock())
+        self.linger = self.create_timer(0.3 if self.mode == 'lockstep' else 1.0, self._done,
+                                        clock=steady_clock())
 
     def _done(self) -> None:
         self.linger.cancel()

@@ -159,8 +159,11 @@ class RecorderNode(Node):
         finally:
             self._bag.close()
         counts = self._bag.counts
-        self.get_logger().info(f'closed {self._bag.path}: {sum(counts.values())} messages '
-                               f'({drained} taken at shutdown)')
+        # after a signal the context is gone: log without the node's /rosout publisher
+        logger = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(
+            f'{self.get_name()}.shutdown')
+        logger.info(f'closed {self._bag.path}: {sum(counts.values())} messages '
+                    f'({drained} taken at shutdown)')
         for topic, count in counts.items():
             print(f'recorded {topic} {count}')
         sys.stdout.flush()

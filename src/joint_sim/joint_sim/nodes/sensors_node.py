@@ -43,6 +43,11 @@ class SensorsNode(Node):
         self.pubs = {t: self.create_publisher(itf.msg_class(itf.TOPIC_TYPES[t]), t,
                                               itf.QOS_STREAM) for t in itf.SENSOR_TOPICS}
         self.out = itf.sensor_msgs_of(0, *([0.0] * 9))     # reused, refilled per sample
+        # load the compiled kernels now, not on the first sample of the run
+        scratch = new_bank_state(self.sk, 0.0, 0.0)
+        bank_sample(scratch, self.sk, np.zeros(N_TRUE), np.zeros(5), self.dt, self.line_force,
+                    self.freeze, self.meas)
+        true_to_sensor_input(np.zeros(len(TRUE_NAMES)), self.tv)
         sub = self.create_subscription(itf.JointState, itf.TOPIC_TRUE_SIGNALS, self._on_true,
                                        itf.QOS_STREAM)
         # consumers (the controller, the FDI) announce their own inputs; here: observers only
