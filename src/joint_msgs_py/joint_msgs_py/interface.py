@@ -84,35 +84,31 @@ def msg_class(type_string: str):
 
 
 # ----------------------------------------------------------------------------- QoS
+def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
 #: signal streams: reliable (lock-step and lossless recording need every sample), volatile
-QOS_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+QOS_STREAM = _reliable(100, DurabilityPolicy.VOLATILE)
 #: commands of the controller
-QOS_COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+QOS_COMMAND = _reliable(100, DurabilityPolicy.VOLATILE)
 #: latched state: late joiners get the last value (run parameters, fault sets)
-QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+QOS_LATCHED = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 #: /clock as rclpy's time source expects it
-QOS_CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+QOS_CLOCK = _reliable(100, DurabilityPolicy.VOLATILE)
 #: monitors and recorders: deep queue so that nothing is dropped under load
 QOS_RECORDER_DEPTH = 100000
 
 TOPIC_QOS = {t: QOS_STREAM for t in TOPIC_TYPES}
-TOPIC_QOS.update({TOPIC_CLOCK: QOS_CLOCK, TOPIC_RUN_PARAMETERS: QOS_LATCHED, TOPIC_READY: QOS_LATCHED,
+TOPIC_QOS.update({TOPIC_CLOCK: QOS_CLOCK, TOPIC_RUN_PARAMETERS: QOS_LATCHED,
+                  TOPIC_READY: QOS_LATCHED,
                   TOPIC_COMMAND: QOS_COMMAND})
 
 
 def recorder_qos(topic: str) -> QoSProfile:
     """QoS for a recorder/monitor subscription of ``topic``: deep and reliable."""
-    base = TOPIC_QOS.get(topic, QOS_STREAM)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_RECORDER_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=base.durability)
+    return _reliable(QOS_RECORDER_DEPTH, TOPIC_QOS.get(topic, QOS_STREAM).durability)
 
 
 # ----------------------------------------------------------------------------- time

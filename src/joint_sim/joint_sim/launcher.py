@@ -122,7 +122,8 @@ def _parse_counts(log: Path, kind: str) -> dict:
 
 def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None = None,
               bag: str | Path | None = None, domain_id: int | None = None,
-              timeout_s: float | None = None, log_dir: Path | None = None) -> RunSummary:
+              timeout_s: float | None = None, log_dir: Path | None = None,
+              clock_every: int = 1) -> RunSummary:
     """Run the graph once; ``bag=None`` runs without the recorder."""
     if mode not in ('lockstep', 'realtime'):
         raise LaunchError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
@@ -150,12 +151,13 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
             procs.append(_start('recorder', _script('recorder') + [
                 '--ros-args', '-p', f'bag_path:={bag_path}', '-p', f'params_file:={pfile}',
                 '-p', 'use_sim_time:=true'], env, log_dir))
-        procs.append(_start('sensors', _script('sensors') + common +
-                            ['-p', 'use_sim_time:=true'], env, log_dir))
-        procs.append(_start('controller', _script('controller') + common +
-                            ['-p', 'use_sim_time:=true'], env, log_dir))
+        # sensors and controller take every time from the message stamps: no use_sim_time, so
+        # they need no /clock subscription (each one costs a message per period)
+        procs.append(_start('sensors', _script('sensors') + common, env, log_dir))
+        procs.append(_start('controller', _script('controller') + common, env, log_dir))
         plant = _start('plant', _script('plant') + common + [
-            '-p', f'mode:={mode}', '-p', f'duration_s:={float(duration_s)}'], env, log_dir)
+            '-p', f'mode:={mode}', '-p', f'duration_s:={float(duration_s)}',
+            '-p', f'clock_every_periods:={int(clock_every)}'], env, log_dir)
         procs.append(plant)
         limit = timeout_s if timeout_s is not None else \
             (60.0 + duration_s * (30.0 if mode == 'lockstep' else 1.5))
@@ -232,11 +234,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--no-record', action='store_true', help='run without the recorder')
     ap.add_argument('--no-plots', action='store_true', help='do not write the figures')
     ap.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: 100 + pid % 100)')
+    ap.add_argument('--clock-every', type=int, default=1,
+                    help='publish /clock every N control periods (default 1 = 1 kHz)')
     args = ap.parse_args(argv)
     bag = None if args.no_record else (
         args.bag or f'bags/{time.strftime("%Y%m%d_%H%M%S")}_{args.mode}')
     try:
-        summary = run_graph(args.duration, args.mode, args.params, bag, args.domain_id)
+        summary = run_graph(args.duration, args.mode, args.params, bag, args.domain_id,
+                            clock_every=args.clock_every)
     except (LaunchError, ParameterError) as err:
         print(f'run_graph: {err}', file=sys.stderr)
         return 1

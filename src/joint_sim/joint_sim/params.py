@@ -2,8 +2,9 @@
 
 Every numeric field carries its SI unit in ``metadata['unit']`` and its admissible range in
 ``metadata['min']`` / ``metadata['max']`` (with ``min_open`` / ``max_open`` for strict bounds), so
-that the ROS nodes can turn the same fields into ``ParameterDescriptor`` s later.  The YAML layout is
-the ROS 2 parameter-file layout::
+that the ROS nodes turn the same fields into ``ParameterDescriptor`` s
+(:mod:`joint_sim.ros_params`).
+The YAML layout is the ROS 2 parameter-file layout::
 
     /**:
       ros__parameters:

@@ -25,7 +25,7 @@ from joint_sim.plant.core import (N_DRIVE_NOISE, P_LEN, PERIOD_NAMES, PERIOD_UNI
                                   TR_I2, TR_I3, TR_LEN, TR_Q, TR_TAU_J, TR_THETA_M, TR_UDC,
                                   TRUE_NAMES, TRUE_UNITS, X_Q, X_TH, advance_period,
                                   initial_drive, initial_state, plant_kernel, true_signals)
-from joint_sim.sensors import (MEAS_NAMES, MEAS_UNITS, N_MEAS, N_NOISE, N_TRUE, T_I1, T_I2,
+from joint_sim.sensors import (MEAS_NAMES, MEAS_UNITS, N_MEAS, N_TRUE, T_I1, T_I2,
                                T_I3, T_Q, T_TAU_J, T_THETA_M, T_UDC, bank_sample,
                                draw_sensor_noise, new_bank_state)
 

@@ -42,10 +42,11 @@ def generate_launch_description():
              condition=IfCondition(record),
              parameters=[{'bag_path': LaunchConfiguration('bag'), 'params_file': params_file,
                           'use_sim_time': True}]),
+        # sensors and controller take their times from the message stamps (no /clock needed)
         Node(package='joint_sim', executable='sensors', name='joint_sensors', output='screen',
-             parameters=common + [{'use_sim_time': True}]),
+             parameters=common),
         Node(package='joint_sim', executable='controller', name='joint_controller',
-             output='screen', parameters=common + [{'use_sim_time': True}]),
+             output='screen', parameters=common),
         plant,
         RegisterEventHandler(OnProcessExit(target_action=plant,
                                            on_exit=[EmitEvent(event=Shutdown())])),

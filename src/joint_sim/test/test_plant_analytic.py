@@ -8,7 +8,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from joint_sim.params import load_params
-from joint_sim.plant.core import (X_DQ, X_IAB, X_IBC, X_ICA, X_Q, X_TAU_H, X_TH, X_W,
+from joint_sim.plant.core import (X_DQ, X_IAB, X_IBC, X_ICA, X_Q, X_TH, X_W,
                                   electrical_step, mechanical_step, plant_kernel)
 from joint_sim.plant.inverter import SW_OK, SW_OPEN
 from joint_sim.plant.mechanics import (hysteresis_step, lugre_g, lugre_step, spring_energy,

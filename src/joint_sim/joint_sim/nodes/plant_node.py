@@ -5,7 +5,8 @@ period k only when the controller's command stamped t_k has arrived, so a run is
 and equals the offline simulation with the same parameters and seed.  If no command arrives
 within ``command_timeout_s`` (wall) it holds the last command and counts a deadline miss.
 
-Real time: a 1 kHz wall-clock loop (a steady timer of the executor); at tick k the plant advances period k-1 with the command
+Real time: a 1 kHz wall-clock loop (a steady timer of the executor); at tick k the plant
+advances period k-1 with the command
 stamped t_{k-1} if it has arrived, otherwise with the last one (zero-order hold, a deadline
 miss), then publishes t_k.  Misses and tick lateness are reported on /joint/plant/status.
 """

@@ -67,7 +67,8 @@ def park(x0: float, x1: float, x2: float, theta_e: float):
     """dq components of a phase quantity: ``x_k = x_d cos(theta_e - phi_k) + x_q sin(...)``.
 
     ``phi = (0, 2 pi/3, -2 pi/3)`` for (ab, bc, ca), matching the BEMF shapes
-    ``lambda_ab = sin(theta_e)``, ``lambda_bc = sin(theta_e - 2 pi/3)``, ``lambda_ca = sin(theta_e + 2 pi/3)``.
+    ``lambda_ab = sin(theta_e)``, ``lambda_bc = sin(theta_e - 2 pi/3)``,
+    ``lambda_ca = sin(theta_e + 2 pi/3)``.
     """
     c = math.cos(theta_e)
     s = math.sin(theta_e)
