@@ -12,6 +12,7 @@ import sys
 from typing import Callable
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -26,9 +27,18 @@ def steady_clock() -> Clock:
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
+def declare(node: Node, name: str, default, description: str):
+    """Declare a node parameter with its description (unit in brackets) and return its value."""
+    return node.declare_parameter(name, default, ParameterDescriptor(
+        name=name, description=description)).value
+
+
 def declare_observers(node: Node) -> int:
     """Declare ``observers``: monitor nodes (recorder) that must be matched on every topic."""
-    return node.declare_parameter('observers', 0).value
+    n = declare(node, 'observers', 0, 'monitor nodes (recorder) every publisher waits for [-]')
+    if n < 0:
+        raise ParameterError(f'observers must be >= 0, got {n}')
+    return n
 
 
 class ReadyAnnouncer:

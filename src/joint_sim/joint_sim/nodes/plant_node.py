@@ -20,7 +20,8 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from joint_msgs_py import interface as itf
-from joint_sim.nodes.common import declare_observers, run, steady_clock
+from joint_sim.nodes.common import declare, declare_observers, run, steady_clock
+from joint_sim.params import ParameterError
 from joint_sim.params import to_dict
 from joint_sim.plant.core import (P_LEN, PERIOD_NAMES, TR_LEN, TRUE_NAMES, advance_period,
                                   initial_drive, initial_state, plant_kernel, true_signals)
@@ -35,17 +36,28 @@ class PlantNode(Node):
         super().__init__('joint_plant')
         self.jp = declare_joint_params(self)
         p = self.jp.params
-        self.mode = self.declare_parameter('mode', 'lockstep').value
-        if self.mode not in ('lockstep', 'realtime'):
-            raise itf.InterfaceError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
-        duration = self.declare_parameter('duration_s', p.sim.duration_s).value
-        self.wait_for = set(self.declare_parameter(
-            'wait_for', ['joint_sensors', 'joint_controller']).value)
+        self.mode = declare(self, 'mode', 'lockstep', "'lockstep' or 'realtime'")
+        duration = declare(self, 'duration_s', p.sim.duration_s,
+                           'simulated time after which the plant ends the run [s]')
+        self.wait_for = set(declare(self, 'wait_for', ['joint_sensors', 'joint_controller'],
+                                    'nodes that must announce /joint/ready before the start'))
         self.observers = declare_observers(self)
-        self.timeout_s = self.declare_parameter('command_timeout_s', 2.0).value
-        self.clock_every = self.declare_parameter('clock_every_periods', 1).value
+        self.timeout_s = declare(self, 'command_timeout_s', 2.0,
+                                 'lock-step: wall time to wait for a command before holding [s]')
+        self.clock_every = declare(self, 'clock_every_periods', 1,
+                                   'publish /clock every N control periods [-]')
+        if self.mode not in ('lockstep', 'realtime'):
+            raise ParameterError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
+        if not duration >= 0:
+            raise ParameterError(f'duration_s must be >= 0 s, got {duration!r}')
+        if not self.timeout_s > 0:
+            raise ParameterError(f'command_timeout_s must be > 0 s, got {self.timeout_s!r}')
         if self.clock_every < 1:
-            raise itf.InterfaceError('clock_every_periods must be >= 1')
+            raise ParameterError(f'clock_every_periods must be >= 1, got {self.clock_every}')
+        if (10 ** 9) % round(p.controller.rate_hz) or p.controller.rate_hz != round(
+                p.controller.rate_hz):
+            raise ParameterError('controller.rate_hz must be an integer dividing 1e9 (exact '
+                                 'ns stamps)')
         self.jp.frozen = True
         self.params = p
         self.pk = plant_kernel(p)
