@@ -93,11 +93,8 @@ def result_from_bag(path: str | Path) -> SimResult:
     for s, msg in topics.get(itf.TOPIC_COMMAND, []):
         if s in index:
             i = index[s]
-            names = list(msg.name)
-            m, k = names.index(itf.JOINT_MOTOR), names.index(itf.JOINT_LINK)
-            cmd['tau_m_des'][i] = msg.effort[m]
-            cmd['q_d'][i], cmd['dq_d'][i], cmd['ddq_d'][i] = \
-                msg.position[k], msg.velocity[k], msg.effort[k]
+            cmd['tau_m_des'][i] = itf.command_value(msg)
+            cmd['q_d'][i], cmd['dq_d'][i], cmd['ddq_d'][i] = itf.command_reference(msg)
     per = table(PERIOD_NAMES)
     for s, msg in topics.get(itf.TOPIC_DRIVE_STATE, []):
         if s in index:

@@ -174,15 +174,6 @@ def initial_drive(x: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 @numba.njit(cache=True, error_model='numpy')
-def back_emf(kp: PlantKernelParams, theta_m: float, omega: float,
-             e_out: NDArray[np.float64]) -> None:
-    """Phase BEMF (eq. 4.1) in V."""
-    th_e = kp.pole_pairs * theta_m
-    for k in range(3):
-        e_out[k] = omega * kp.k_m * periodic_lookup(kp.bemf[k], th_e)
-
-
-@numba.njit(cache=True, error_model='numpy')
 def motor_torque(kp: PlantKernelParams, theta_m: float, i_ph: NDArray[np.float64]) -> float:
     """Electromagnetic plus cogging torque (eq. 4.4) in N m."""
     th_e = kp.pole_pairs * theta_m

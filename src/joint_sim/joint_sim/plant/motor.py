@@ -25,10 +25,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
 
-M_T = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.0, 1.0]])
-T_LINE = M_T.T.copy()
-PHASE_SHIFT = np.array([0.0, 2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0])
-
 
 def inductance_matrix(l_h: float, m_h: float) -> NDArray[np.float64]:
     """Phase inductance matrix of the delta winding in H."""
@@ -43,14 +39,6 @@ def discretize(r_ohm: float, l_h: float, m_h: float, h_s: float):
     phi = expm(a * h_s)
     gamma = np.linalg.solve(a, (phi - np.eye(3)) @ l_inv)
     return phi, gamma, l_inv
-
-
-@numba.njit(cache=True, error_model='numpy')
-def line_currents(i_ph: NDArray[np.float64], out: NDArray[np.float64]) -> None:
-    """Line currents (eq. 4.3) from phase currents, written into ``out`` (A)."""
-    out[0] = i_ph[0] - i_ph[2]
-    out[1] = i_ph[1] - i_ph[0]
-    out[2] = i_ph[2] - i_ph[1]
 
 
 @numba.njit(cache=True, error_model='numpy')
