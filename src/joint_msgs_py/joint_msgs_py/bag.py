@@ -662,6 +662,14 @@ def _scan(file: BinaryIO, on_schema: Any, on_channel: Any, on_message: Any) -> i
     """
     good = file.tell()
     reader = StreamReader(file, emit_chunks=True, record_size_limit=_RECORD_LIMIT)
+    def dispatch(rec) -> None:
+        if isinstance(rec, Message):
+            on_message(rec)
+        elif isinstance(rec, Schema):
+            on_schema(rec)
+        elif isinstance(rec, Channel):
+            on_channel(rec)
+
     try:
         for record in reader.records:
             if isinstance(record, Chunk):
@@ -669,18 +677,9 @@ def _scan(file: BinaryIO, on_schema: Any, on_channel: Any, on_message: Any) -> i
                 if record.compression == '' and record.uncompressed_size != len(record.data):
                     break
                 for rec in inner:
-                    if isinstance(rec, Message):
-                        on_message(rec)
-                    elif isinstance(rec, Schema):
-                        on_schema(rec)
-                    elif isinstance(rec, Channel):
-                        on_channel(rec)
-            elif isinstance(record, Schema):
-                on_schema(record)
-            elif isinstance(record, Channel):
-                on_channel(record)
-            elif isinstance(record, Message):
-                on_message(record)
+                    dispatch(rec)
+            else:
+                dispatch(record)
             good = file.tell()
     except (McapError, ValueError, struct.error, UnicodeDecodeError, zstandard.ZstdError,
             EOFError):
