@@ -89,14 +89,17 @@ def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
+#: writer history of the streams: a reliable KEEP_LAST writer overwrites samples a slow reader has
+#: not acknowledged yet, so this is how long (at 1 kHz) a reader may stall without losing any
+STREAM_DEPTH = 2000
 #: signal streams: reliable (lock-step and lossless recording need every sample), volatile
-QOS_STREAM = _reliable(100, DurabilityPolicy.VOLATILE)
+QOS_STREAM = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 #: commands of the controller
-QOS_COMMAND = _reliable(100, DurabilityPolicy.VOLATILE)
+QOS_COMMAND = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 #: latched state: late joiners get the last value (run parameters, fault sets)
 QOS_LATCHED = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 #: /clock as rclpy's time source expects it
-QOS_CLOCK = _reliable(100, DurabilityPolicy.VOLATILE)
+QOS_CLOCK = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 #: monitors and recorders: deep queue so that nothing is dropped under load
 QOS_RECORDER_DEPTH = 100000
 

@@ -1,7 +1,8 @@
 """Benchmark of the node graph: lock-step speed, real-time deadlines, CPU per node, recorder.
 
-Runs the real processes (as ``run_graph`` does) twice: a lock-step run and a real-time run, both
-recorded, and prints the figures.  Asserts nothing (benchmarks are scripts, not tests).
+Runs the real processes (as ``run_graph`` does): a recorded lock-step run, the same without the
+recorder, and a recorded real-time run, and prints the figures (CPU seconds include each
+process's start-up, about 1.5 s).  Asserts nothing (benchmarks are scripts, not tests).
 """
 from __future__ import annotations
 
@@ -36,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
         ls = run_graph(args.lockstep_duration, 'lockstep', bag=tmp / 'lockstep',
                        domain_id=args.domain_id)
         _report('lockstep', ls)
+        chain = run_graph(args.lockstep_duration, 'lockstep', bag=None, domain_id=args.domain_id)
+        print(f'[lockstep, no recorder] {chain.sim_s / chain.wall_s:.2f} sim s per wall s '
+              '(the plant -> sensors -> controller -> plant chain alone)')
         rt = run_graph(args.realtime_duration, 'realtime', bag=tmp / 'realtime',
                        domain_id=args.domain_id)
         periods = int(round(rt.sim_s * 1000))
@@ -44,10 +48,9 @@ def main(argv: list[str] | None = None) -> int:
               f'{100 * hit:.3f} % of 1 ms deadlines met (target >= 99.9 %); {rt.plant_line}')
         _report('realtime', rt)
     except LaunchError as err:
-        print(f'graph_benchmark: {err}', file=sys.stderr)
+        print(f'graph_benchmark: {err} (kept {tmp})', file=sys.stderr)
         return 1
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
 

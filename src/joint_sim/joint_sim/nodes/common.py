@@ -2,7 +2,8 @@
 
 Start-up (both modes): every node waits until each of its publishers is matched by its consumer
 node(s) plus ``observers`` monitors (the recorder when one runs),
-then announces itself on the latched ``/joint/ready`` topic.  The plant starts stepping only when
+then announces itself on the latched ``/joint/ready`` topic, repeated every ``REPEAT_S`` until its
+first input arrives.  The plant starts stepping only when
 the nodes named in its ``wait_for`` parameter have announced themselves and its own publishers
 are matched, so no sample of a run is published into the void.
 """
@@ -20,6 +21,10 @@ from std_msgs.msg import String
 
 from joint_msgs_py.interface import QOS_LATCHED, TOPIC_READY
 from joint_sim.params import ParameterError
+
+
+#: period of repeating the /joint/ready announcement until the run starts [s]
+REPEAT_S = 0.25
 
 
 def steady_clock() -> Clock:
@@ -66,12 +71,23 @@ class ReadyAnnouncer:
             and all(s.get_publisher_count() >= 1 for s in self._inputs)
 
     def _check(self) -> None:
-        if self.ready or not self.matched():
+        if self.ready:
+            # repeated: a TRANSIENT_LOCAL sample alone was seen to miss a reader that matched
+            # in the same instant (Fast DDS 2.14), which then waited forever
+            self._pub.publish(String(data=self._node.get_name()))
+            return
+        if not self.matched():
             return
         self.ready = True
         self._timer.cancel()
         self._pub.publish(String(data=self._node.get_name()))
+        self._timer = self._node.create_timer(REPEAT_S, self._check, clock=steady_clock())
         self._node.get_logger().info('ready: all publishers matched')
+
+    def stop_repeating(self) -> None:
+        """The run has started (the node got its first input): no more announcements."""
+        if self.ready and not self._timer.is_canceled():
+            self._timer.cancel()
 
 
 def run(make_node: Callable[[], Node], argv: list[str] | None = None) -> int:

@@ -57,6 +57,8 @@ class ControllerNode(Node):
         self.ready = ReadyAnnouncer(self, [(self.pub_cmd, 1)], observers, subs)
 
     def _on_sensor(self, topic: str, msg) -> None:
+        if self.count == 0:
+            self.ready.stop_repeating()
         try:
             values = itf.sensor_values(topic, msg)
         except itf.InterfaceError as err:

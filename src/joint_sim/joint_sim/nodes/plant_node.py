@@ -110,13 +110,26 @@ class PlantNode(Node):
     def _on_ready(self, msg: String) -> None:
         self.ready_nodes.add(msg.data)
 
-    def _try_start(self) -> None:
-        if self.started or not self.wait_for <= self.ready_nodes:
-            return
+    def _waiting_for(self) -> list[str]:
+        """What the start still waits for (empty: ready to start)."""
+        missing = [f'{n} on {itf.TOPIC_READY}' for n in sorted(self.wait_for - self.ready_nodes)]
         consumers = {itf.TOPIC_TRUE_SIGNALS: 1}        # the sensor node; the rest: observers only
-        if any(pub.get_subscription_count() < consumers.get(t, 0) + self.observers
-               for t, pub in self.pubs.items() if t != itf.TOPIC_RUN_PARAMETERS) \
-                or self.sub_cmd.get_publisher_count() < 1:
+        for t, pub in self.pubs.items():
+            need = consumers.get(t, 0) + self.observers
+            if t != itf.TOPIC_RUN_PARAMETERS and pub.get_subscription_count() < need:
+                missing.append(f'{need} subscriber(s) of {t} ({pub.get_subscription_count()} '
+                               'matched)')
+        if self.sub_cmd.get_publisher_count() < 1:
+            missing.append(f'a publisher of {itf.TOPIC_COMMAND}')
+        return missing
+
+    def _try_start(self) -> None:
+        if self.started:
+            return
+        missing = self._waiting_for()
+        if missing:
+            self.get_logger().info('waiting for ' + ', '.join(missing),
+                                   throttle_duration_sec=2.0)
             return
         self.started = True
         self.start_timer.cancel()

@@ -1,9 +1,11 @@
 """Recorder node: every subscribed topic, serialized and unchanged, into a rosbag2 MCAP bag.
 
-The subscriptions (raw bytes; deep, reliable, TRANSIENT_LOCAL where latched) sit in a callback
-group the executor never schedules: a steady-clock timer takes everything they hold every
-``poll_period_s``.  That costs one executor round per poll instead of one per message (~70 us each
-in rclpy's Python executor), which is what keeps 12 topics at 1 kHz well inside one core.
+The subscriptions (raw bytes; deep, reliable, TRANSIENT_LOCAL where latched) belong to a second
+node, ``<name>_taps``, that no executor waits on: a steady-clock timer of the recorder node takes
+everything they hold every ``poll_period_s``.  That costs one executor round per poll instead of
+one per message (~70 us each in rclpy's Python executor), and the executor's wait set never holds
+a subscription with data that it will not take (which would turn its wait into a busy loop).
+Both nodes share the process's one DDS participant.
 
 Log time: each message is stamped with the node clock when it is taken (``get_clock().now()``, at
 most one poll period after it arrived).  With ``use_sim_time:=true`` that is the plant's simulated
@@ -22,7 +24,6 @@ import sys
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -45,19 +46,6 @@ def _msg_class(msgtype: str) -> type:
     """Message class of 'pkg/msg/Type'."""
     pkg, _, name = msgtype.partition('/msg/')
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
-
-
-class _Polled(CallbackGroup):
-    """Callback group whose entities the executor neither waits on nor runs: they are polled."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
 
 
 class RecorderNode(Node):
@@ -86,7 +74,9 @@ class RecorderNode(Node):
         except OSError as err:
             raise BagError(f'params_file {params_file}: {err}') from err
         self._bag = BagWriter(bag_path, params_yaml=params_yaml)
-        self._polled = _Polled()
+        # the taps: never added to an executor, polled by _poll
+        self._taps = Node(f'{self.get_name()}_taps', context=self.context,
+                          start_parameter_services=False, enable_rosout=False)
         self._subs: list = []
         self._wanted = set(topics)
         self._skipped: set[str] = set()
@@ -107,8 +97,7 @@ class RecorderNode(Node):
             self._skipped.add(topic)
             self.get_logger().warning(f'not recording {topic} ({msgtype}): {err}')
             return
-        sub = self.create_subscription(cls, topic, lambda _: None, qos, raw=True,
-                                       callback_group=self._polled)
+        sub = self._taps.create_subscription(cls, topic, lambda _: None, qos, raw=True)
         self._subs.append((sub, topic))
 
     def _discover_topics(self) -> None:
@@ -158,6 +147,7 @@ class RecorderNode(Node):
             drained = self.drain()
         finally:
             self._bag.close()
+            self._taps.destroy_node()
         counts = self._bag.counts
         # after a signal the context is gone: log without the node's /rosout publisher
         logger = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(

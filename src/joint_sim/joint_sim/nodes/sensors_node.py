@@ -50,11 +50,16 @@ class SensorsNode(Node):
         true_to_sensor_input(np.zeros(len(TRUE_NAMES)), self.tv)
         sub = self.create_subscription(itf.JointState, itf.TOPIC_TRUE_SIGNALS, self._on_true,
                                        itf.QOS_STREAM)
-        # consumers (the controller, the FDI) announce their own inputs; here: observers only
-        self.ready = ReadyAnnouncer(self, [(pub, 0) for pub in self.pubs.values()], observers,
-                                    [sub])
+        # a writer must see its readers itself (a reader seeing the writer is not enough: a
+        # sample written before the writer matched it is not delivered to it): the controller
+        # on the motor encoder, the observers (recorder) on every topic
+        consumers = {itf.TOPIC_MOTOR_ENCODER: 1}
+        self.ready = ReadyAnnouncer(self, [(pub, consumers.get(t, 0))
+                                           for t, pub in self.pubs.items()], observers, [sub])
 
     def _on_true(self, msg) -> None:
+        if self.count == 0:
+            self.ready.stop_repeating()
         t_ns = itf.stamp_ns(msg.header.stamp)
         k, rem = divmod(t_ns, self.period_ns)
         if rem or k <= self.k_prev:
