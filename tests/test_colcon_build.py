@@ -21,7 +21,7 @@ EXECUTABLES = {
     'joint_msgs_py': {'bag_reindex'},
     'joint_sim': {'simulate', 'benchmark', 'recorder', 'plant', 'sensors', 'controller',
                   'run_graph', 'graph_benchmark'},
-    'joint_faults': set(),
+    'joint_faults': {'fault_manager', 'faults'},
     'joint_fdi': set(),
 }
 BUILD_TIMEOUT_S = 240.0

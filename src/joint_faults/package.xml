@@ -3,12 +3,16 @@
 <package format="3">
   <name>joint_faults</name>
   <version>0.1.0</version>
-  <description>Fault injection for the simulated joint: typed fault specifications (sensor, inverter, motor and mechanical faults), their time profiles and effects, and a ROS 2 service node that injects them.</description>
+  <description>Fault injection for the simulated joint: the catalogue of typed fault specifications (sensor, ADC, encoder, inverter, motor, mechanical, power and communication faults), their time profiles and effects, and a ROS 2 service node that injects them.</description>
   <maintainer email="joint-fdi@example.com">Joint FDI maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>joint_msgs_py</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

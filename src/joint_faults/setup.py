@@ -11,6 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/scenarios', ['scenarios/example.yaml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -19,5 +20,8 @@ setup(
     description='Fault injection for the simulated flexible joint.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': [
+        'fault_manager = joint_faults.nodes.fault_manager:main',
+        'faults = joint_faults.client:main',
+    ]},
 )

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, JointState
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 
 
 class InterfaceError(ValueError):
@@ -47,8 +47,18 @@ TOPIC_MOTOR_ENCODER = '/joint/sensors/motor_encoder'  # JointState motor: theta_
 TOPIC_JOINT_TORQUE = '/joint/sensors/joint_torque'    # JointState link: effort tau_J
 TOPIC_LINE_CURRENTS = '/joint/sensors/line_currents'  # Vector3Stamped (i1, i2, i3)
 TOPIC_BUS_VOLTAGE = '/joint/sensors/bus_voltage'      # BatteryState.voltage
+# sensor bus frame: one per sample, after its messages; frame_id = "topic=n,..." (messages of
+# each sensor topic delivered in this frame) -- the controller's cycle trigger
+TOPIC_SENSOR_FRAME = '/joint/sensors/frame'          # std_msgs/Header
 # torque controller
 TOPIC_COMMAND = '/joint/command'    # JointState motor: effort tau_m,des; link: q_d, dq_d, ddq_d
+# fault injection (joint_faults): the schedule of injected faults, the ground truth of a run
+TOPIC_FAULTS = '/joint/faults/active'                # std_msgs/String (YAML), latched
+SERVICE_FAULT_INJECT = '/joint/faults/inject'        # rcl_interfaces/srv/SetParameters
+SERVICE_FAULT_REMOVE = '/joint/faults/remove'        # rcl_interfaces/srv/SetParameters (id)
+SERVICE_FAULT_LOAD = '/joint/faults/load'            # rcl_interfaces/srv/SetParameters (path|yaml)
+SERVICE_FAULT_CLEAR = '/joint/faults/clear'          # std_srvs/srv/Trigger
+SERVICE_FAULT_LIST = '/joint/faults/list'            # std_srvs/srv/Trigger (YAML in message)
 
 SENSOR_TOPICS = (TOPIC_MOTOR_ENCODER, TOPIC_LINK_ENCODER, TOPIC_JOINT_TORQUE,
                  TOPIC_LINE_CURRENTS, TOPIC_BUS_VOLTAGE)
@@ -66,8 +76,12 @@ TOPIC_TYPES = {
     TOPIC_JOINT_TORQUE: 'sensor_msgs/msg/JointState',
     TOPIC_LINE_CURRENTS: 'geometry_msgs/msg/Vector3Stamped',
     TOPIC_BUS_VOLTAGE: 'sensor_msgs/msg/BatteryState',
+    TOPIC_SENSOR_FRAME: 'std_msgs/msg/Header',
     TOPIC_COMMAND: 'sensor_msgs/msg/JointState',
+    TOPIC_FAULTS: 'std_msgs/msg/String',
 }
+#: short name of each sensor topic (the fault catalogue's comm targets)
+SENSOR_TOPIC_NAMES = {t: t.rsplit('/', 1)[1] for t in SENSOR_TOPICS}
 
 JOINT_LINK = 'link'
 JOINT_MOTOR = 'motor'
@@ -105,7 +119,7 @@ QOS_RECORDER_DEPTH = 100000
 
 TOPIC_QOS = {t: QOS_STREAM for t in TOPIC_TYPES}
 TOPIC_QOS.update({TOPIC_CLOCK: QOS_CLOCK, TOPIC_RUN_PARAMETERS: QOS_LATCHED,
-                  TOPIC_READY: QOS_LATCHED,
+                  TOPIC_READY: QOS_LATCHED, TOPIC_FAULTS: QOS_LATCHED,
                   TOPIC_COMMAND: QOS_COMMAND})
 
 
@@ -298,6 +312,43 @@ def sensor_msgs_of(t_ns: int, q: float, dq: float, theta_m: float, dtheta_m: flo
         TOPIC_LINE_CURRENTS: vector3_msg(t_ns, i1, i2, i3),
         TOPIC_BUS_VOLTAGE: bus_voltage_msg(t_ns, u_dc),
     }
+
+
+def fill_sensor_msg(msg, topic: str, t_ns: int, values) -> object:
+    """Refill a message of :func:`sensor_msgs_of` with ``values`` (order of sensor_values)."""
+    if topic in (TOPIC_LINK_ENCODER, TOPIC_MOTOR_ENCODER):
+        fill_joint_state(msg, [values[0]], [values[1]])
+    elif topic == TOPIC_JOINT_TORQUE:
+        fill_joint_state(msg, effort=[values[0]])
+    elif topic == TOPIC_LINE_CURRENTS:
+        v = msg.vector
+        v.x, v.y, v.z = float(values[0]), float(values[1]), float(values[2])
+    elif topic == TOPIC_BUS_VOLTAGE:
+        msg.voltage = float(values[0])
+    else:
+        raise InterfaceError(f'{topic} is not a sensor topic')
+    return restamp(msg, t_ns)
+
+
+def frame_msg(t_ns: int, counts: dict) -> Header:
+    """The sensor-bus frame of sample ``t_ns``: ``counts`` = messages delivered per topic."""
+    h = Header(frame_id=','.join(f'{SENSOR_TOPIC_NAMES.get(t, t)}={n}' for t, n in
+                                 counts.items()))
+    h.stamp = time_msg(t_ns)
+    return h
+
+
+def frame_counts(msg: Header) -> dict:
+    """``{short topic name: messages delivered}`` of a frame message."""
+    out = {}
+    if not msg.frame_id:
+        return out
+    for item in msg.frame_id.split(','):
+        name, sep, n = item.partition('=')
+        if not sep or not n.isdigit():
+            raise InterfaceError(f'bad frame entry {item!r} in {msg.frame_id!r}')
+        out[name] = int(n)
+    return out
 
 
 def sensor_values(topic: str, msg) -> tuple:

@@ -112,3 +112,22 @@ def result_from_bag(path: str | Path) -> SimResult:
         t = stamps * 1e-9
     return SimResult(t=t, true=true, measured=meas, command=cmd, period=per,
                      units=units, params=params)
+
+
+def faults_from_bag(path: str | Path) -> list:
+    """The fault schedules a bag recorded: ``[(log_time_ns, Schedule), ...]`` in order.
+
+    The last one is the run's ground truth of what was injected when (every schedule holds
+    all faults, past and future, with their times).
+    """
+    from joint_faults.schedule import Schedule
+    p = Path(path)
+    if not p.exists():
+        raise BagDataError(f'{p}: no such bag')
+    out = []
+    with AnyReader([p]) as reader:
+        conns = [c for c in reader.connections if c.topic == itf.TOPIC_FAULTS]
+        for conn, t, raw in reader.messages(connections=conns):
+            out.append((t, Schedule.from_yaml(reader.deserialize(raw, conn.msgtype).data)))
+    return out
+

@@ -123,8 +123,22 @@ def _parse_counts(log: Path, kind: str) -> dict:
 def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None = None,
               bag: str | Path | None = None, domain_id: int | None = None,
               timeout_s: float | None = None, log_dir: Path | None = None,
-              clock_every: int = 1) -> RunSummary:
-    """Run the graph once; ``bag=None`` runs without the recorder."""
+              clock_every: int = 1, faults: bool = True,
+              scenario: str | Path | None = None) -> RunSummary:
+    """Run the graph once; ``bag=None`` runs without the recorder.
+
+    ``faults`` starts the fault-injection service (``fault_manager``) with the optional
+    ``scenario`` file; the plant starts only when the plant and sensor nodes hold the schedule.
+    """
+    if scenario is not None and not faults:
+        raise LaunchError('a scenario needs the fault service (faults=True)')
+    if scenario is not None:
+        from joint_faults.catalogue import FaultError
+        from joint_faults.schedule import Schedule
+        try:
+            Schedule.load(scenario)                 # fail early with the field name
+        except FaultError as err:
+            raise LaunchError(f'scenario {scenario}: {err}') from None
     if mode not in ('lockstep', 'realtime'):
         raise LaunchError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
     if not duration_s > 0:
@@ -153,18 +167,31 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
                 '-p', 'use_sim_time:=true'], env, log_dir))
         # sensors and controller take every time from the message stamps: no use_sim_time, so
         # they need no /clock subscription (each one costs a message per period)
-        procs.append(_start('sensors', _script('sensors') + common, env, log_dir))
+        wait = ['-p', 'wait_faults:=true'] if faults else []
+        if faults:
+            procs.append(_start('fault_manager', _script('fault_manager') + [
+                '--ros-args', '-p', 'use_sim_time:=true', '-p', f'observers:={observers}',
+                '-p', f'scenario_file:={scenario or ""}'], env, log_dir))
+        procs.append(_start('sensors', _script('sensors') + common + wait, env, log_dir))
         procs.append(_start('controller', _script('controller') + common, env, log_dir))
-        plant = _start('plant', _script('plant') + common + [
+        wait_for = ['joint_sensors', 'joint_controller'] + (['joint_faults'] if faults else [])
+        plant = _start('plant', _script('plant') + common + wait + [
             '-p', f'mode:={mode}', '-p', f'duration_s:={float(duration_s)}',
+            '-p', f'wait_for:=[{",".join(wait_for)}]',
             '-p', f'clock_every_periods:={int(clock_every)}'], env, log_dir)
         procs.append(plant)
         limit = timeout_s if timeout_s is not None else \
             (60.0 + duration_s * (30.0 if mode == 'lockstep' else 1.5))
-        try:
-            plant.popen.wait(timeout=limit)
-        except subprocess.TimeoutExpired:
-            raise LaunchError(f'plant did not finish within {limit:.0f} s; logs in {log_dir}')
+        deadline = time.perf_counter() + limit
+        while plant.popen.poll() is None:
+            for p in procs:
+                if p is not plant and p.popen.poll() is not None:
+                    raise LaunchError(f'{p.name} ended early (exit {p.popen.returncode}); see '
+                                      f'{p.log}')
+            if time.perf_counter() > deadline:
+                raise LaunchError(f'plant did not finish within {limit:.0f} s; logs in '
+                                  f'{log_dir}')
+            time.sleep(0.05)
         for p in procs:
             if p is not plant and p.popen.poll() is not None:
                 raise LaunchError(f'{p.name} ended early (exit {p.popen.returncode}); see '
@@ -236,12 +263,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: 100 + pid % 100)')
     ap.add_argument('--clock-every', type=int, default=1,
                     help='publish /clock every N control periods (default 1 = 1 kHz)')
+    ap.add_argument('--scenario', help='fault scenario YAML loaded by the fault service')
+    ap.add_argument('--no-faults', action='store_true',
+                    help='run without the fault-injection service')
     args = ap.parse_args(argv)
     bag = None if args.no_record else (
         args.bag or f'bags/{time.strftime("%Y%m%d_%H%M%S")}_{args.mode}')
     try:
         summary = run_graph(args.duration, args.mode, args.params, bag, args.domain_id,
-                            clock_every=args.clock_every)
+                            clock_every=args.clock_every, faults=not args.no_faults,
+                            scenario=args.scenario)
     except (LaunchError, ParameterError) as err:
         print(f'run_graph: {err}', file=sys.stderr)
         return 1

@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numba
 import numpy as np
@@ -24,7 +25,8 @@ from joint_sim.params import JointParams, ParameterError, dump_params, load_para
 from joint_sim.plant.core import (N_DRIVE_NOISE, P_LEN, PERIOD_NAMES, PERIOD_UNITS, TR_I1,
                                   TR_I2, TR_I3, TR_LEN, TR_Q, TR_TAU_J, TR_THETA_M, TR_UDC,
                                   TRUE_NAMES, TRUE_UNITS, X_Q, X_TH, advance_period,
-                                  initial_drive, initial_state, plant_kernel, true_signals)
+                                  initial_drive, initial_state, no_plant_faults, plant_kernel,
+                                  true_signals)
 from joint_sim.sensors import (MEAS_NAMES, MEAS_UNITS, N_MEAS, N_TRUE, T_I1, T_I2,
                                T_I3, T_Q, T_TAU_J, T_THETA_M, T_UDC, bank_sample,
                                draw_sensor_noise, new_bank_state)
@@ -45,6 +47,9 @@ class SimResult:
     period: dict
     units: dict
     params: JointParams
+    #: per sensor topic (short name): 1 where a fresh message reached the controller in that
+    #: period (only runs with faults; fault-free runs deliver every message)
+    delivered: dict = field(default_factory=dict)
 
     def save_npz(self, path: str | Path) -> None:
         """Write all signals to one .npz file (keys '<group>/<name>')."""
@@ -78,9 +83,26 @@ def true_to_sensor_input(tr: NDArray[np.float64], out: NDArray[np.float64]) -> N
     out[T_UDC] = tr[TR_UDC]
 
 
+class FaultHooks(Protocol):
+    """What the closed loop asks a fault layer (``joint_faults.apply.Injector``) per period k.
+
+    ``plant(t)`` -> ``(kernel, health, enabled, pf)``; ``encoders(t)`` -> ``(line_force,
+    freeze)``; ``sensors(t, meas, true)`` changes the sensor outputs in place;
+    ``controller_view(k, t, meas, view)`` -> per-topic delivered flags, updating ``view`` (the
+    measurements as the controller has received them); ``command(k, t, tau)`` -> the torque the
+    drive applies.
+    """
+
+    def plant(self, t: float): ...
+    def encoders(self, t: float): ...
+    def sensors(self, t: float, meas: NDArray, true_vec: NDArray) -> None: ...
+    def controller_view(self, k: int, t: float, meas: NDArray, view: NDArray) -> dict: ...
+    def command(self, k: int, t: float, tau: float) -> float: ...
+
+
 @numba.njit(cache=True, error_model='numpy')
 def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health, enabled,
-             tau_in, true_out, meas_out, cmd_out, per_out) -> int:
+             pf, tau_in, true_out, meas_out, cmd_out, per_out) -> int:
     """Closed loop over ``true_out.shape[0]`` periods; returns the periods completed.
 
     Stops early (returning the count) if the plant state becomes non-finite.
@@ -95,12 +117,12 @@ def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, hea
     freeze = np.zeros(2, dtype=np.int64)
     for k in range(n):
         t = k * dt_c
-        true_signals(x, pk, tr)
+        true_signals(x, pk, pf, tr)
         true_to_sensor_input(tr, tv)
         bank_sample(sstate, sk, tv, sensor_noise[k], dt_c, line_force, freeze, meas)
         controller_step(ck, t, meas, cmd)
         advance_period(x, dstate, pk, cmd[C_TAU_M_DES], tau_in[k], drive_noise[k], health,
-                       enabled, per)
+                       enabled, pf, per)
         true_out[k] = tr
         meas_out[k] = meas
         cmd_out[k] = cmd
@@ -111,8 +133,41 @@ def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, hea
     return n
 
 
+def _faulty_loop(faults: FaultHooks, x, dstate, sstate, pk0, sk, ck, dt_c, sensor_noise,
+                 drive_noise, tau_in, true_out, meas_out, cmd_out, per_out, delivered) -> int:
+    """The closed loop of :func:`run_loop`, period by period, with the fault layer's hooks."""
+    tr = np.empty(TR_LEN)
+    tv = np.empty(N_TRUE)
+    meas = np.empty(N_MEAS)
+    view = np.full(N_MEAS, np.nan)
+    cmd = np.empty(C_LEN)
+    per = np.empty(P_LEN)
+    for k in range(true_out.shape[0]):
+        t = k * dt_c
+        pk, health, enabled, pf = faults.plant(t)
+        true_signals(x, pk, pf, tr)
+        true_to_sensor_input(tr, tv)
+        line_force, freeze = faults.encoders(t)
+        bank_sample(sstate, sk, tv, sensor_noise[k], dt_c, line_force, freeze, meas)
+        faults.sensors(t, meas, tr)
+        flags = faults.controller_view(k, t, meas, view)
+        for name, flag in flags.items():
+            delivered.setdefault(name, np.zeros(true_out.shape[0], dtype=np.int8))[k] = flag
+        controller_step(ck, t, view, cmd)
+        tau = faults.command(k, t, cmd[C_TAU_M_DES])
+        advance_period(x, dstate, pk, tau, tau_in[k], drive_noise[k], health, enabled, pf, per)
+        true_out[k] = tr
+        meas_out[k] = meas
+        cmd_out[k] = cmd
+        per_out[k] = per
+        if not np.all(np.isfinite(x)):
+            return k + 1
+    return true_out.shape[0]
+
+
 def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0.0,
-             tau_ext_nm: NDArray[np.float64] | None = None) -> SimResult:
+             tau_ext_nm: NDArray[np.float64] | None = None,
+             faults: FaultHooks | None = None) -> SimResult:
     """Run the closed loop for ``duration_s`` (default: ``params.sim.duration_s``).
 
     Parameters
@@ -125,6 +180,9 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
         Initial link angle in rad (joint at rest, spring pre-loaded against gravity).
     tau_ext_nm
         Optional external link torque per control period, N m, shape (n_periods,).
+    faults
+        Optional fault layer (:class:`FaultHooks`, e.g. ``joint_faults.apply.Injector``);
+        without it the loop runs fully compiled.
     """
     dur = params.sim.duration_s if duration_s is None else float(duration_s)
     if not np.isfinite(dur) or dur <= 0:
@@ -152,8 +210,15 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
     meas_out = np.empty((n, N_MEAS))
     cmd_out = np.empty((n, C_LEN))
     per_out = np.empty((n, P_LEN))
-    done = run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health,
-                    enabled, tau_in, true_out, meas_out, cmd_out, per_out)
+    delivered: dict = {}
+    if faults is None:
+        done = run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health,
+                        enabled, no_plant_faults(), tau_in, true_out, meas_out, cmd_out,
+                        per_out)
+    else:
+        done = _faulty_loop(faults, x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise,
+                            drive_noise, tau_in, true_out, meas_out, cmd_out, per_out,
+                            delivered)
     if done < n:
         raise SimulationError(f'plant state became non-finite at t = {done * dt_c:.4f} s')
     units = {}
@@ -166,7 +231,7 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
         measured={nm: meas_out[:, i].copy() for i, nm in enumerate(MEAS_NAMES)},
         command={nm: cmd_out[:, i].copy() for i, nm in enumerate(COMMAND_NAMES)},
         period={nm: per_out[:, i].copy() for i, nm in enumerate(PERIOD_NAMES)},
-        units=units, params=params)
+        units=units, params=params, delivered=delivered)
 
 
 def tracking_summary(res: SimResult) -> dict:

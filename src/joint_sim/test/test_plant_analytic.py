@@ -9,7 +9,8 @@ from numpy.testing import assert_allclose
 
 from joint_sim.params import load_params
 from joint_sim.plant.core import (X_DQ, X_IAB, X_IBC, X_ICA, X_Q, X_TH, X_W,
-                                  electrical_step, mechanical_step, plant_kernel)
+                                  electrical_step, mechanical_step, no_plant_faults,
+                                  plant_kernel)
 from joint_sim.plant.inverter import SW_OK, SW_OPEN
 from joint_sim.plant.mechanics import (hysteresis_step, lugre_g, lugre_step, spring_energy,
                                        spring_torque)
@@ -117,7 +118,7 @@ def test_two_mass_free_oscillation_frequency(h):
     n = int(1.0 / h)
     defl = np.empty(n)
     for k in range(n):
-        mechanical_step(x, kp, 0.0, 0.0, h)
+        mechanical_step(x, kp, 0.0, 0.0, h, no_plant_faults())
         defl[k] = x[X_TH] / kp.n - x[X_Q]
     s = np.signbit(defl)
     crossings = np.nonzero(s[1:] != s[:-1])[0]
@@ -147,7 +148,7 @@ def test_energy_balance_without_losses(h):
     e0 = _energy(x, kp)
     worst = 0.0
     for _ in range(int(1.0 / h)):
-        mechanical_step(x, kp, 0.0, 0.0, h)
+        mechanical_step(x, kp, 0.0, 0.0, h, no_plant_faults())
         worst = max(worst, abs(_energy(x, kp) / e0 - 1.0))
     assert worst < 1e-3
 

@@ -1,8 +1,12 @@
 """Torque controller node: measured sensor topics in, desired motor torque out (1 kHz).
 
-Runs the controller core on each motor-encoder sample (the signal its law uses; slots of the
-other sensors stay NaN) and publishes the command (desired motor torque plus the reference) of that
-period, stamped with the sample's plant time.  It never sees the plant's true state.
+Runs the controller core once per sensor-bus frame (``/joint/sensors/frame``, stamped t_k) with
+the newest motor-encoder values it has received (the signal its law uses; slots of the other
+sensors stay NaN) and publishes the command (desired motor torque plus the reference) of that
+period, stamped t_k.  The frame says how many motor-encoder messages it carried, so the
+controller waits for exactly those (lock-step determinism) and runs on stale values when the
+messages were dropped, delayed or the cable is broken, as a real controller's cycle would.  It
+never sees the plant's true state.
 """
 from __future__ import annotations
 
@@ -28,9 +32,9 @@ _SLOTS = {
 }
 
 
-#: the sensor topics the control law reads (motor position and velocity, eq. 4.15); the
-#: controller triggers on the motor encoder, so other sensors going silent cannot stall it
+#: the sensor topics the control law reads (motor position and velocity, eq. 4.15)
 CONTROL_INPUTS = (itf.TOPIC_MOTOR_ENCODER,)
+_SHORT = {t: itf.SENSOR_TOPIC_NAMES[t] for t in CONTROL_INPUTS}
 
 
 class ControllerNode(Node):
@@ -54,20 +58,46 @@ class ControllerNode(Node):
         subs = [self.create_subscription(itf.msg_class(itf.TOPIC_TYPES[topic]), topic,
                                          lambda msg, t=topic: self._on_sensor(t, msg),
                                          itf.QOS_STREAM) for topic in CONTROL_INPUTS]
+        subs.append(self.create_subscription(itf.Header, itf.TOPIC_SENSOR_FRAME, self._on_frame,
+                                             itf.QOS_STREAM))
+        self.received = {t: 0 for t in CONTROL_INPUTS}     # messages taken so far
+        self.needed = {t: 0 for t in CONTROL_INPUTS}       # messages the frames announced
+        self.pending: int | None = None                    # stamp of a frame not yet run
         self.ready = ReadyAnnouncer(self, [(self.pub_cmd, 1)], observers, subs)
 
-    def _on_sensor(self, topic: str, msg) -> None:
+    def _on_frame(self, msg) -> None:
         if self.count == 0:
             self.ready.stop_repeating()
+        try:
+            counts = itf.frame_counts(msg)
+        except itf.InterfaceError as err:
+            self.get_logger().warning(f'frame refused: {err}', throttle_duration_sec=1.0)
+            return
+        if self.pending is not None:        # the previous frame's messages never came
+            self.get_logger().warning('frame without its messages: running on stale values',
+                                      throttle_duration_sec=1.0)
+            self._step(self.pending)
+        for topic in CONTROL_INPUTS:
+            self.needed[topic] += counts.get(_SHORT[topic], 0)
+        self.pending = itf.stamp_ns(msg.stamp)
+        self._try_step()
+
+    def _try_step(self) -> None:
+        if self.pending is not None and all(self.received[t] >= self.needed[t]
+                                            for t in CONTROL_INPUTS):
+            t_ns, self.pending = self.pending, None
+            self._step(t_ns)
+
+    def _on_sensor(self, topic: str, msg) -> None:
+        self.received[topic] += 1
         try:
             values = itf.sensor_values(topic, msg)
         except itf.InterfaceError as err:
             self.get_logger().warning(f'{topic}: {err}', throttle_duration_sec=1.0)
-            return
-        for slot, v in zip(_SLOTS[topic], values):
-            self.meas[slot] = math.nan if v is None else v
-        if topic == itf.TOPIC_MOTOR_ENCODER:
-            self._step(itf.stamp_ns(msg.header.stamp))
+        else:
+            for slot, v in zip(_SLOTS[topic], values):
+                self.meas[slot] = math.nan if v is None else v
+        self._try_step()
 
     def _step(self, t_ns: int) -> None:
         k = round(t_ns / self.period_ns)

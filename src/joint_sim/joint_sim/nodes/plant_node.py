@@ -9,6 +9,11 @@ Real time: a 1 kHz wall-clock loop (a steady timer of the executor); at tick k t
 advances period k-1 with the command
 stamped t_{k-1} if it has arrived, otherwise with the last one (zero-order hold, a deadline
 miss), then publishes t_k.  Misses and tick lateness are reported on /joint/plant/status.
+
+Faults: the plant follows the latched fault schedule (``/joint/faults/active``) and applies the
+inverter, motor, mechanical and power-source faults and the late/missing-command faults
+(:class:`joint_sim.faults.PlantFaults`, :class:`~joint_sim.faults.CommandFaults`) exactly as
+the offline simulation does.
 """
 from __future__ import annotations
 
@@ -19,11 +24,15 @@ import yaml
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from joint_faults.catalogue import FaultError
+from joint_faults.schedule import Schedule
 from joint_msgs_py import interface as itf
+from joint_sim.faults import CommandFaults, PlantFaults
 from joint_sim.nodes.common import declare, declare_observers, run, steady_clock
 from joint_sim.params import ParameterError
 from joint_sim.params import to_dict
 from joint_sim.plant.core import (P_LEN, PERIOD_NAMES, TR_LEN, TRUE_NAMES, advance_period,
+                                  no_plant_faults,
                                   initial_drive, initial_state, plant_kernel, true_signals)
 from joint_sim.ros_params import declare_joint_params
 from joint_sim.simulate import draw_drive_noise, noise_generators
@@ -46,6 +55,8 @@ class PlantNode(Node):
                                  'lock-step: wall time to wait for a command before holding [s]')
         self.clock_every = declare(self, 'clock_every_periods', 1,
                                    'publish /clock every N control periods [-]')
+        self.wait_faults = declare(self, 'wait_faults', False,
+                                   'start only after the fault schedule has arrived')
         if self.mode not in ('lockstep', 'realtime'):
             raise ParameterError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
         if not duration >= 0:
@@ -66,14 +77,19 @@ class PlantNode(Node):
         self.x = initial_state(self.pk)
         self.dstate = initial_drive(self.x)
         _, self.rng = noise_generators(p.sim.seed)
-        self.health = np.zeros(6, dtype=np.int64)
-        self.enabled = np.ones(3, dtype=np.bool_)
+        health = np.zeros(6, dtype=np.int64)
+        enabled = np.ones(3, dtype=np.bool_)
         self.tr = np.empty(TR_LEN)
         self.per = np.empty(P_LEN)
         # load the compiled kernels now (on copies), not in the first period of the run
         advance_period(self.x.copy(), self.dstate.copy(), self.pk, 0.0, 0.0,
-                       np.zeros((self.pk.n_sub, 4)), self.health, self.enabled, self.per)
-        true_signals(self.x, self.pk, self.tr)
+                       np.zeros((self.pk.n_sub, 4)), health, enabled, no_plant_faults(),
+                       self.per)
+        true_signals(self.x, self.pk, no_plant_faults(), self.tr)
+        self.plant_faults = PlantFaults(p, kernel=self.pk)
+        self.command_faults = CommandFaults(p.dt_control_s)
+        self.schedule_seen = False
+        self.fk = self.plant_faults.at(0.0)
         self.k = 0
         self.tau = 0.0
         self.misses = 0
@@ -103,12 +119,23 @@ class PlantNode(Node):
         self.sub_cmd = self.create_subscription(itf.JointState, itf.TOPIC_COMMAND,
                                                 self._on_command, itf.QOS_COMMAND)
         self.create_subscription(String, itf.TOPIC_READY, self._on_ready, itf.QOS_LATCHED)
+        self.create_subscription(String, itf.TOPIC_FAULTS, self._on_faults, itf.QOS_LATCHED)
         self.start_timer = self.create_timer(0.01, self._try_start, clock=steady_clock())
         self.watchdog = None
 
     # ------------------------------------------------------------------ start-up
     def _on_ready(self, msg: String) -> None:
         self.ready_nodes.add(msg.data)
+
+    def _on_faults(self, msg: String) -> None:
+        try:
+            sched = Schedule.from_yaml(msg.data)
+        except FaultError as err:
+            self.get_logger().error(f'fault schedule refused: {err}')
+            return
+        self.plant_faults.set_schedule(sched)
+        self.command_faults.set_schedule(sched)
+        self.schedule_seen = True
 
     def _waiting_for(self) -> list[str]:
         """What the start still waits for (empty: ready to start)."""
@@ -121,6 +148,8 @@ class PlantNode(Node):
                                'matched)')
         if self.sub_cmd.get_publisher_count() < 1:
             missing.append(f'a publisher of {itf.TOPIC_COMMAND}')
+        if self.wait_faults and not self.schedule_seen:
+            missing.append(f'the fault schedule on {itf.TOPIC_FAULTS}')
         return missing
 
     def _try_start(self) -> None:
@@ -155,7 +184,8 @@ class PlantNode(Node):
     def _publish_sample(self, k: int) -> None:
         t_ns = k * self.period_ns
         tr = self.tr
-        true_signals(self.x, self.pk, tr)
+        self.fk = self.plant_faults.at(k * self.params.dt_control_s)
+        true_signals(self.x, self.fk[0], self.fk[3], tr)
         # the sensor node's input first: it is on the critical path of the lock-step loop
         self._publish(itf.TOPIC_TRUE_SIGNALS,
                       itf.restamp(itf.fill_joint_state(self.msg_true, tr), t_ns))
@@ -167,7 +197,9 @@ class PlantNode(Node):
     def _advance(self, k: int, tau: float) -> None:
         self.tau = tau
         noise = draw_drive_noise(self.rng, 1, self.pk.n_sub)[0]
-        advance_period(self.x, self.dstate, self.pk, tau, 0.0, noise, self.health, self.enabled,
+        applied = self.command_faults.apply(k, k * self.params.dt_control_s, tau)
+        pk, health, enabled, pf = self.fk
+        advance_period(self.x, self.dstate, pk, applied, 0.0, noise, health, enabled, pf,
                        self.per)
         if not np.all(np.isfinite(self.x)):
             self.get_logger().error(f'plant state non-finite at period {k}')

@@ -3,7 +3,11 @@
 Subscribes to ``/joint/true/signals``, runs the sensor models of the core (encoders with their
 quadrature decoders, torque sensor, line-current sensors, bus-voltage ADC) with the seeded
 sensor noise stream, and publishes one topic per sensor, stamped with the plant time of the
-sample.  Sensor faults will act here, behind the sensor models and before the controller.
+sample.  The injected faults (latched ``/joint/faults/active``) act here: encoder line and
+decoder faults inside the encoder model, sensor/ADC faults on its outputs (thesis Fig. 4.12),
+message faults on what is published (:mod:`joint_sim.faults`).  After the sample's messages the
+node publishes the sensor-bus frame (``/joint/sensors/frame``: how many messages of each topic
+this frame carried), which is the controller's cycle trigger.
 """
 from __future__ import annotations
 
@@ -11,12 +15,13 @@ import numpy as np
 from rclpy.node import Node
 
 from joint_msgs_py import interface as itf
-from joint_sim.nodes.common import ReadyAnnouncer, declare_observers, run
+from joint_faults.catalogue import FaultError
+from joint_faults.schedule import Schedule
+from joint_sim.faults import TOPIC_SLOTS, CommFaults, SensorFaults
+from joint_sim.nodes.common import ReadyAnnouncer, declare, declare_observers, run
 from joint_sim.plant.core import TR_Q, TR_THETA_M, TRUE_NAMES
 from joint_sim.ros_params import declare_joint_params
-from joint_sim.sensors import (M_DQ, M_DTHETA_M, M_I1, M_I2, M_I3, M_Q, M_TAU_J, M_THETA_M,
-                               M_UDC, N_MEAS, N_TRUE, bank_sample, draw_sensor_noise,
-                               new_bank_state, no_enc_freeze, no_enc_line_force)
+from joint_sim.sensors import (N_MEAS, N_TRUE, bank_sample, draw_sensor_noise, new_bank_state)
 from joint_sim.simulate import noise_generators, true_to_sensor_input
 
 
@@ -38,15 +43,25 @@ class SensorsNode(Node):
         self.count = 0
         self.tv = np.empty(N_TRUE)
         self.meas = np.empty(N_MEAS)
-        self.line_force = no_enc_line_force()
-        self.freeze = no_enc_freeze()
+        self.wait_faults = declare(self, 'wait_faults', False,
+                                   'announce ready only after the fault schedule arrived')
+        self.sensor_faults = SensorFaults(p)
+        self.comm = CommFaults(self.dt)
+        self.schedule_seen = False
         self.pubs = {t: self.create_publisher(itf.msg_class(itf.TOPIC_TYPES[t]), t,
                                               itf.QOS_STREAM) for t in itf.SENSOR_TOPICS}
+        self.pub_frame = self.create_publisher(itf.Header, itf.TOPIC_SENSOR_FRAME,
+                                               itf.QOS_STREAM)
         self.out = itf.sensor_msgs_of(0, *([0.0] * 9))     # reused, refilled per sample
+        self.counts = {t: 0 for t in itf.SENSOR_TOPICS}
+        self.short = itf.SENSOR_TOPIC_NAMES
         # load the compiled kernels now, not on the first sample of the run
         scratch = new_bank_state(self.sk, 0.0, 0.0)
-        bank_sample(scratch, self.sk, np.zeros(N_TRUE), np.zeros(5), self.dt, self.line_force,
-                    self.freeze, self.meas)
+        lf, fr = self.sensor_faults.encoders(0.0)
+        bank_sample(scratch, self.sk, np.zeros(N_TRUE), np.zeros(5), self.dt, lf, fr,
+                    self.meas)
+        self.create_subscription(itf.String, itf.TOPIC_FAULTS, self._on_faults,
+                                 itf.QOS_LATCHED)
         true_to_sensor_input(np.zeros(len(TRUE_NAMES)), self.tv)
         sub = self.create_subscription(itf.JointState, itf.TOPIC_TRUE_SIGNALS, self._on_true,
                                        itf.QOS_STREAM)
@@ -54,8 +69,21 @@ class SensorsNode(Node):
         # sample written before the writer matched it is not delivered to it): the controller
         # on the motor encoder, the observers (recorder) on every topic
         consumers = {itf.TOPIC_MOTOR_ENCODER: 1}
-        self.ready = ReadyAnnouncer(self, [(pub, consumers.get(t, 0))
-                                           for t, pub in self.pubs.items()], observers, [sub])
+        pubs = [(pub, consumers.get(t, 0)) for t, pub in self.pubs.items()]
+        self.ready = ReadyAnnouncer(self, pubs + [(self.pub_frame, 1)], observers, [sub],
+                                    extra=lambda: self.schedule_seen or not self.wait_faults)
+
+    def _on_faults(self, msg) -> None:
+        try:
+            sched = Schedule.from_yaml(msg.data)
+        except FaultError as err:
+            self.get_logger().error(f'fault schedule refused: {err}')
+            return
+        self.sensor_faults.set_schedule(sched)
+        self.comm.set_schedule(sched)
+        self.schedule_seen = True
+        self.get_logger().info(f'fault schedule revision {sched.revision}: '
+                               f'{len(sched.faults)} fault(s)')
 
     def _on_true(self, msg) -> None:
         if self.count == 0:
@@ -72,25 +100,29 @@ class SensorsNode(Node):
         dt = self.dt * (k - self.k_prev) if self.k_prev >= 0 else self.dt
         self.k_prev = k
         true_to_sensor_input(tr, self.tv)
+        t = k * self.dt
         noise = draw_sensor_noise(self.rng, 1)[0]
-        bank_sample(self.state, self.sk, self.tv, noise, dt, self.line_force, self.freeze,
-                    self.meas)
+        line_force, freeze = self.sensor_faults.encoders(t)
+        bank_sample(self.state, self.sk, self.tv, noise, dt, line_force, freeze, self.meas)
+        self.sensor_faults.apply(t, self.meas, tr)
         m = self.meas
-        out = self.out
-        itf.fill_joint_state(out[itf.TOPIC_MOTOR_ENCODER], [m[M_THETA_M]], [m[M_DTHETA_M]])
-        itf.fill_joint_state(out[itf.TOPIC_LINK_ENCODER], [m[M_Q]], [m[M_DQ]])
-        itf.fill_joint_state(out[itf.TOPIC_JOINT_TORQUE], effort=[m[M_TAU_J]])
-        cur = out[itf.TOPIC_LINE_CURRENTS].vector
-        cur.x, cur.y, cur.z = float(m[M_I1]), float(m[M_I2]), float(m[M_I3])
-        out[itf.TOPIC_BUS_VOLTAGE].voltage = float(m[M_UDC])
-        for topic in itf.SENSOR_TOPICS:      # motor encoder first: the controller's trigger
-            self.pubs[topic].publish(itf.restamp(out[topic], t_ns))
+        delivered = {}
+        for topic in itf.SENSOR_TOPICS:      # motor encoder first: the controller's input
+            slots = TOPIC_SLOTS[self.short[topic]]
+            sent = self.comm.deliver(k, t, self.short[topic], tuple(float(m[i]) for i in slots))
+            for k_msg, values in sent:
+                self.pubs[topic].publish(itf.fill_sensor_msg(self.out[topic], topic,
+                                                             k_msg * self.period_ns, values))
+            delivered[topic] = len(sent)
+            self.counts[topic] += len(sent)
+        self.pub_frame.publish(itf.frame_msg(t_ns, delivered))
         self.count += 1
 
     def close(self) -> None:
         """Print the published counts (read by the launcher)."""
         for topic in sorted(self.pubs):
-            print(f'published {topic} {self.count}', flush=True)
+            print(f'published {topic} {self.counts[topic]}', flush=True)
+        print(f'published {itf.TOPIC_SENSOR_FRAME} {self.count}', flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,8 +8,11 @@ State array ``x`` (float64, length ``X_LEN``), SI units::
     X_ZL    link LuGre bristle z (rad)                     X_IAB, X_IBC, X_ICA phase currents (A)
 
 Inputs of a control period: the desired motor torque from the torque controller, an external
-link torque, the switch health of the six MOSFETs and the per-leg enable of the drive (all legs
-disabled = inverter shut down).  The drive reads its own encoder/ADC samples (motor encoder
+link torque, the switch health of the six MOSFETs, the per-leg enable of the drive (all legs
+disabled = inverter shut down) and the plant-fault vector ``pf`` (``PF_*`` slots, built by
+``joint_faults``; :func:`no_plant_faults` is the healthy joint).  Faults that change the winding
+(break of phase, winding short) change the kernel's discretization instead
+(:func:`phase_fault_kernel`).  The drive reads its own encoder/ADC samples (motor encoder
 resolution, current and bus ADCs of the sensor parameters) with pre-drawn noise, so runs are
 bit-reproducible from the seed.
 """
@@ -34,6 +37,7 @@ from joint_sim.plant.motor import discretize
 from joint_sim.plant.tables import (bemf_tables, cogging_table, periodic_lookup,
                                     periodic_lookup_row)
 from joint_sim.sensors import analog_measure
+from scipy.linalg import expm
 
 X_TH, X_W, X_Q, X_DQ, X_TAU_H, X_ZM, X_ZL, X_IAB, X_IBC, X_ICA = range(10)
 X_LEN = 10
@@ -56,6 +60,41 @@ TRUE_NAMES = ('q', 'dq', 'theta_m', 'dtheta_m', 'tau_j', 'tau_d', 'tau_m', 'tau_
               'tau_f_link', 'tau_g', 'tau_h', 'i_ab', 'i_bc', 'i_ca', 'i1', 'i2', 'i3', 'u_dc')
 TRUE_UNITS = ('rad', 'rad/s', 'rad', 'rad/s', 'N m', 'N m', 'N m', 'N m', 'N m', 'N m', 'N m',
               'A', 'A', 'A', 'A', 'A', 'A', 'V')
+
+
+# plant-fault vector (float64, PF_LEN): set per period by the fault layer; slots marked
+# "state" are written by the kernel itself
+PF_UDC_SCALE = 0      # bus voltage factor (1 healthy; drop < 1; shutdown 0)          [-]
+PF_UDC_DELTA = 1      # bus voltage deviation of this period (noise)                    [V]
+PF_SHORT_PAIR = 2     # phase-to-phase short: -1 none, 0 a-b, 1 b-c, 2 c-a              [-]
+PF_LEAK_G = 3         # 3 slots: conductance terminal a/b/c -> housing (side current)   [S]
+PF_GEAR_BROKEN = 6    # 1: gear train broken (tau_J = tau_D = 0)                         [-]
+PF_LINK_BLOCKED = 7   # 1: link blocked (dq = 0)                                         [-]
+PF_MOTOR_BLOCKED = 8  # 1: motor blocked (dtheta_m = 0)                                  [-]
+PF_FRIC_GAIN_M = 9    # motor friction factor (1 healthy)                                [-]
+PF_FRIC_GAIN_L = 10   # link friction factor (1 healthy)                                 [-]
+PF_RIPPLE_GAIN = 11   # torque ripple: extra motor friction factor inside the window     [-]
+PF_RIPPLE_POS = 12    # ripple window centre, motor angle modulo 2 pi                    [rad]
+PF_RIPPLE_WIDTH = 13  # ripple window width (raised cosine)                              [rad]
+PF_WEAR_NM = 14       # bearing wear: amplitude of the periodic motor-side torque        [N m]
+PF_WEAR_ORDER = 15    # bearing wear: cycles per motor revolution                        [-]
+PF_RATCHET_NM = 16    # ratcheting: |tau_J| above which the gear slips (0 = off)         [N m]
+PF_RATCHET_STEP = 17  # ratcheting: slip per event, link side                            [rad]
+PF_SLIP = 18          # state: accumulated gear slip, link side                          [rad]
+PF_LEAK_I = 19        # state, 3 slots: side currents of the last PWM step               [A]
+PF_RATCHET_EVENTS = 22  # state: number of slips so far                                  [-]
+PF_LEN = 23
+
+
+def no_plant_faults() -> NDArray[np.float64]:
+    """The plant-fault vector of the healthy joint."""
+    pf = np.zeros(PF_LEN)
+    pf[PF_UDC_SCALE] = 1.0
+    pf[PF_SHORT_PAIR] = -1.0
+    pf[PF_FRIC_GAIN_M] = 1.0
+    pf[PF_FRIC_GAIN_L] = 1.0
+    pf[PF_WEAR_ORDER] = 1.0
+    return pf
 
 
 class PlantKernelParams(NamedTuple):
@@ -149,6 +188,32 @@ def plant_kernel(p: JointParams) -> PlantKernelParams:
         cur=p.sensors.current.kernel(), udc=p.sensors.bus_voltage.kernel())
 
 
+def phase_fault_kernel(kp: PlantKernelParams, p: JointParams, r_scale, turns) -> \
+        PlantKernelParams:
+    """Kernel of a winding with per-phase resistance factors and effective turn fractions.
+
+    ``r_scale[k]`` multiplies the resistance of phase k (ab, bc, ca): a break of phase is a
+    factor of 1e9 (the exact discretization then keeps its current at zero).  ``turns[k]`` is
+    the fraction of phase k's turns still in the circuit (winding short: 1 - shorted share):
+    its BEMF/torque row scales with it, its self inductance with its square and the mutual
+    inductances with it.  The shorted turns' own loop current is not modelled.
+    """
+    mo = p.motor
+    r = np.asarray(r_scale, dtype=float) * mo.resistance_ohm * np.asarray(turns, dtype=float)
+    w = np.asarray(turns, dtype=float)
+    lmat = np.outer(w, w) * mo.mutual_inductance_h
+    np.fill_diagonal(lmat, w * w * mo.inductance_h)
+    l_inv = np.linalg.inv(lmat)
+    a = -l_inv * r[None, :]
+    phi = expm(a * kp.h)
+    gamma = np.linalg.solve(a, (phi - np.eye(3)) @ l_inv)
+    bemf = np.ascontiguousarray(bemf_tables(mo.bemf_table_csv) * w[:, None])
+    return kp._replace(
+        phi=np.ascontiguousarray(phi), gamma=np.ascontiguousarray(gamma),
+        l_inv=np.ascontiguousarray(l_inv), bemf=bemf, bemf_flat=bemf.ravel().copy(),
+        phi9=tuple(float(v) for v in phi.ravel()), gamma9=tuple(float(v) for v in gamma.ravel()))
+
+
 def initial_state(kp: PlantKernelParams, q0: float = 0.0) -> NDArray[np.float64]:
     """Joint at rest at link angle ``q0`` with the spring pre-loaded against gravity."""
     x = np.zeros(X_LEN)
@@ -186,10 +251,12 @@ def motor_torque(kp: PlantKernelParams, theta_m: float, i_ph: NDArray[np.float64
 @numba.njit(cache=True, error_model='numpy')
 def electrical_step(x: NDArray[np.float64], kp: PlantKernelParams, duty: NDArray[np.float64],
                     enabled: NDArray[np.bool_], health: NDArray[np.int64], u_dc: float,
-                    e0: float, e1: float, e2: float) -> float:
+                    e0: float, e1: float, e2: float, short_pair: int = -1) -> float:
     """Advance the phase currents over one PWM period (general inverter state, with diodes).
 
-    ``e0..e2`` are the phase BEMFs (V) at the step start.  Returns the shoot-through fraction.
+    ``e0..e2`` are the phase BEMFs (V) at the step start; ``short_pair`` k >= 0 bridges the
+    terminals k and k+1 (phase-to-phase short: their phase voltage is zero, thesis 4.2.3).
+    Returns the shoot-through fraction.
     """
     i_ph = x[X_IAB:X_ICA + 1].copy()
     e = np.empty(3)
@@ -201,6 +268,11 @@ def electrical_step(x: NDArray[np.float64], kp: PlantKernelParams, duty: NDArray
     f_off = np.empty(3)
     f_st = terminal_voltages(duty, enabled, health, i_ph, e, u_dc, kp.v_f, kp.r_ohm, kp.l_inv,
                              v, status, f_off)
+    if short_pair >= 0:
+        kb = (short_pair + 1) % 3
+        vm = 0.5 * (v[short_pair] + v[kb])
+        v[short_pair] = vm
+        v[kb] = vm
     u = np.empty(3)
     u[0] = v[0] - v[1] - e[0]
     u[1] = v[1] - v[2] - e[1]
@@ -226,31 +298,71 @@ def electrical_step(x: NDArray[np.float64], kp: PlantKernelParams, duty: NDArray
 
 
 @numba.njit(cache=True, error_model='numpy')
-def _rhs(kp, th, w, q, dq, tau_m, tau_h, tau_bm, tau_bl, tau_in):
-    return rigid_rhs(th, w, q, dq, tau_m, tau_h, tau_bm, tau_bl, tau_in, kp.n, kp.bm, kp.ml,
-                     kp.d, kp.a1, kp.a2, kp.a3, kp.dmax, kp.k3, kp.m_s2, kp.l_s2, kp.mgl,
-                     kp.g_off, kp.tau_load)
+def _rhs(kp, th, w, q, dq, tau_m, tau_h, tau_bm, tau_bl, tau_in, pf):
+    # gear break: no coupling (tau_J = tau_D = 0); slip: the gear's teeth moved by PF_SLIP
+    c = 0.0 if pf[PF_GEAR_BROKEN] > 0.0 else 1.0
+    ddth, ddq = rigid_rhs(th - kp.n * pf[PF_SLIP], w, q, dq, tau_m, tau_h * c, tau_bm, tau_bl,
+                          tau_in, kp.n, kp.bm, kp.ml, kp.d * c, kp.a1 * c, kp.a2 * c,
+                          kp.a3 * c, kp.dmax, kp.k3 * c, kp.m_s2 * pf[PF_FRIC_GAIN_M],
+                          kp.l_s2 * pf[PF_FRIC_GAIN_L], kp.mgl, kp.g_off, kp.tau_load)
+    if pf[PF_MOTOR_BLOCKED] > 0.0:
+        ddth = 0.0
+    if pf[PF_LINK_BLOCKED] > 0.0:
+        ddq = 0.0
+    return ddth, ddq
+
+
+@numba.njit(cache=True, error_model='numpy')
+def motor_friction_gain(kp: PlantKernelParams, theta_m: float,
+                        pf: NDArray[np.float64]) -> float:
+    """Motor friction factor: friction gain times the torque-ripple window (thesis 4.2.4)."""
+    g = pf[PF_FRIC_GAIN_M]
+    width = pf[PF_RIPPLE_WIDTH]
+    if pf[PF_RIPPLE_GAIN] != 0.0 and width > 0.0:
+        d = (theta_m - pf[PF_RIPPLE_POS]) % TWO_PI
+        if d > math.pi:
+            d -= TWO_PI
+        if abs(d) < 0.5 * width:
+            g *= 1.0 + pf[PF_RIPPLE_GAIN] * 0.5 * (1.0 + math.cos(TWO_PI * d / width))
+    return g
+
+
+@numba.njit(cache=True, error_model='numpy')
+def wear_torque(theta_m: float, pf: NDArray[np.float64]) -> float:
+    """Bearing-wear disturbance torque on the motor side (N m), periodic in theta_m."""
+    return pf[PF_WEAR_NM] * math.sin(pf[PF_WEAR_ORDER] * theta_m)
 
 
 @numba.njit(cache=True, error_model='numpy')
 def mechanical_step(x: NDArray[np.float64], kp: PlantKernelParams, tau_m: float,
-                    tau_in: float, h: float) -> None:
+                    tau_in: float, h: float, pf: NDArray[np.float64]) -> None:
     """Advance the mechanics over one step h (s) with constant motor torque ``tau_m`` (N m)."""
+    if pf[PF_MOTOR_BLOCKED] > 0.0:
+        x[X_W] = 0.0
+    if pf[PF_LINK_BLOCKED] > 0.0:
+        x[X_DQ] = 0.0
+    if pf[PF_GEAR_BROKEN] > 0.0:
+        x[X_TAU_H] = 0.0
     th, w, q, dq = x[X_TH], x[X_W], x[X_Q], x[X_DQ]
-    zm_e, tau_bm = lugre_step(x[X_ZM], w, h, kp.m_tc, kp.m_ts, kp.m_ws, kp.m_s0, kp.m_s1)
-    zl_e, tau_bl = lugre_step(x[X_ZL], dq, h, kp.l_tc, kp.l_ts, kp.l_ws, kp.l_s0, kp.l_s1)
+    gm = motor_friction_gain(kp, th, pf)
+    gl = pf[PF_FRIC_GAIN_L]
+    zm_e, tau_bm = lugre_step(x[X_ZM], w, h, kp.m_tc * gm, kp.m_ts * gm, kp.m_ws, kp.m_s0,
+                              kp.m_s1)
+    zl_e, tau_bl = lugre_step(x[X_ZL], dq, h, kp.l_tc * gl, kp.l_ts * gl, kp.l_ws, kp.l_s0,
+                              kp.l_s1)
+    tau_bm += wear_torque(th, pf)
     th_e, th_mean = hysteresis_step(x[X_TAU_H], w / kp.n - dq, h, kp.alpha, kp.hyst_a)
-    a1w, a1q = _rhs(kp, th, w, q, dq, tau_m, th_mean, tau_bm, tau_bl, tau_in)
+    a1w, a1q = _rhs(kp, th, w, q, dq, tau_m, th_mean, tau_bm, tau_bl, tau_in, pf)
     a2w, a2q = _rhs(kp, th + 0.5 * h * w, w + 0.5 * h * a1w, q + 0.5 * h * dq,
-                    dq + 0.5 * h * a1q, tau_m, th_mean, tau_bm, tau_bl, tau_in)
+                    dq + 0.5 * h * a1q, tau_m, th_mean, tau_bm, tau_bl, tau_in, pf)
     w2 = w + 0.5 * h * a1w
     dq2 = dq + 0.5 * h * a1q
     a3w, a3q = _rhs(kp, th + 0.5 * h * w2, w + 0.5 * h * a2w, q + 0.5 * h * dq2,
-                    dq + 0.5 * h * a2q, tau_m, th_mean, tau_bm, tau_bl, tau_in)
+                    dq + 0.5 * h * a2q, tau_m, th_mean, tau_bm, tau_bl, tau_in, pf)
     w3 = w + 0.5 * h * a2w
     dq3 = dq + 0.5 * h * a2q
     a4w, a4q = _rhs(kp, th + h * w3, w + h * a3w, q + h * dq3, dq + h * a3q, tau_m, th_mean,
-                    tau_bm, tau_bl, tau_in)
+                    tau_bm, tau_bl, tau_in, pf)
     w4 = w + h * a3w
     dq4 = dq + h * a3q
     x[X_TH] = th + h / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
@@ -259,31 +371,48 @@ def mechanical_step(x: NDArray[np.float64], kp: PlantKernelParams, tau_m: float,
     x[X_DQ] = dq + h / 6.0 * (a1q + 2.0 * a2q + 2.0 * a3q + a4q)
     x[X_ZM] = zm_e
     x[X_ZL] = zl_e
-    x[X_TAU_H] = th_e
+    x[X_TAU_H] = 0.0 if pf[PF_GEAR_BROKEN] > 0.0 else th_e
+    if pf[PF_MOTOR_BLOCKED] > 0.0:
+        x[X_TH] = th
+        x[X_W] = 0.0
+    if pf[PF_LINK_BLOCKED] > 0.0:
+        x[X_Q] = q
+        x[X_DQ] = 0.0
+    if pf[PF_RATCHET_NM] > 0.0 and pf[PF_GEAR_BROKEN] <= 0.0:
+        # ratcheting: above the limit the teeth skip, releasing the spring by one step
+        defl = x[X_TH] / kp.n - pf[PF_SLIP] - x[X_Q]
+        tau_j = spring_torque(defl, kp.a1, kp.a2, kp.a3, kp.dmax, kp.k3) + x[X_TAU_H]
+        if abs(tau_j) > pf[PF_RATCHET_NM]:
+            pf[PF_SLIP] += math.copysign(pf[PF_RATCHET_STEP], defl)
+            pf[PF_RATCHET_EVENTS] += 1.0
 
 
 @numba.njit(cache=True, error_model='numpy')
 def fast_step(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKernelParams,
               tau_m_des: float, tau_in: float, noise4: NDArray[np.float64],
               health: NDArray[np.int64], enabled: NDArray[np.bool_], all_normal: bool,
-              acc: NDArray[np.float64]) -> float:
+              acc: NDArray[np.float64], pf: NDArray[np.float64]) -> float:
     """One PWM period of the drive and the electrical part; returns the motor torque (N m).
 
     ``all_normal`` (every leg enabled, every switch healthy) selects the direct path
     ``v_k = d_k U_dc``; otherwise the general inverter model with diodes is used.
     ``acc`` (length P_LEN) accumulates the period sums of the P_* outputs.
     """
-    u_dc = kp.u_dc
+    u_dc = max(kp.u_dc * pf[PF_UDC_SCALE] + pf[PF_UDC_DELTA], 0.0)
     th = x[X_TH]
     w = x[X_W]
     i0 = x[X_IAB]
     i1 = x[X_IBC]
     i2 = x[X_ICA]
+    # side currents to the housing: terminal voltage (duty of the running PWM period) over the
+    # leak; they add to the line currents the sensors see
+    for k in range(3):
+        pf[PF_LEAK_I + k] = pf[PF_LEAK_G + k] * dstate[DRV_DUTY_A + k] * u_dc
     # the drive's own measurements: encoder counts, line-current and bus ADCs
     th_meas = math.floor(th * kp.drive_cpr / TWO_PI) * TWO_PI / kp.drive_cpr
-    m1 = analog_measure(i0 - i2, noise4[0], kp.cur)
-    m2 = analog_measure(i1 - i0, noise4[1], kp.cur)
-    m3 = analog_measure(i2 - i1, noise4[2], kp.cur)
+    m1 = analog_measure(i0 - i2 + pf[PF_LEAK_I], noise4[0], kp.cur)
+    m2 = analog_measure(i1 - i0 + pf[PF_LEAK_I + 1], noise4[1], kp.cur)
+    m3 = analog_measure(i2 - i1 + pf[PF_LEAK_I + 2], noise4[2], kp.cur)
     mu = analog_measure(u_dc, noise4[3], kp.udc)
     drive_step(dstate, th_meas, m1, m2, m3, mu, tau_m_des, kp.h, kp.pole_pairs, kp.k_m,
                kp.r_ohm, kp.l_eff, kp.bandwidth_hz, kp.i_limit_a, kp.max_mod, kp.speed_a)
@@ -320,7 +449,8 @@ def fast_step(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKern
         duty[0] = d0
         duty[1] = d1
         duty[2] = d2
-        f_st = electrical_step(x, kp, duty, enabled, health, u_dc, e0, e1, e2)
+        f_st = electrical_step(x, kp, duty, enabled, health, u_dc, e0, e1, e2,
+                               int(pf[PF_SHORT_PAIR]))
     # torque with the step-mean currents (eq. 4.4)
     tau_m = kp.k_m * (0.5 * (i0 + x[X_IAB]) * l0 + 0.5 * (i1 + x[X_IBC]) * l1
                       + 0.5 * (i2 + x[X_ICA]) * l2) + periodic_lookup(kp.cog, th)
@@ -340,10 +470,10 @@ def fast_step(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKern
 def advance_period(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKernelParams,
                    tau_m_des: float, tau_in: float, noise: NDArray[np.float64],
                    health: NDArray[np.int64], enabled: NDArray[np.bool_],
-                   period_out: NDArray[np.float64]) -> None:
+                   pf: NDArray[np.float64], period_out: NDArray[np.float64]) -> None:
     """Advance one control period (``kp.n_sub`` PWM steps); ``noise`` has shape (n_sub, 4)."""
     period_out[:] = 0.0
-    all_normal = True
+    all_normal = pf[PF_SHORT_PAIR] < 0.0
     for k in range(3):
         if not enabled[k] or health[2 * k] != SW_OK or health[2 * k + 1] != SW_OK:
             all_normal = False
@@ -351,42 +481,46 @@ def advance_period(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: Plan
     h_mech = kp.h * kp.mech_every
     for j in range(kp.n_sub):
         tau_sum += fast_step(x, dstate, kp, tau_m_des, tau_in, noise[j], health, enabled,
-                             all_normal, period_out)
+                             all_normal, period_out, pf)
         if (j + 1) % kp.mech_every == 0:
             # multi-rate: the mechanics step spans mech_every PWM periods with their mean torque
-            mechanical_step(x, kp, tau_sum / kp.mech_every, tau_in, h_mech)
+            mechanical_step(x, kp, tau_sum / kp.mech_every, tau_in, h_mech, pf)
             tau_sum = 0.0
     for k in range(P_LEN):
         period_out[k] /= kp.n_sub
 
 
 @numba.njit(cache=True, error_model='numpy')
-def true_signals(x: NDArray[np.float64], kp: PlantKernelParams,
+def true_signals(x: NDArray[np.float64], kp: PlantKernelParams, pf: NDArray[np.float64],
                  out: NDArray[np.float64]) -> None:
-    """The true ('*') signals at the current instant (TR_* slots)."""
+    """The true ('*') signals at the current instant (TR_* slots), with the plant faults."""
     th, w, q, dq = x[X_TH], x[X_W], x[X_Q], x[X_DQ]
-    defl = th / kp.n - q
+    defl = th / kp.n - pf[PF_SLIP] - q
+    c = 0.0 if pf[PF_GEAR_BROKEN] > 0.0 else 1.0
     out[TR_Q] = q
     out[TR_DQ] = dq
     out[TR_THETA_M] = th
     out[TR_DTHETA_M] = w
     out[TR_TAU_H] = x[X_TAU_H]
-    out[TR_TAU_J] = spring_torque(defl, kp.a1, kp.a2, kp.a3, kp.dmax, kp.k3) + x[X_TAU_H]
-    out[TR_TAU_D] = kp.d * (w / kp.n - dq)
+    out[TR_TAU_J] = c * (spring_torque(defl, kp.a1, kp.a2, kp.a3, kp.dmax, kp.k3)
+                         + x[X_TAU_H])
+    out[TR_TAU_D] = c * kp.d * (w / kp.n - dq)
     i_ph = x[X_IAB:X_ICA + 1]
     out[TR_TAU_M] = motor_torque(kp, th, i_ph)
-    out[TR_TAU_F] = _lugre_torque(x[X_ZM], w, kp.m_tc, kp.m_ts, kp.m_ws, kp.m_s0, kp.m_s1,
-                                  kp.m_s2)
-    out[TR_TAU_F_LINK] = _lugre_torque(x[X_ZL], dq, kp.l_tc, kp.l_ts, kp.l_ws, kp.l_s0,
-                                       kp.l_s1, kp.l_s2)
+    gm = motor_friction_gain(kp, th, pf)
+    gl = pf[PF_FRIC_GAIN_L]
+    out[TR_TAU_F] = _lugre_torque(x[X_ZM], w, kp.m_tc * gm, kp.m_ts * gm, kp.m_ws, kp.m_s0,
+                                  kp.m_s1, kp.m_s2 * pf[PF_FRIC_GAIN_M]) + wear_torque(th, pf)
+    out[TR_TAU_F_LINK] = _lugre_torque(x[X_ZL], dq, kp.l_tc * gl, kp.l_ts * gl, kp.l_ws,
+                                       kp.l_s0, kp.l_s1, kp.l_s2 * gl)
     out[TR_TAU_G] = kp.mgl * math.sin(q + kp.g_off)
     out[TR_I_AB] = i_ph[0]
     out[TR_I_BC] = i_ph[1]
     out[TR_I_CA] = i_ph[2]
-    out[TR_I1] = i_ph[0] - i_ph[2]
-    out[TR_I2] = i_ph[1] - i_ph[0]
-    out[TR_I3] = i_ph[2] - i_ph[1]
-    out[TR_UDC] = kp.u_dc
+    out[TR_I1] = i_ph[0] - i_ph[2] + pf[PF_LEAK_I]
+    out[TR_I2] = i_ph[1] - i_ph[0] + pf[PF_LEAK_I + 1]
+    out[TR_I3] = i_ph[2] - i_ph[1] + pf[PF_LEAK_I + 2]
+    out[TR_UDC] = max(kp.u_dc * pf[PF_UDC_SCALE] + pf[PF_UDC_DELTA], 0.0)
 
 
 @numba.njit(cache=True, error_model='numpy')

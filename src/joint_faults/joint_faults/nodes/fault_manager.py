@@ -1,0 +1,267 @@
+"""Fault-injection service node: inject, list, remove and clear faults while the graph runs.
+
+Services (common_interfaces types only, names in ``joint_msgs_py.interface``):
+
+- ``/joint/faults/inject`` (rcl_interfaces/srv/SetParameters): one fault per request, its fields
+  as parameters (``kind``, ``target``, ``magnitude``, ``start_s``, ``duration_s``, ``profile``,
+  ``rate``, ``on_s``, ``off_s``, ``jitter``, ``seed``, ``id``, ``aux.<name>``), or the whole
+  fault as YAML in one string parameter ``fault``.  One result per parameter: the field at fault
+  carries the reason, the others "not applied: ..."; nothing changes unless all are valid.
+- ``/joint/faults/load`` (SetParameters): ``path`` (a scenario file) or ``yaml`` (its text),
+  ``replace`` (bool, default false: add to the schedule).
+- ``/joint/faults/remove`` (SetParameters): ``id``.
+- ``/joint/faults/clear`` and ``/joint/faults/list`` (std_srvs/srv/Trigger): ``list`` returns the
+  schedule as YAML in ``message``.
+
+The schedule is published latched on ``/joint/faults/active`` after every change (the plant and
+sensor nodes apply it; the recorder stores it: the bag's ground truth).  Times are plant (sim)
+time: ``start_s`` defaults to now; a start in the past is refused, so a run stays reproducible.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+import yaml
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rcl_interfaces.srv import SetParameters
+from rclpy.node import Node
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from joint_faults.catalogue import (DEFAULT_LIMITS, FIELDS, FaultError, check_limits,
+                                    limits_from_params, make_spec)
+from joint_faults.schedule import Schedule
+from joint_msgs_py import interface as itf
+from joint_msgs_py.node_tools import ReadyAnnouncer, declare_observers, run
+
+#: a start this far before "now" is still taken as "now" (one control period of slack)
+PAST_TOLERANCE_S = 1e-3
+
+
+def parameter_value(p) -> object:
+    """Python value of an rcl_interfaces/msg/Parameter (FaultError for unset/array types)."""
+    v, t = p.value, p.value.type
+    if t == ParameterType.PARAMETER_BOOL:
+        return v.bool_value
+    if t == ParameterType.PARAMETER_INTEGER:
+        return v.integer_value
+    if t == ParameterType.PARAMETER_DOUBLE:
+        return v.double_value
+    if t == ParameterType.PARAMETER_STRING:
+        return v.string_value
+    raise FaultError(p.name or '(unnamed)', f'unsupported parameter type {t} (use bool, '
+                     'integer, double or string)')
+
+
+class FaultManager(Node):
+    """Owns the fault schedule of the running graph."""
+
+    def __init__(self) -> None:
+        super().__init__('joint_faults')
+        scenario = self.declare_parameter('scenario_file', '').value
+        self.limits = DEFAULT_LIMITS
+        self.schedule = Schedule()
+        if scenario:
+            try:
+                self.schedule = Schedule.load(scenario)
+                for spec in self.schedule.faults:
+                    check_limits(spec, self.limits)
+            except FaultError as err:
+                raise FaultError('scenario_file', f'{scenario}: {err}') from None
+        self.pub = self.create_publisher(String, itf.TOPIC_FAULTS, itf.QOS_LATCHED)
+        self.create_subscription(String, itf.TOPIC_RUN_PARAMETERS, self._on_params,
+                                 itf.QOS_LATCHED)
+        self.create_service(SetParameters, itf.SERVICE_FAULT_INJECT, self._inject)
+        self.create_service(SetParameters, itf.SERVICE_FAULT_LOAD, self._load)
+        self.create_service(SetParameters, itf.SERVICE_FAULT_REMOVE, self._remove)
+        self.create_service(Trigger, itf.SERVICE_FAULT_CLEAR, self._clear)
+        self.create_service(Trigger, itf.SERVICE_FAULT_LIST, self._list)
+        self.requests = 0
+        self.refused = 0
+        self.published = 0
+        self._publish()
+        # ready once the plant and the sensors (and the observers) get the schedule
+        self.ready = ReadyAnnouncer(self, [(self.pub, 2)], declare_observers(self))
+
+    # ------------------------------------------------------------------ helpers
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _publish(self) -> None:
+        self.pub.publish(String(data=self.schedule.to_yaml()))
+        self.published += 1
+
+    def _on_params(self, msg: String) -> None:
+        try:
+            d = yaml.safe_load(msg.data)['/**']['ros__parameters']
+            self.limits = limits_from_params(d)
+        except (FaultError, KeyError, TypeError, yaml.YAMLError) as err:
+            self.get_logger().warning(f'run parameters not understood ({err}); using the '
+                                      'reference joint limits')
+
+    def _validated(self, fields: dict):
+        """FaultSpec from request fields, checked against the schedule (raises FaultError)."""
+        now = self.now_s()
+        start = fields.get('start_s')
+        if start is not None and isinstance(start, (int, float)) and not isinstance(
+                start, bool) and math.isfinite(start) and start < now - PAST_TOLERANCE_S:
+            raise FaultError('start_s', f'{start:g} s lies in the past (plant time is '
+                             f'{now:.3f} s); omit it to start now')
+        kind = fields.get('kind') if isinstance(fields.get('kind'), str) else 'fault'
+        spec = make_spec(fields, default_id=self.schedule.next_id(kind), now_s=now)
+        check_limits(spec, self.limits)
+        return spec, self.schedule.add(spec)
+
+    # ------------------------------------------------------------------ services
+    def _inject(self, request, response):
+        self.requests += 1
+        params = list(request.parameters)
+        results = [SetParametersResult(successful=True, reason='') for _ in params]
+        fields: dict = {}
+        origin: dict = {}           # field -> index of the parameter that gave it
+        try:
+            if not params:
+                raise FaultError('parameters', 'empty request: give the fault fields '
+                                 f'({", ".join(FIELDS)}) or one string parameter "fault"')
+            for i, p in enumerate(params):
+                name = p.name
+                value = parameter_value(p)
+                if name == 'fault':
+                    if len(params) != 1:
+                        raise FaultError('fault', 'give either "fault" alone or the fields')
+                    if not isinstance(value, str):
+                        raise FaultError('fault', 'must be a string with the fault as YAML')
+                    try:
+                        d = yaml.safe_load(value)
+                    except yaml.YAMLError as err:
+                        raise FaultError('fault', f'not valid YAML: {err}') from None
+                    if not isinstance(d, dict):
+                        raise FaultError('fault', 'must be a YAML mapping of fault fields')
+                    fields.update(d)
+                    origin.update({k: i for k in d})
+                    continue
+                if name.startswith('aux.'):
+                    fields.setdefault('aux', {})[name[4:]] = value
+                elif name in FIELDS and name != 'aux':
+                    if name in fields:
+                        raise FaultError(name, 'given twice')
+                    fields[name] = value
+                else:
+                    raise FaultError(name or '(unnamed)', f'unknown field (known: '
+                                     f'{", ".join(FIELDS)}, aux.<name>, or "fault")')
+                origin[name] = i
+            if fields.get('duration_s') == -1.0:
+                fields['duration_s'] = None     # ros2 CLI friendly "permanent"
+            spec, sched = self._validated(fields)
+        except FaultError as err:
+            self.refused += 1
+            bad = self._index_of(err.field, origin, params)
+            for i, r in enumerate(results):
+                r.successful = False
+                r.reason = (str(err) if i == bad else f'not applied: {err.field} is invalid')
+            if not results:
+                results = [SetParametersResult(successful=False, reason=str(err))]
+            response.results = results
+            return response
+        self.schedule = sched
+        self._publish()
+        for i, r in enumerate(results):
+            r.reason = f'injected {spec.id}' if i == 0 else 'ok'
+        self.get_logger().info(f'injected {spec.id}: {spec.to_dict()}')
+        response.results = results
+        return response
+
+    @staticmethod
+    def _index_of(field_name: str, origin: dict, params: list) -> int:
+        base = field_name.split('[')[0]
+        for key in (field_name, base, field_name.split('.')[0]):
+            if key in origin:
+                return origin[key]
+        for i, p in enumerate(params):
+            if p.name == field_name:
+                return i
+        return 0
+
+    def _load(self, request, response):
+        self.requests += 1
+        try:
+            args = {p.name: parameter_value(p) for p in request.parameters}
+            unknown = sorted(set(args) - {'path', 'yaml', 'replace'})
+            if unknown:
+                raise FaultError(unknown[0], 'unknown field (known: path, yaml, replace)')
+            if ('path' in args) == ('yaml' in args):
+                raise FaultError('path', 'give exactly one of path or yaml')
+            replace = args.get('replace', False)
+            if not isinstance(replace, bool):
+                raise FaultError('replace', 'must be a bool')
+            base = Schedule((), self.schedule.revision) if replace else self.schedule
+            if 'path' in args:
+                sched = Schedule.load(str(args['path']), base)
+            else:
+                sched = Schedule.from_yaml(str(args['yaml']), base)
+            now = self.now_s()
+            for spec in sched.faults:
+                if spec not in base.faults:
+                    check_limits(spec, self.limits)
+                    if spec.start_s < now - PAST_TOLERANCE_S:
+                        raise FaultError(f'{spec.id}.start_s', f'{spec.start_s:g} s lies in '
+                                         f'the past (plant time {now:.3f} s)')
+        except FaultError as err:
+            self.refused += 1
+            response.results = [SetParametersResult(successful=False, reason=str(err))
+                                for _ in request.parameters or [None]]
+            return response
+        self.schedule = Schedule(sched.faults, base.revision + 1)
+        self._publish()
+        response.results = [SetParametersResult(
+            successful=True, reason=f'{len(self.schedule.faults)} fault(s) scheduled')
+            for _ in request.parameters]
+        return response
+
+    def _remove(self, request, response):
+        self.requests += 1
+        try:
+            args = {p.name: parameter_value(p) for p in request.parameters}
+            if set(args) != {'id'}:
+                raise FaultError('id', 'give exactly one parameter: id')
+            sched = self.schedule.remove(str(args['id']))
+        except FaultError as err:
+            self.refused += 1
+            response.results = [SetParametersResult(successful=False, reason=str(err))
+                                for _ in request.parameters or [None]]
+            return response
+        self.schedule = sched
+        self._publish()
+        response.results = [SetParametersResult(successful=True, reason='removed')]
+        return response
+
+    def _clear(self, request, response):
+        self.requests += 1
+        n = len(self.schedule.faults)
+        self.schedule = self.schedule.cleared()
+        self._publish()
+        response.success = True
+        response.message = f'cleared {n} fault(s)'
+        return response
+
+    def _list(self, request, response):
+        self.requests += 1
+        response.success = True
+        response.message = self.schedule.to_yaml()
+        return response
+
+    def close(self) -> None:
+        """Print the figures and the published count (read by the launcher)."""
+        print(f'fault_manager: {self.requests} requests, {self.refused} refused, '
+              f'{len(self.schedule.faults)} fault(s) scheduled', flush=True)
+        print(f'published {itf.TOPIC_FAULTS} {self.published}', flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``fault_manager``."""
+    return run(FaultManager, argv, (FaultError,))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
