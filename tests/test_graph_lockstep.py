@@ -31,7 +31,8 @@ def lockstep_run(tmp_path_factory):
 
 def test_all_processes_end_cleanly(lockstep_run):
     summary, _ = lockstep_run
-    assert summary.exit_codes == {'recorder': 0, 'sensors': 0, 'controller': 0, 'plant': 0}
+    assert summary.exit_codes == {'recorder': 0, 'fault_manager': 0, 'sensors': 0,
+                                  'controller': 0, 'plant': 0}
     assert summary.killed == []
     assert summary.misses == 0
 
@@ -40,7 +41,7 @@ def test_message_counts_and_lossless(lockstep_run):
     summary, _ = lockstep_run
     n = int(DURATION * 1000)
     for topic in (itf.TOPIC_TRUE_SIGNALS, itf.TOPIC_DRIVE_STATE, itf.TOPIC_COMMAND,
-                  itf.TOPIC_CLOCK, *itf.SENSOR_TOPICS):
+                  itf.TOPIC_CLOCK, itf.TOPIC_SENSOR_FRAME, *itf.SENSOR_TOPICS):
         assert summary.published[topic] == n, topic
     assert summary.published[itf.TOPIC_RUN_PARAMETERS] == 1
     assert summary.lost == {}
@@ -56,6 +57,46 @@ def test_lockstep_bag_equals_offline_run(lockstep_run):
     for group in ('true', 'measured', 'command', 'period'):
         for name, arr in getattr(off, group).items():
             assert_array_equal(getattr(rec, group)[name], arr, err_msg=f'{group}/{name}')
+
+
+SCENARIO = '''
+faults:
+  - {id: q_gain, kind: sensor_gain, target: q, magnitude: 1.5, start_s: 0.2, duration_s: 0.3}
+  - {id: th_offset, kind: sensor_offset, target: theta_m, magnitude: 0.01, start_s: 0.3,
+     duration_s: 0.2}
+  - {id: enc_drop, kind: msg_drop, target: motor_encoder, magnitude: 0.3, start_s: 0.5,
+     duration_s: 0.2}
+  - {id: s2_open, kind: switch_open, target: s2, start_s: 0.4, duration_s: 0.3}
+  - {id: late, kind: command_late, magnitude: 0.003, start_s: 0.7, duration_s: 0.1}
+  - {id: fric, kind: friction_gain, target: motor, magnitude: 5.0, start_s: 0.6,
+     profile: intermittent, on_s: 0.05, off_s: 0.05, seed: 2}
+'''
+
+
+def test_lockstep_with_faults_equals_offline_run(tmp_path):
+    """Plant, sensor, message and command faults: the graph reproduces the offline run."""
+    from joint_faults.schedule import Schedule
+    from joint_sim.bagdata import faults_from_bag
+    from joint_sim.faults import Injector
+    scen = tmp_path / 'scenario.yaml'
+    scen.write_text(SCENARIO)
+    bag = tmp_path / 'faulty'
+    summary = run_graph(DURATION, 'lockstep', bag=bag, domain_id=_domain(2), scenario=scen)
+    assert summary.misses == 0 and summary.lost == {}
+    sched = Schedule.load(scen)
+    assert faults_from_bag(bag)[-1][1].faults == sched.faults      # ground truth recorded
+    params = load_params()
+    off = simulate(params, DURATION, faults=Injector(params, sched))
+    rec = result_from_bag(bag)
+    for group in ('true', 'command', 'period'):
+        for name, arr in getattr(off, group).items():
+            assert_array_equal(getattr(rec, group)[name], arr, err_msg=f'{group}/{name}')
+    # measured values by stamp: messages of the dropped periods are missing (NaN) in the bag
+    dropped = off.delivered['motor_encoder'] == 0
+    assert 0 < dropped.sum() < 200
+    assert np.all(np.isnan(rec.measured['theta_m'][dropped]))
+    assert_array_equal(rec.measured['theta_m'][~dropped], off.measured['theta_m'][~dropped])
+    assert_array_equal(rec.measured['q'], off.measured['q'])
 
 
 def test_bag_has_rosbag2_mcap_schemas(lockstep_run):

@@ -20,6 +20,7 @@ Faults without a size (hold, break, blocked, ...) only take ``abrupt`` and ``int
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,6 +33,7 @@ TERMINALS = ('a', 'b', 'c')
 SENSOR_TOPICS = ('motor_encoder', 'link_encoder', 'joint_torque', 'line_currents',
                  'bus_voltage')
 PROFILES = ('abrupt', 'drift', 'intermittent')
+_ID = re.compile(r'[A-Za-z0-9_.-]{1,64}')
 #: signal unit of each sensor target
 SENSOR_UNITS = {'q': 'rad', 'theta_m': 'rad', 'tau_j': 'N m', 'i1': 'A', 'i2': 'A', 'i3': 'A',
                 'u_dc': 'V'}
@@ -84,7 +86,7 @@ class Kind:
     def magnitude_range(self, target: str) -> tuple[float, float]:
         if self.lo is None:
             span = SENSOR_SPAN[target]
-            return -span, span
+            return (0.0 if self.name == 'sensor_noise' else -span), span
         return self.lo, self.hi
 
     def magnitude_unit(self, target: str) -> str:
@@ -104,7 +106,7 @@ _KINDS = [
        default=2.0),
     _k('sensor_offset', 'sensor', 'sensors', SENSORS, '', None, None, 0.0, True,
        'offset added to the output', '3.2.6, 4.2.1 Fig. 4.15', default=0.02),
-    _k('sensor_noise', 'sensor', 'sensors', SENSORS, '', 0.0, None, 0.0, True,
+    _k('sensor_noise', 'sensor', 'sensors', SENSORS, '', None, None, 0.0, True,
        'extra white noise, standard deviation = magnitude', '3.2.6, 4.2.1 Fig. 4.16',
        default=0.01),
     _k('sensor_hold', 'sensor', 'sensors', SENSORS, '-', 1.0, 1.0, 0.0, False,
@@ -315,8 +317,6 @@ def make_spec(d: dict, default_id: str = '', now_s: float = 0.0) -> FaultSpec:
         raise FaultError('target', f'{target!r} is not a target of {kind_name} (one of '
                          f'{", ".join(kind.targets)})')
     lo, hi = kind.magnitude_range(target)
-    if kind.name == 'sensor_noise':
-        lo, hi = 0.0, SENSOR_SPAN[target]
     mag = _real('magnitude', d.get('magnitude', kind.default), lo, hi)
     start = _real('start_s', d.get('start_s', now_s), 0.0)
     dur = d.get('duration_s')
@@ -369,8 +369,7 @@ def make_spec(d: dict, default_id: str = '', now_s: float = 0.0) -> FaultSpec:
             val = int(val)
         aux[name] = val
     fid = d.get('id', default_id)
-    if not isinstance(fid, str) or not fid or len(fid) > 64 or not all(
-            c.isalnum() or c in '_-.' for c in fid):
+    if not isinstance(fid, str) or not _ID.fullmatch(fid):
         raise FaultError('id', f'must be 1-64 characters of [A-Za-z0-9_.-], got {fid!r}')
     return FaultSpec(id=fid, kind=kind_name, target=target, magnitude=mag, start_s=start,
                      duration_s=dur, profile=profile, rate=rate, on_s=on_s, off_s=off_s,

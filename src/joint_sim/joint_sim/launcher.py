@@ -170,8 +170,9 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
         wait = ['-p', 'wait_faults:=true'] if faults else []
         if faults:
             procs.append(_start('fault_manager', _script('fault_manager') + [
-                '--ros-args', '-p', 'use_sim_time:=true', '-p', f'observers:={observers}',
-                '-p', f'scenario_file:={scenario or ""}'], env, log_dir))
+                '--ros-args', '-p', f'observers:={observers}'] + (
+                ['-p', f'scenario_file:={Path(scenario).resolve()}'] if scenario else []),
+                env, log_dir))
         procs.append(_start('sensors', _script('sensors') + common + wait, env, log_dir))
         procs.append(_start('controller', _script('controller') + common, env, log_dir))
         wait_for = ['joint_sensors', 'joint_controller'] + (['joint_faults'] if faults else [])

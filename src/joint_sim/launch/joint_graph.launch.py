@@ -28,7 +28,10 @@ def generate_launch_description():
     common = [params_file, {'observers': observers}]
     plant = Node(package='joint_sim', executable='plant', name='joint_plant', output='screen',
                  parameters=common + [{'mode': LaunchConfiguration('mode'),
-                                       'duration_s': LaunchConfiguration('duration_s')}])
+                                       'duration_s': LaunchConfiguration('duration_s'),
+                                       'wait_faults': True,
+                                       'wait_for': ['joint_sensors', 'joint_controller',
+                                                    'joint_faults']}])
     return LaunchDescription([
         DeclareLaunchArgument('params_file', default_value=params),
         DeclareLaunchArgument('mode', default_value='lockstep',
@@ -38,13 +41,19 @@ def generate_launch_description():
         DeclareLaunchArgument('observers', default_value='1',
                               description='monitor nodes every publisher waits for (recorder)'),
         DeclareLaunchArgument('bag', default_value='bags/launch_run'),
+        DeclareLaunchArgument('scenario_file', default_value='',
+                              description='fault scenario YAML ("" = none)'),
+        Node(package='joint_faults', executable='fault_manager', name='joint_faults',
+             output='screen', parameters=[{'observers': observers,
+                                           'scenario_file': LaunchConfiguration(
+                                               'scenario_file')}]),
         Node(package='joint_sim', executable='recorder', name='joint_recorder', output='screen',
              condition=IfCondition(record),
              parameters=[{'bag_path': LaunchConfiguration('bag'), 'params_file': params_file,
                           'use_sim_time': True}]),
         # sensors and controller take their times from the message stamps (no /clock needed)
         Node(package='joint_sim', executable='sensors', name='joint_sensors', output='screen',
-             parameters=common),
+             parameters=common + [{'wait_faults': True}]),
         Node(package='joint_sim', executable='controller', name='joint_controller',
              output='screen', parameters=common),
         plant,

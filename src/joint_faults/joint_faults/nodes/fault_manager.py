@@ -15,7 +15,8 @@ Services (common_interfaces types only, names in ``joint_msgs_py.interface``):
 
 The schedule is published latched on ``/joint/faults/active`` after every change (the plant and
 sensor nodes apply it; the recorder stores it: the bag's ground truth).  Times are plant (sim)
-time: ``start_s`` defaults to now; a start in the past is refused, so a run stays reproducible.
+time -- the newest /clock message, read only when a request comes (no per-period callback):
+``start_s`` defaults to now; a start in the past is refused, so a run stays reproducible.
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ import yaml
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -70,6 +73,13 @@ class FaultManager(Node):
             except FaultError as err:
                 raise FaultError('scenario_file', f'{scenario}: {err}') from None
         self.pub = self.create_publisher(String, itf.TOPIC_FAULTS, itf.QOS_LATCHED)
+        # /clock on a node no executor spins: depth 1, read only when a request needs "now"
+        self._taps = Node(f'{self.get_name()}_clock', context=self.context,
+                          start_parameter_services=False, enable_rosout=False)
+        self._clock_sub = self._taps.create_subscription(
+            Clock, itf.TOPIC_CLOCK, lambda _: None, QoSProfile(
+                depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE))
+        self._now_ns = 0
         self.create_subscription(String, itf.TOPIC_RUN_PARAMETERS, self._on_params,
                                  itf.QOS_LATCHED)
         self.create_service(SetParameters, itf.SERVICE_FAULT_INJECT, self._inject)
@@ -86,7 +96,15 @@ class FaultManager(Node):
 
     # ------------------------------------------------------------------ helpers
     def now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        """Plant time: the newest /clock message (taken on demand: no callback per period)."""
+        with self._clock_sub.handle:
+            while True:
+                taken = self._clock_sub.handle.take_message(Clock, False)
+                if taken is None:
+                    break
+                c = taken[0].clock
+                self._now_ns = c.sec * itf.NS_PER_S + c.nanosec
+        return self._now_ns * 1e-9
 
     def _publish(self) -> None:
         self.pub.publish(String(data=self.schedule.to_yaml()))

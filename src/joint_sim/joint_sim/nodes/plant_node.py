@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 import yaml
+from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -309,6 +310,10 @@ class PlantNode(Node):
 
     def _done(self) -> None:
         self.linger.cancel()
+        # reliable readers that fell behind (a loaded recorder) get every sample repaired
+        # before this process and its writers go away
+        for pub in self.pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=10.0))
         self.finished = True
 
     def close(self) -> None:

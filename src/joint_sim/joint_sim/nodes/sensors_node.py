@@ -106,16 +106,17 @@ class SensorsNode(Node):
         bank_sample(self.state, self.sk, self.tv, noise, dt, line_force, freeze, self.meas)
         self.sensor_faults.apply(t, self.meas, tr)
         m = self.meas
-        delivered = {}
-        for topic in itf.SENSOR_TOPICS:      # motor encoder first: the controller's input
-            slots = TOPIC_SLOTS[self.short[topic]]
-            sent = self.comm.deliver(k, t, self.short[topic], tuple(float(m[i]) for i in slots))
-            for k_msg, values in sent:
+        sent = {topic: self.comm.deliver(k, t, self.short[topic], tuple(
+            float(m[i]) for i in TOPIC_SLOTS[self.short[topic]])) for topic in itf.SENSOR_TOPICS}
+        frame = itf.frame_msg(t_ns, {topic: len(v) for topic, v in sent.items()})
+        # the controller's input and the frame first: they are on the critical path
+        for topic in itf.SENSOR_TOPICS:      # motor encoder first
+            for k_msg, values in sent[topic]:
                 self.pubs[topic].publish(itf.fill_sensor_msg(self.out[topic], topic,
                                                              k_msg * self.period_ns, values))
-            delivered[topic] = len(sent)
-            self.counts[topic] += len(sent)
-        self.pub_frame.publish(itf.frame_msg(t_ns, delivered))
+            self.counts[topic] += len(sent[topic])
+            if topic == itf.TOPIC_MOTOR_ENCODER:
+                self.pub_frame.publish(frame)
         self.count += 1
 
     def close(self) -> None:
