@@ -112,6 +112,9 @@ QOS_STREAM = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 QOS_COMMAND = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 #: latched state: late joiners get the last value (run parameters, fault sets)
 QOS_LATCHED = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
+#: the fault schedule: latched with its history, so a late joiner (the recorder) gets every
+#: change made before it matched, not only the last one
+QOS_FAULTS = _reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
 #: /clock as rclpy's time source expects it
 QOS_CLOCK = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 #: monitors and recorders: deep queue so that nothing is dropped under load
@@ -119,7 +122,7 @@ QOS_RECORDER_DEPTH = 100000
 
 TOPIC_QOS = {t: QOS_STREAM for t in TOPIC_TYPES}
 TOPIC_QOS.update({TOPIC_CLOCK: QOS_CLOCK, TOPIC_RUN_PARAMETERS: QOS_LATCHED,
-                  TOPIC_READY: QOS_LATCHED, TOPIC_FAULTS: QOS_LATCHED,
+                  TOPIC_READY: QOS_LATCHED, TOPIC_FAULTS: QOS_FAULTS,
                   TOPIC_COMMAND: QOS_COMMAND})
 
 

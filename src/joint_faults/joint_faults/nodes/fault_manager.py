@@ -72,7 +72,7 @@ class FaultManager(Node):
                     check_limits(spec, self.limits)
             except FaultError as err:
                 raise FaultError('scenario_file', f'{scenario}: {err}') from None
-        self.pub = self.create_publisher(String, itf.TOPIC_FAULTS, itf.QOS_LATCHED)
+        self.pub = self.create_publisher(String, itf.TOPIC_FAULTS, itf.QOS_FAULTS)
         # /clock on a node no executor spins: depth 1, read only when a request needs "now"
         self._taps = Node(f'{self.get_name()}_clock', context=self.context,
                           start_parameter_services=False, enable_rosout=False)
