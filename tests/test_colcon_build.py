@@ -22,7 +22,8 @@ EXECUTABLES = {
     'joint_sim': {'simulate', 'benchmark', 'recorder', 'plant', 'sensors', 'controller',
                   'run_graph', 'graph_benchmark'},
     'joint_faults': {'fault_manager', 'faults'},
-    'joint_fdi': set(),
+    'joint_fdi': {'fdi', 'play', 'replay', 'identify', 'compare', 'fdi_calibrate', 'fdi_table',
+                  'fdi_benchmark'},
 }
 BUILD_TIMEOUT_S = 240.0
 TEST_TIMEOUT_S = 120.0

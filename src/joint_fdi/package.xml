@@ -9,7 +9,14 @@
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>joint_msgs_py</exec_depend>
+  <!-- evaluation only (detection table, calibration runs): simulated runs with injected faults -->
+  <exec_depend>joint_sim</exec_depend>
+  <exec_depend>joint_faults</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-catkin-pkg-modules</test_depend>

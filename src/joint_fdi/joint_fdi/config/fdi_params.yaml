@@ -1,0 +1,36 @@
+# FDI parameters (ROS 2 parameter-file layout): the FDI's own model of the joint, thesis Table 5.1
+# (Table 6.1 for the prototype), and how it processes the signals.  The values match the
+# reference joint (joint_sim/config/joint_params.yaml); for a real joint run `identify`.
+/**:
+  ros__parameters:
+    model:
+      gear_ratio: 160.0                  # N
+      stiffness_nm_per_rad: 30200.0      # K (= a1 of the stiffness polynomial)
+      stiffness_a2_nm_per_rad3: 1.40e+10 # beyond the thesis: nonlinear spring (0 = linear K)
+      stiffness_a3_nm_per_rad5: -3.02e+15
+      stiffness_valid_deflection_rad: 0.00134
+      motor_inertia_kgm2: 0.000194       # B_m
+      link_inertia_kgm2: 2.07            # M
+      damping_nms_per_rad: 20.0          # d
+      torque_constant_nm_per_a: 0.21555  # k_m of eq. 5.20 per A of i_q = 1.5 x 0.1437
+      bemf_constant_vs_per_rad: 0.1437   # k_m of eq. 5.26
+      pole_pairs: 10                     # p
+      resistance_ohm: 0.1935             # R
+      inductance_h: 0.000566             # L
+      mutual_inductance_h: -0.000028     # M_ind
+      bus_voltage_v: 48.0                # U_dc (when not measured)
+      bemf_table_csv: ''                 # '' = sinusoid
+      gravity_mass_length_kgm: 3.53      # beyond the thesis: gravity subtracted from tau_ext
+      gravity_m_s2: 9.81
+      gravity_angle_offset_rad: 0.0
+    processing:
+      sample_period_s: 0.001
+      velocity_filter_hz: 100.0
+      model_filter_hz: 25.0
+      friction_gain_per_s: 50.0          # L_f
+      rls_forgetting: 0.998
+      rls_min_deflection_rad: 0.0
+      warmup_s: 0.3
+      recovery_s: 0.1
+      current_source: auto
+      align_window_s: 0.02

@@ -1,0 +1,91 @@
+"""The FDI core object: parameters + thresholds + availability around the compiled kernel.
+
+:class:`FdiCore` is what both the FDI node (:meth:`FdiCore.step`, one aligned sample at a time)
+and the offline replay (:meth:`FdiCore.run`, a whole recording) use; both call the same compiled
+:func:`joint_fdi.kernel.fdi_step`, so their residuals are bit-identical on the same samples.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from joint_fdi import kernel as kn
+from joint_fdi.isolation import Isolator
+from joint_fdi.params import FdiParams
+from joint_fdi.signals import (
+    GROUP_NAMES, N_GROUPS, N_IN, N_RES, RESIDUAL_INDEX, RESIDUALS, Availability, availability,
+    residual_groups,
+)
+from joint_fdi.thresholds import Thresholds
+
+
+class FdiError(RuntimeError):
+    """The FDI cannot run on what it was given (no usable signal, wrong shapes)."""
+
+
+@dataclass
+class FdiOutput:
+    """Residuals, flags and verdicts of a recording: arrays with one row per sample."""
+
+    t: NDArray[np.float64]
+    residuals: NDArray[np.float64]      # (n, N_RES), NaN where not evaluated
+    flags: NDArray[np.bool_]            # (n, N_RES)
+    verdict: list = field(default_factory=list)   # per sample: suspected component ('' = none)
+    availability: Availability | None = None
+
+
+class FdiCore:
+    """The FDI of one recording / one live stream."""
+
+    def __init__(self, params: FdiParams, thresholds: Thresholds, groups) -> None:
+        self.params = params
+        self.thresholds = thresholds
+        self.availability = availability(groups, params.processing.current_source)
+        av = self.availability
+        if not av.enabled:
+            raise FdiError('no residual can run on the signals given:\n' + av.report())
+        mode = kn.CURRENT_LINE if av.current == 'line' else kn.CURRENT_IQ
+        self.pv = kn.parameter_vector(params, mode)
+        self.table = params.bemf_table()
+        self.dep = np.zeros((N_RES, N_GROUPS), dtype=np.uint8)
+        for name in av.enabled:
+            res = RESIDUALS[RESIDUAL_INDEX[name]]
+            for g in residual_groups(res, av.current):
+                self.dep[RESIDUAL_INDEX[name], g] = 1
+        self.avail = np.array([1 if g in av.groups else 0 for g in GROUP_NAMES], dtype=np.uint8)
+        self.state = kn.new_state()
+        kn.fdi_init(self.state, self.avail)
+        self.isolator = Isolator(av)
+        self._r = np.empty(N_RES)
+
+    def reset(self) -> None:
+        """Start over (new recording)."""
+        kn.fdi_init(self.state, self.avail)
+        self.isolator.reset()
+
+    def step(self, t: float, u: NDArray[np.float64], valid: NDArray[np.uint8]):
+        """One aligned sample: returns ``(residuals, flags, verdict)`` (copies)."""
+        kn.fdi_step(self.state, self.pv, self.table, self.dep, np.asarray(u, np.float64),
+                    np.asarray(valid, np.uint8), self._r)
+        r = self._r.copy()
+        f = self.thresholds.flags(r)
+        return r, f, self.isolator.step(t, f, r / self.thresholds.values)
+
+    def run(self, t: NDArray[np.float64], u: NDArray[np.float64],
+            valid: NDArray[np.uint8]) -> FdiOutput:
+        """A whole recording at once (same kernel, compiled loop)."""
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        valid = np.ascontiguousarray(valid, dtype=np.uint8)
+        if u.ndim != 2 or u.shape[1] != N_IN or valid.shape != (u.shape[0], N_GROUPS):
+            raise FdiError(f'inputs must be (n, {N_IN}) and validity (n, {N_GROUPS}), got '
+                           f'{u.shape} and {valid.shape}')
+        r = np.empty((u.shape[0], N_RES))
+        kn.fdi_run(self.state, self.pv, self.table, self.dep, u, valid, r)
+        flags = self.thresholds.flags(r)
+        with np.errstate(invalid='ignore'):
+            norm = r / self.thresholds.values
+        verdict = self.isolator.run(np.asarray(t, np.float64), flags, norm)
+        return FdiOutput(t=np.asarray(t, np.float64), residuals=r, flags=flags,
+                         verdict=verdict, availability=self.availability)
