@@ -57,6 +57,7 @@ def test_lockstep_bag_equals_offline_run(lockstep_run):
     for group in ('true', 'measured', 'command', 'period'):
         for name, arr in getattr(off, group).items():
             assert_array_equal(getattr(rec, group)[name], arr, err_msg=f'{group}/{name}')
+    assert_array_equal(rec.duty_trace, off.duty_trace)     # the DSP's per-PWM switching states
 
 
 SCENARIO = '''

@@ -34,6 +34,7 @@ setup(
             'fdi_calibrate = joint_fdi.calibrate:main',
             'fdi_table = joint_fdi.table:main',
             'fdi_benchmark = joint_fdi.benchmark:main',
+            'fdi_node_benchmark = joint_fdi.node_benchmark:main',
         ],
     },
 )

@@ -59,30 +59,55 @@ class FdiCore:
         kn.fdi_init(self.state, self.avail)
         self.isolator = Isolator(av)
         self._r = np.empty(N_RES)
+        self.n_trace = 3 * params.processing.pwm_steps_per_sample
+        self._no_trace = np.zeros(max(self.n_trace, 1))
 
     def reset(self) -> None:
         """Start over (new recording)."""
         kn.fdi_init(self.state, self.avail)
         self.isolator.reset()
 
-    def step(self, t: float, u: NDArray[np.float64], valid: NDArray[np.uint8]):
-        """One aligned sample: returns ``(residuals, flags, verdict)`` (copies)."""
+    def _trace(self, trace) -> tuple:
+        if trace is None or self.n_trace == 0:
+            return self._no_trace, 0
+        tr = np.asarray(trace, dtype=np.float64)
+        if tr.shape != (self.n_trace,):
+            return self._no_trace, 0          # another PWM count: use the mean duties
+        return tr, 1
+
+    def step(self, t: float, u: NDArray[np.float64], valid: NDArray[np.uint8],
+             trace: NDArray[np.float64] | None = None):
+        """One aligned sample: returns ``(residuals, flags, verdict)`` (copies).
+
+        ``trace``: the sample's per-PWM duties, leg-major (``3 * pwm_steps_per_sample``).
+        """
+        tr, has = self._trace(trace)
         kn.fdi_step(self.state, self.pv, self.table, self.dep, np.asarray(u, np.float64),
-                    np.asarray(valid, np.uint8), self._r)
+                    np.asarray(valid, np.uint8), tr, has, self._r)
         r = self._r.copy()
         f = self.thresholds.flags(r)
         return r, f, self.isolator.step(t, f, r / self.thresholds.values)
 
     def run(self, t: NDArray[np.float64], u: NDArray[np.float64],
-            valid: NDArray[np.uint8]) -> FdiOutput:
-        """A whole recording at once (same kernel, compiled loop)."""
+            valid: NDArray[np.uint8], trace: NDArray[np.float64] | None = None) -> FdiOutput:
+        """A whole recording at once (same kernel, compiled loop).
+
+        ``trace`` (n, 3 * pwm_steps_per_sample), rows with NaN = no trace for that sample.
+        """
         u = np.ascontiguousarray(u, dtype=np.float64)
         valid = np.ascontiguousarray(valid, dtype=np.uint8)
         if u.ndim != 2 or u.shape[1] != N_IN or valid.shape != (u.shape[0], N_GROUPS):
             raise FdiError(f'inputs must be (n, {N_IN}) and validity (n, {N_GROUPS}), got '
                            f'{u.shape} and {valid.shape}')
         r = np.empty((u.shape[0], N_RES))
-        kn.fdi_run(self.state, self.pv, self.table, self.dep, u, valid, r)
+        n = u.shape[0]
+        if trace is None or self.n_trace == 0 or np.shape(trace) != (n, self.n_trace):
+            tr = np.zeros((n, max(self.n_trace, 1)))
+            has = np.zeros(n, dtype=np.uint8)
+        else:
+            tr = np.ascontiguousarray(trace, dtype=np.float64)
+            has = np.all(np.isfinite(tr), axis=1).astype(np.uint8)
+        kn.fdi_run(self.state, self.pv, self.table, self.dep, u, valid, tr, has, r)
         flags = self.thresholds.flags(r)
         with np.errstate(invalid='ignore'):
             norm = r / self.thresholds.values

@@ -36,8 +36,13 @@ def recording_from_sim(result, inputs=None, source: str = 'simulation') -> Recor
     for name in names:
         group, key = SIM_INPUTS[name]
         signals[name] = np.asarray(getattr(result, group)[key], dtype=np.float64)
+    trace = None
+    if 'duty_a' in names and getattr(result, 'duty_trace', None) is not None \
+            and result.duty_trace.shape[:1] == result.t.shape:
+        # (n, S, 3) -> leg-major (n, 3 S), as the drive-state message carries it
+        trace = np.transpose(result.duty_trace, (0, 2, 1)).reshape(result.t.shape[0], -1)
     rec = from_signals(result.t, signals, source=source,
-                       extra={f'true/{k}': v for k, v in result.true.items()})
+                       extra={f'true/{k}': v for k, v in result.true.items()}, trace=trace)
     from joint_fdi.signals import GROUP_NAMES
     for topic, flags in result.delivered.items():
         g = TOPIC_GROUP.get(topic)

@@ -22,7 +22,8 @@ are marked *fixed*):
   in motor coordinates (*fixed*: ``tau_f^ = L_f (int(tau_m^ - (tau_J + tau_D^)/N - tau_f^) dt -
   B_m dtheta_m)``, so that d tau_f^/dt = L_f (tau_f - tau_f^)); tau_ext^ = tau_J + tau_D^ - M ddq
   - tau_g(q) (*fixed*: the motor-side tau_f of 5.22 does not act on the link; the gravity model
-  is subtracted when its parameter is set); q^ = theta_m/N - tau_J/K (5.46, *fixed* from 5.23,
+  is subtracted when its parameter is set; ddq is taken from q^ = theta_m/N - tau_J/K, 90 times
+  finer than the link encoder, instead of differentiating q twice); q^ = theta_m/N - tau_J/K (5.46, *fixed* from 5.23,
   which divides a torque by N); the line-current observer 5.25-5.36, an exact discretization of
   ``(L - M) di/dt = v_ph - R i - e`` driven by the controller's switching states (period-mean
   duties x U_dc) and the BEMF table; beyond the thesis tau_m^ - tau_m,des.
@@ -61,10 +62,11 @@ ZETA = 1.0 / math.sqrt(2.0)      # Butterworth damping of the low-pass different
 # ----------------------------------------------------------------------------- parameter slots
 (P_N, P_K, P_A2, P_A3, P_DMAX, P_BM, P_ML, P_D, P_KT, P_KE, P_POLES, P_R, P_UDC_NOM, P_MGL,
  P_GOFF, P_T, P_LF, P_LAMBDA, P_RLS_MIN, P_WARMUP_N, P_RECOVERY_N, P_CURRENT_MODE,
- P_OBS_A, P_OBS_B,
+ P_OBS_A, P_OBS_B, P_NSUB, P_OBS_AS, P_OBS_BS,
  P_VF_A00, P_VF_A01, P_VF_A10, P_VF_A11, P_VF_B0, P_VF_B1, P_VF_W,
- P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W) = range(38)
-P_LEN = 38
+ P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W) = range(41)
+P_LEN = 41
+TRACE_MAX = 256                  # PWM periods per sample the state can hold
 CURRENT_LINE = 1.0
 CURRENT_IQ = 2.0
 
@@ -89,7 +91,9 @@ S_PREV_DUTY = S_PREV_THM + 1     # 3
 S_PREV_UDC = S_PREV_DUTY + 3
 S_RLS_K = S_PREV_UDC + 1         # theta (2), P (4)
 S_RLS_N = S_RLS_K + 6
-S_REC = S_RLS_N + 6              # recovery countdown per group
+S_PREV_TRACE = S_RLS_N + 6       # duty trace of the previous sample, leg-major (3 TRACE_MAX)
+S_PREV_HAS_TRACE = S_PREV_TRACE + 3 * TRACE_MAX
+S_REC = S_PREV_HAS_TRACE + 1     # recovery countdown per group
 S_HOLD = S_REC + N_GROUPS        # last valid value per input
 S_AVAIL = S_HOLD + N_IN          # 1 per available group (set by fdi_init)
 S_SEEN = S_AVAIL + N_GROUPS      # 1 once the group has delivered a valid sample
@@ -144,6 +148,12 @@ def parameter_vector(params: FdiParams, current_mode: float) -> NDArray[np.float
     a = math.exp(-m.resistance_ohm * t / l_eff)
     pv[P_OBS_A] = a
     pv[P_OBS_B] = (1.0 - a) / m.resistance_ohm
+    nsub = pr.pwm_steps_per_sample
+    pv[P_NSUB] = nsub
+    if nsub > 0:
+        a_s = math.exp(-m.resistance_ohm * t / nsub / l_eff)
+        pv[P_OBS_AS] = a_s
+        pv[P_OBS_BS] = (1.0 - a_s) / m.resistance_ohm
     pv[P_VF_A00:P_VF_W + 1] = svf_coefficients(pr.velocity_filter_hz, t)
     pv[P_MF_A00:P_MF_W + 1] = svf_coefficients(pr.model_filter_hz, t)
     return pv
@@ -324,12 +334,18 @@ def _start(st, pv, x) -> None:
     svf_reset(st, F_QH, thm / n - deflection(tj, k, a2, a3, dmax))
     svf_reset(st, F_TJH, spring(thm / n - q, k, a2, a3, dmax))
     svf_reset(st, F_CMD, x[IN_TAU_M_DES])
+    i1, i2, i3 = x[IN_I1], x[IN_I2], x[IN_I3]
     if pv[P_CURRENT_MODE] == CURRENT_LINE:
-        iq0 = dq_current(x[IN_I1], x[IN_I2], x[IN_I3], pv[P_POLES] * thm)[1]
+        th_e = pv[P_POLES] * thm
+        svf_reset(st, F_IQ, dq_current(i1, i2, i3, th_e)[1])
+        svf_reset(st, F_IQ1, dq_current(-i2 - i3, i2, i3, th_e)[1])
+        svf_reset(st, F_IQ2, dq_current(i1, -i1 - i3, i3, th_e)[1])
+        svf_reset(st, F_IQ3, dq_current(i1, i2, -i1 - i2, th_e)[1])
+        th_h = pv[P_POLES] * n * (q + deflection(tj, k, a2, a3, dmax))
+        svf_reset(st, F_IQTH, dq_current(i1, i2, i3, th_h)[1])
     else:
-        iq0 = x[IN_IQ]
-    for j in (F_IQ, F_IQ1, F_IQ2, F_IQ3, F_IQTH):
-        svf_reset(st, j, iq0)
+        for j in (F_IQ, F_IQ1, F_IQ2, F_IQ3, F_IQTH):
+            svf_reset(st, j, x[IN_IQ])
     for v in range(N_VAR):
         st[S_FI + 2 * v] = 0.0
         st[S_FI + 2 * v + 1] = 0.0
@@ -343,6 +359,7 @@ def _start(st, pv, x) -> None:
     st[S_PREV_UDC] = x[IN_UDC] if st[S_AVAIL + G_UDC] > 0.0 else pv[P_UDC_NOM]
     _rls_init(st, S_RLS_K, k, 0.0, RLS_K_P0[0], RLS_K_P0[1])
     _rls_init(st, S_RLS_N, n, 0.0, RLS_N_P0[0], RLS_N_P0[1])
+    st[S_PREV_HAS_TRACE] = 0.0
     st[S_STARTED] = 1.0
     st[S_N] = 0.0
 
@@ -350,10 +367,13 @@ def _start(st, pv, x) -> None:
 @numba.njit(cache=True, error_model='numpy')
 def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np.float64],
              dep: NDArray[np.uint8], u: NDArray[np.float64], valid: NDArray[np.uint8],
-             r: NDArray[np.float64]) -> None:
+             trace: NDArray[np.float64], has_trace: int, r: NDArray[np.float64]) -> None:
     """One sample of every residual (see the module docstring); ``r`` NaN where not evaluated.
 
     ``dep[i, g]`` = 1 where residual i uses group g (``dep[i, :]`` all 0: residual disabled).
+    ``trace`` holds the duties of the sample's PWM periods, leg-major (3 P_NSUB values) when
+    ``has_trace`` is 1; the line-current observer then runs at the PWM rate, else on the
+    period-mean duties.
     """
     # hold the last valid value of every input; groups count down their recovery
     for g in range(N_GROUPS):
@@ -427,7 +447,7 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
     # ---- filtered signals for observers and parity equations
     mf = P_MF_A00
     thm_f, w_f, acc_m = svf(st, F_THM, pv, mf, thm)
-    q_f, dq_f, ddq_f = svf(st, F_Q, pv, mf, q)
+    q_f, dq_f, _ddq = svf(st, F_Q, pv, mf, q)
     tj_f = svf(st, F_TJ, pv, mf, tj)[0]
     iq_f = svf(st, F_IQ, pv, mf, iq)[0]
     cmd_f = svf(st, F_CMD, pv, mf, x[IN_TAU_M_DES])[0]
@@ -445,7 +465,7 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
     iq_th_f = svf(st, F_IQTH, pv, mf, iq_th)[0]
     # isolation of q (5.46-5.48): q^ = theta_m/N - tau_J/K
     q_h = thm / n - defl_t
-    dq_h = svf(st, F_QH, pv, mf, q_h)[1]
+    _qh_f, dq_h, ddq_h = svf(st, F_QH, pv, mf, q_h)
     # isolation of tau_J (5.54): tau_J^ = K (theta_m/N - q)
     tj_h = spring(defl, k, a2, a3, dmax)
     tj_h_f = svf(st, F_TJH, pv, mf, tj_h)[0]
@@ -455,7 +475,9 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
     tm = kt * iq_f
     r[R_OBS_TD] = td
     r[R_OBS_TM] = tm
-    r[R_OBS_TEXT] = tj_f + td - ml * ddq_f - pv[P_MGL] * math.sin(q_f + pv[P_GOFF])
+    # link acceleration from theta_m and tau_J (q^, 5.46): the link encoder's resolution is too
+    # coarse to differentiate twice (the thesis' own caveat to 5.22)
+    r[R_OBS_TEXT] = tj_f + td - ml * ddq_h - pv[P_MGL] * math.sin(q_f + pv[P_GOFF])
     r[R_OBS_TCMD] = tm - cmd_f
     r[R_OBS_Q] = q_h - q
 
@@ -513,10 +535,31 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
     e_ab = ke * w_mean * table_lookup(table, th_mid)
     e_bc = ke * w_mean * table_lookup(table, th_mid - TWO_PI / 3.0)
     e_ca = ke * w_mean * table_lookup(table, th_mid + TWO_PI / 3.0)
-    oa, ob = pv[P_OBS_A], pv[P_OBS_B]
-    x_ab = oa * st[S_IOBS] + ob * (va - vb - e_ab)
-    x_bc = oa * st[S_IOBS + 1] + ob * (vb - vc - e_bc)
-    x_ca = oa * st[S_IOBS + 2] + ob * (vc - va - e_ca)
+    nsub = int(pv[P_NSUB])
+    if st[S_N] == 0.0:
+        # first sample: the observer starts on the measured currents
+        x_ab, x_bc, x_ca = st[S_IOBS], st[S_IOBS + 1], st[S_IOBS + 2]
+    elif nsub > 0 and st[S_PREV_HAS_TRACE] > 0.0:
+        # PWM-rate replay of the switching states: exact for the averaged inverter
+        oa, ob = pv[P_OBS_AS], pv[P_OBS_BS]
+        x_ab, x_bc, x_ca = st[S_IOBS], st[S_IOBS + 1], st[S_IOBS + 2]
+        d_th = poles * (thm - thm_p)
+        for j in range(nsub):
+            th_j = poles * thm_p + (j + 0.5) / nsub * d_th
+            e_ab = ke * w_mean * table_lookup(table, th_j)
+            e_bc = ke * w_mean * table_lookup(table, th_j - TWO_PI / 3.0)
+            e_ca = ke * w_mean * table_lookup(table, th_j + TWO_PI / 3.0)
+            va = st[S_PREV_TRACE + j] * udc
+            vb = st[S_PREV_TRACE + nsub + j] * udc
+            vc = st[S_PREV_TRACE + 2 * nsub + j] * udc
+            x_ab = oa * x_ab + ob * (va - vb - e_ab)
+            x_bc = oa * x_bc + ob * (vb - vc - e_bc)
+            x_ca = oa * x_ca + ob * (vc - va - e_ca)
+    else:
+        oa, ob = pv[P_OBS_A], pv[P_OBS_B]
+        x_ab = oa * st[S_IOBS] + ob * (va - vb - e_ab)
+        x_bc = oa * st[S_IOBS + 1] + ob * (vb - vc - e_bc)
+        x_ca = oa * st[S_IOBS + 2] + ob * (vc - va - e_ca)
     st[S_IOBS] = x_ab
     st[S_IOBS + 1] = x_bc
     st[S_IOBS + 2] = x_ca
@@ -527,6 +570,7 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
     for i in range(3):
         st[S_PREV_DUTY + i] = x[IN_DUTY_A + i]
     st[S_PREV_UDC] = x[IN_UDC] if st[S_AVAIL + G_UDC] > 0.0 else pv[P_UDC_NOM]
+    _keep_trace(st, pv, valid, trace, has_trace)
 
     # ---- not evaluated: disabled, warming up, or a signal missing / recovering
     warm = st[S_N] < pv[P_WARMUP_N]
@@ -541,6 +585,26 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
                     off = True
         if off or not used:
             r[i] = np.nan
+
+
+@numba.njit(cache=True, error_model='numpy')
+def _keep_trace(st, pv, valid, trace, has_trace) -> None:
+    """Remember this sample's duty trace for the observer's next step (held if missing)."""
+    nsub = int(pv[P_NSUB])
+    if nsub == 0:
+        return
+    if valid[G_SW] != 0 and has_trace != 0 and trace.shape[0] == 3 * nsub:
+        ok = True
+        for j in range(3 * nsub):
+            if not math.isfinite(trace[j]):
+                ok = False
+        if ok:
+            for j in range(3 * nsub):
+                st[S_PREV_TRACE + j] = trace[j]
+            st[S_PREV_HAS_TRACE] = 1.0
+            return
+    if valid[G_SW] != 0:
+        st[S_PREV_HAS_TRACE] = 0.0      # a sample without trace: fall back to its mean duties
 
 
 @numba.njit(cache=True, error_model='numpy')
@@ -565,10 +629,14 @@ def _group_of(i: int) -> int:
 @numba.njit(cache=True, error_model='numpy')
 def fdi_run(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np.float64],
             dep: NDArray[np.uint8], u: NDArray[np.float64], valid: NDArray[np.uint8],
+            trace: NDArray[np.float64], has_trace: NDArray[np.uint8],
             r: NDArray[np.float64]) -> None:
-    """:func:`fdi_step` over every row of ``u`` (n, N_IN) / ``valid`` (n, N_GROUPS) into ``r``."""
+    """:func:`fdi_step` over every row of ``u`` (n, N_IN) / ``valid`` (n, N_GROUPS) into ``r``.
+
+    ``trace`` (n, 3 P_NSUB) and ``has_trace`` (n,) are the duty traces per sample.
+    """
     for j in range(u.shape[0]):
-        fdi_step(st, pv, table, dep, u[j], valid[j], r[j])
+        fdi_step(st, pv, table, dep, u[j], valid[j], trace[j], has_trace[j], r[j])
 
 
 def new_state() -> NDArray[np.float64]:

@@ -91,6 +91,9 @@ class ProcessingParams(Validated):
     current_source: str = field(metadata={
         'doc': "'line': i_q from i1, i2, i3 and theta_e; 'iq': the DSP's i_q (prototype, "
                "chapter 6); 'auto': line currents when present, else i_q"})
+    pwm_steps_per_sample: int = _f(
+        '-', 0, 256, doc="PWM periods per sample in the drive's duty trace (switching states); "
+                         "0 = use the period-mean duties")
     align_window_s: float = _f('s', 0.0, 10.0,
                                doc='a sample is evaluated once every signal arrived or a '
                                    'message this much newer did; later ones count as late')

@@ -39,6 +39,9 @@ class Recording:
     comm_code: NDArray[np.int8] | None = None
     #: anything else the source carried (e.g. true signals of a simulation), by name
     extra: dict = field(default_factory=dict)
+    #: (n, 3 S): the drive's duties of each of the S PWM periods of a sample, leg-major (the
+    #: switching states); None when the source has none, NaN rows where a sample lacks it
+    trace: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         n = self.t.shape[0]
@@ -59,6 +62,9 @@ class Recording:
                                       COMM_MISSING).astype(np.int8)
         for g in self.groups:
             self.comm.setdefault(g, {e: 0 for e in COMM_EVENTS})
+        if self.trace is not None and (self.trace.ndim != 2 or self.trace.shape[0] != n
+                                       or self.trace.shape[1] % 3):
+            raise RecordingError(f'duty trace must have shape ({n}, 3 S), got {self.trace.shape}')
 
     @property
     def n(self) -> int:
@@ -76,11 +82,13 @@ class Recording:
         return Recording(t=self.t[start:stop], u=self.u[start:stop],
                          valid=self.valid[start:stop], groups=self.groups, source=self.source,
                          comm_code=self.comm_code[start:stop],
-                         extra={k: v[start:stop] for k, v in self.extra.items()})
+                         extra={k: v[start:stop] for k, v in self.extra.items()},
+                         trace=None if self.trace is None else self.trace[start:stop])
 
 
 def from_signals(t: NDArray[np.float64], signals: Mapping[str, NDArray[np.float64]],
-                 source: str = '', extra: Mapping | None = None) -> Recording:
+                 source: str = '', extra: Mapping | None = None,
+                 trace: NDArray[np.float64] | None = None) -> Recording:
     """A recording from named input columns (INPUT_NAMES); NaN marks a missing sample.
 
     A group is available when all its inputs are given; a sample of it is valid where all its
@@ -117,4 +125,5 @@ def from_signals(t: NDArray[np.float64], signals: Mapping[str, NDArray[np.float6
         comm[GROUP_NAMES[g]] = {e: 0 for e in COMM_EVENTS}
         comm[GROUP_NAMES[g]]['missing'] = int(n - ok.sum())
     return Recording(t=t, u=u, valid=valid, groups=tuple(groups), source=source, comm=comm,
-                     comm_code=code, extra=dict(extra or {}))
+                     comm_code=code, extra=dict(extra or {}),
+                     trace=None if trace is None else np.asarray(trace, dtype=np.float64))

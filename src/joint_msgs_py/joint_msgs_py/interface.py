@@ -40,7 +40,9 @@ TOPIC_PLANT_STATUS = '/joint/plant/status'          # diagnostic_msgs/Diagnostic
 TOPIC_READY = '/joint/ready'                        # std_msgs/String node name, latched
 # plant: true signals ("*" in the thesis), published each control period at t_k
 TOPIC_TRUE_SIGNALS = '/joint/true/signals'          # named vector: every true signal
-TOPIC_DRIVE_STATE = '/joint/drive/state'            # named vector: duties, i_q, ... of period k
+TOPIC_DRIVE_STATE = '/joint/drive/state'            # named vector: duties, i_q, ... of period k;
+#                                                     effort = the duty of each PWM period,
+#                                                     leg-major (a..., b..., c...)
 # sensor publishers: measured signals at t_k (behind the sensor models, thesis Fig. 4.12)
 TOPIC_LINK_ENCODER = '/joint/sensors/link_encoder'    # JointState link: q, dq
 TOPIC_MOTOR_ENCODER = '/joint/sensors/motor_encoder'  # JointState motor: theta_m, dtheta_m
@@ -59,6 +61,17 @@ SERVICE_FAULT_REMOVE = '/joint/faults/remove'        # rcl_interfaces/srv/SetPar
 SERVICE_FAULT_LOAD = '/joint/faults/load'            # rcl_interfaces/srv/SetParameters (path|yaml)
 SERVICE_FAULT_CLEAR = '/joint/faults/clear'          # std_srvs/srv/Trigger
 SERVICE_FAULT_LIST = '/joint/faults/list'            # std_srvs/srv/Trigger (YAML in message)
+
+# fault detection and isolation (joint_fdi)
+TOPIC_FDI_RESIDUALS = '/joint/fdi/residuals'   # JointState: name = residual (with unit), position =
+#                                                 value (NaN: not evaluated), velocity = threshold,
+#                                                 effort = flag (1.0 / 0.0)
+TOPIC_FDI_FLAGS = '/joint/fdi/flags'           # named vector: one flag per method + comm (1.0 / 0.0)
+TOPIC_FDI_VERDICT = '/joint/fdi/verdict'       # std_msgs/String YAML: stamp_ns, suspect, flagged
+TOPIC_FDI_DIAGNOSTICS = '/joint/fdi/diagnostics'  # prefix: /joint/fdi/diagnostics/<method>
+TOPIC_DIAGNOSTICS = '/diagnostics'             # diagnostic_msgs/DiagnosticArray (ROS standard)
+FDI_DIAGNOSTIC_GROUPS = ('limits', 'estimation', 'observers', 'parity', 'communication')
+FDI_DIAGNOSTIC_TOPICS = tuple(f'{TOPIC_FDI_DIAGNOSTICS}/{g}' for g in FDI_DIAGNOSTIC_GROUPS)
 
 SENSOR_TOPICS = (TOPIC_MOTOR_ENCODER, TOPIC_LINK_ENCODER, TOPIC_JOINT_TORQUE,
                  TOPIC_LINE_CURRENTS, TOPIC_BUS_VOLTAGE)
@@ -79,6 +92,11 @@ TOPIC_TYPES = {
     TOPIC_SENSOR_FRAME: 'std_msgs/msg/Header',
     TOPIC_COMMAND: 'sensor_msgs/msg/JointState',
     TOPIC_FAULTS: 'std_msgs/msg/String',
+    TOPIC_FDI_RESIDUALS: 'sensor_msgs/msg/JointState',
+    TOPIC_FDI_FLAGS: 'sensor_msgs/msg/JointState',
+    TOPIC_FDI_VERDICT: 'std_msgs/msg/String',
+    TOPIC_DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    **{t: 'diagnostic_msgs/msg/DiagnosticArray' for t in FDI_DIAGNOSTIC_TOPICS},
 }
 #: short name of each sensor topic (the fault catalogue's comm targets)
 SENSOR_TOPIC_NAMES = {t: t.rsplit('/', 1)[1] for t in SENSOR_TOPICS}
@@ -212,6 +230,25 @@ def named_vector_values(msg: JointState, names: Sequence[str]) -> NDArray[np.flo
         return np.array([msg.position[index[n]] for n in names], dtype=np.float64)
     except KeyError as err:
         raise InterfaceError(f'named vector lacks signal {err.args[0]!r}') from err
+
+
+def set_duty_trace(msg: JointState, trace) -> JointState:
+    """Put the per-PWM-period duties ``trace`` (n_sub, 3) into a drive-state message's effort."""
+    tr = np.asarray(trace, dtype=np.float64)
+    if tr.ndim != 2 or tr.shape[1] != 3:
+        raise InterfaceError(f'duty trace must have shape (n_sub, 3), got {tr.shape}')
+    msg.effort = array('d', tr.T.ravel())
+    return msg
+
+
+def duty_trace_values(msg: JointState) -> NDArray[np.float64] | None:
+    """The per-PWM-period duties (n_sub, 3) of a drive-state message; None if it has none."""
+    n = len(msg.effort)
+    if n == 0:
+        return None
+    if n % 3:
+        raise InterfaceError(f'drive state: {n} trace values, not a multiple of 3 legs')
+    return np.asarray(msg.effort, dtype=np.float64).reshape(3, n // 3).T.copy()
 
 
 # ----------------------------------------------------------------------------- joint states
@@ -384,6 +421,60 @@ def status_msg(t_ns: int, name: str, level: int, message: str,
     return arr
 
 
+# ----------------------------------------------------------------------------- FDI outputs
+def fdi_residuals_msg(t_ns: int, names: Sequence[str], values, thresholds, flags) -> JointState:
+    """Residual vector: name (with unit), value (NaN: not evaluated), threshold, flag."""
+    msg = _header(JointState(), t_ns)
+    msg.name = list(names)
+    n = len(msg.name)
+    vals = [array('d', (float(v) for v in x)) for x in (values, thresholds, flags)]
+    if any(len(v) != n for v in vals):
+        raise InterfaceError(f'residual vector: {n} names, lengths {[len(v) for v in vals]}')
+    msg.position, msg.velocity, msg.effort = vals
+    return msg
+
+
+def fdi_residuals_values(msg: JointState):
+    """``(names, values, thresholds, flags)`` of a residual vector message (numpy arrays)."""
+    n = len(msg.name)
+    if not (len(msg.position) == len(msg.velocity) == len(msg.effort) == n):
+        raise InterfaceError('residual vector: names, values, thresholds and flags differ '
+                             'in length')
+    return (list(msg.name), np.asarray(msg.position, dtype=np.float64),
+            np.asarray(msg.velocity, dtype=np.float64), np.asarray(msg.effort) > 0.5)
+
+
+def fdi_verdict_msg(t_ns: int, suspect: str, flagged: Sequence[str]) -> String:
+    """The isolation verdict: suspected component ('' = none) and the flagged residuals."""
+    import yaml
+    return String(data=yaml.safe_dump({'stamp_ns': int(t_ns), 'suspect': suspect,
+                                       'flagged': list(flagged)}, sort_keys=False))
+
+
+def fdi_verdict_values(msg: String) -> tuple[int, str, list]:
+    """``(stamp_ns, suspect, flagged)`` of a verdict message."""
+    import yaml
+    try:
+        d = yaml.safe_load(msg.data)
+        return int(d['stamp_ns']), str(d['suspect'] or ''), list(d['flagged'] or [])
+    except (yaml.YAMLError, KeyError, TypeError, ValueError) as err:
+        raise InterfaceError(f'not an FDI verdict: {msg.data[:80]!r}') from err
+
+
+def diagnostics_msg(t_ns: int, statuses) -> DiagnosticArray:
+    """A DiagnosticArray of ``(name, level, message, {key (unit): value})`` tuples."""
+    arr = DiagnosticArray()
+    arr.header.stamp = time_msg(t_ns)
+    out = []
+    for name, level, message, values in statuses:
+        st = DiagnosticStatus(level=bytes([level]), name=name, message=message,
+                              hardware_id='joint')
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        out.append(st)
+    arr.status = out
+    return arr
+
+
 def parameters_msg(yaml_text: str) -> String:
     """The run's parameter file (YAML text), published latched."""
     return String(data=yaml_text)
@@ -392,4 +483,5 @@ def parameters_msg(yaml_text: str) -> String:
 __all__ = [n for n in dir() if n.isupper() or n.endswith('_msg') or n.endswith('_values')
            or n in ('InterfaceError', 'msg_class', 'restamp', 'fill_joint_state',
                     'command_reference', 'stamp_ns', 'recorder_qos', 'joint_state_fields',
-                    'command_value', 'sensor_msgs_of')]
+                    'command_value', 'sensor_msgs_of', 'fdi_residuals_values',
+                    'fdi_verdict_values', 'set_duty_trace', 'duty_trace_values')]

@@ -96,11 +96,15 @@ def result_from_bag(path: str | Path) -> SimResult:
             cmd['tau_m_des'][i] = itf.command_value(msg)
             cmd['q_d'][i], cmd['dq_d'][i], cmd['ddq_d'][i] = itf.command_reference(msg)
     per = table(PERIOD_NAMES)
+    trace = np.full((n, params.substeps, 3), np.nan)
     for s, msg in topics.get(itf.TOPIC_DRIVE_STATE, []):
         if s in index:
             vals = dict(zip(msg.name, msg.position))
             for k in PERIOD_NAMES:
                 per[k][index[s]] = vals.get(k, np.nan)
+            tr = itf.duty_trace_values(msg)
+            if tr is not None and tr.shape == trace.shape[1:]:
+                trace[index[s]] = tr
     units = {}
     for names, ul in ((TRUE_NAMES, TRUE_UNITS), (MEAS_NAMES, MEAS_UNITS),
                       (COMMAND_NAMES, COMMAND_UNITS), (PERIOD_NAMES, PERIOD_UNITS)):
@@ -111,7 +115,7 @@ def result_from_bag(path: str | Path) -> SimResult:
     else:
         t = stamps * 1e-9
     return SimResult(t=t, true=true, measured=meas, command=cmd, period=per,
-                     units=units, params=params)
+                     units=units, params=params, duty_trace=trace)
 
 
 def faults_from_bag(path: str | Path) -> list:

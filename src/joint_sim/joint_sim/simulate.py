@@ -50,10 +50,13 @@ class SimResult:
     #: per sensor topic (short name): 1 where a fresh message reached the controller in that
     #: period (only runs with faults; fault-free runs deliver every message)
     delivered: dict = field(default_factory=dict)
+    #: (n, n_sub, 3): the duties of legs a, b, c in each PWM period of each control period (the
+    #: DSP's switching states; ``period['duty_*']`` are their means)
+    duty_trace: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0, 3)))
 
     def save_npz(self, path: str | Path) -> None:
         """Write all signals to one .npz file (keys '<group>/<name>')."""
-        arrays = {'t': self.t}
+        arrays = {'t': self.t, 'duty_trace': self.duty_trace}
         for group in ('true', 'measured', 'command', 'period'):
             for name, arr in getattr(self, group).items():
                 arrays[f'{group}/{name}'] = arr
@@ -102,7 +105,7 @@ class FaultHooks(Protocol):
 
 @numba.njit(cache=True, error_model='numpy')
 def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health, enabled,
-             pf, tau_in, true_out, meas_out, cmd_out, per_out) -> int:
+             pf, tau_in, true_out, meas_out, cmd_out, per_out, trace_out) -> int:
     """Closed loop over ``true_out.shape[0]`` periods; returns the periods completed.
 
     Stops early (returning the count) if the plant state becomes non-finite.
@@ -122,7 +125,7 @@ def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, hea
         bank_sample(sstate, sk, tv, sensor_noise[k], dt_c, line_force, freeze, meas)
         controller_step(ck, t, meas, cmd)
         advance_period(x, dstate, pk, cmd[C_TAU_M_DES], tau_in[k], drive_noise[k], health,
-                       enabled, pf, per)
+                       enabled, pf, per, trace_out[k])
         true_out[k] = tr
         meas_out[k] = meas
         cmd_out[k] = cmd
@@ -134,7 +137,8 @@ def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, hea
 
 
 def _faulty_loop(faults: FaultHooks, x, dstate, sstate, pk0, sk, ck, dt_c, sensor_noise,
-                 drive_noise, tau_in, true_out, meas_out, cmd_out, per_out, delivered) -> int:
+                 drive_noise, tau_in, true_out, meas_out, cmd_out, per_out, trace_out,
+                 delivered) -> int:
     """The closed loop of :func:`run_loop`, period by period, with the fault layer's hooks."""
     tr = np.empty(TR_LEN)
     tv = np.empty(N_TRUE)
@@ -155,7 +159,8 @@ def _faulty_loop(faults: FaultHooks, x, dstate, sstate, pk0, sk, ck, dt_c, senso
             delivered.setdefault(name, np.zeros(true_out.shape[0], dtype=np.int8))[k] = flag
         controller_step(ck, t, view, cmd)
         tau = faults.command(k, t, cmd[C_TAU_M_DES])
-        advance_period(x, dstate, pk, tau, tau_in[k], drive_noise[k], health, enabled, pf, per)
+        advance_period(x, dstate, pk, tau, tau_in[k], drive_noise[k], health, enabled, pf, per,
+                       trace_out[k])
         true_out[k] = tr
         meas_out[k] = meas
         cmd_out[k] = cmd
@@ -210,15 +215,16 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
     meas_out = np.empty((n, N_MEAS))
     cmd_out = np.empty((n, C_LEN))
     per_out = np.empty((n, P_LEN))
+    trace_out = np.empty((n, pk.n_sub, 3))
     delivered: dict = {}
     if faults is None:
         done = run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health,
                         enabled, no_plant_faults(), tau_in, true_out, meas_out, cmd_out,
-                        per_out)
+                        per_out, trace_out)
     else:
         done = _faulty_loop(faults, x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise,
                             drive_noise, tau_in, true_out, meas_out, cmd_out, per_out,
-                            delivered)
+                            trace_out, delivered)
     if done < n:
         raise SimulationError(f'plant state became non-finite at t = {done * dt_c:.4f} s')
     units = {}
@@ -231,7 +237,7 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
         measured={nm: meas_out[:, i].copy() for i, nm in enumerate(MEAS_NAMES)},
         command={nm: cmd_out[:, i].copy() for i, nm in enumerate(COMMAND_NAMES)},
         period={nm: per_out[:, i].copy() for i, nm in enumerate(PERIOD_NAMES)},
-        units=units, params=params, delivered=delivered)
+        units=units, params=params, delivered=delivered, duty_trace=trace_out)
 
 
 def tracking_summary(res: SimResult) -> dict:

@@ -33,4 +33,5 @@
       warmup_s: 0.3
       recovery_s: 0.1
       current_source: auto
+      pwm_steps_per_sample: 20           # 20 kHz PWM / 1 kHz samples
       align_window_s: 0.02

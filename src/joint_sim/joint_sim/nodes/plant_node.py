@@ -82,10 +82,11 @@ class PlantNode(Node):
         enabled = np.ones(3, dtype=np.bool_)
         self.tr = np.empty(TR_LEN)
         self.per = np.empty(P_LEN)
+        self.trace = np.empty((self.pk.n_sub, 3))
         # load the compiled kernels now (on copies), not in the first period of the run
         advance_period(self.x.copy(), self.dstate.copy(), self.pk, 0.0, 0.0,
                        np.zeros((self.pk.n_sub, 4)), health, enabled, no_plant_faults(),
-                       self.per)
+                       self.per, self.trace)
         true_signals(self.x, self.pk, no_plant_faults(), self.tr)
         self.plant_faults = PlantFaults(p, kernel=self.pk)
         self.command_faults = CommandFaults(p.dt_control_s)
@@ -201,7 +202,7 @@ class PlantNode(Node):
         applied = self.command_faults.apply(k, k * self.params.dt_control_s, tau)
         pk, health, enabled, pf = self.fk
         advance_period(self.x, self.dstate, pk, applied, 0.0, noise, health, enabled, pf,
-                       self.per)
+                       self.per, self.trace)
         if not np.all(np.isfinite(self.x)):
             self.get_logger().error(f'plant state non-finite at period {k}')
             self.exit_code = 1
@@ -222,7 +223,7 @@ class PlantNode(Node):
         self._step_lockstep(tau)
 
     def _publish_drive(self, k: int) -> None:
-        drive = itf.fill_joint_state(self.msg_drive, self.per)
+        drive = itf.set_duty_trace(itf.fill_joint_state(self.msg_drive, self.per), self.trace)
         self._publish(itf.TOPIC_DRIVE_STATE, itf.restamp(drive, k * self.period_ns))
 
     def _step_lockstep(self, tau: float) -> None:

@@ -391,16 +391,22 @@ def mechanical_step(x: NDArray[np.float64], kp: PlantKernelParams, tau_m: float,
 def fast_step(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKernelParams,
               tau_m_des: float, tau_in: float, noise4: NDArray[np.float64],
               health: NDArray[np.int64], enabled: NDArray[np.bool_], all_normal: bool,
-              acc: NDArray[np.float64], pf: NDArray[np.float64]) -> float:
+              acc: NDArray[np.float64], pf: NDArray[np.float64], dt_mech: float = 0.0) -> float:
     """One PWM period of the drive and the electrical part; returns the motor torque (N m).
+
+    ``dt_mech`` is the time since the mechanical state was last advanced (the mechanics step
+    spans several PWM periods): the rotor angle of this PWM period is extrapolated by ``w dt``
+    (encoder reading at the period's start, BEMF and torque at its middle), so the BEMF angle
+    is continuous instead of frozen over a mechanics step.
 
     ``all_normal`` (every leg enabled, every switch healthy) selects the direct path
     ``v_k = d_k U_dc``; otherwise the general inverter model with diodes is used.
     ``acc`` (length P_LEN) accumulates the period sums of the P_* outputs.
     """
     u_dc = max(kp.u_dc * pf[PF_UDC_SCALE] + pf[PF_UDC_DELTA], 0.0)
-    th = x[X_TH]
     w = x[X_W]
+    th0 = x[X_TH] + w * dt_mech
+    th = th0 + 0.5 * kp.h * w
     i0 = x[X_IAB]
     i1 = x[X_IBC]
     i2 = x[X_ICA]
@@ -409,7 +415,7 @@ def fast_step(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKern
     for k in range(3):
         pf[PF_LEAK_I + k] = pf[PF_LEAK_G + k] * dstate[DRV_DUTY_A + k] * u_dc
     # the drive's own measurements: encoder counts, line-current and bus ADCs
-    th_meas = math.floor(th * kp.drive_cpr / TWO_PI) * TWO_PI / kp.drive_cpr
+    th_meas = math.floor(th0 * kp.drive_cpr / TWO_PI) * TWO_PI / kp.drive_cpr
     m1 = analog_measure(i0 - i2 + pf[PF_LEAK_I], noise4[0], kp.cur)
     m2 = analog_measure(i1 - i0 + pf[PF_LEAK_I + 1], noise4[1], kp.cur)
     m3 = analog_measure(i2 - i1 + pf[PF_LEAK_I + 2], noise4[2], kp.cur)
@@ -470,8 +476,13 @@ def fast_step(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKern
 def advance_period(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: PlantKernelParams,
                    tau_m_des: float, tau_in: float, noise: NDArray[np.float64],
                    health: NDArray[np.int64], enabled: NDArray[np.bool_],
-                   pf: NDArray[np.float64], period_out: NDArray[np.float64]) -> None:
-    """Advance one control period (``kp.n_sub`` PWM steps); ``noise`` has shape (n_sub, 4)."""
+                   pf: NDArray[np.float64], period_out: NDArray[np.float64],
+                   trace: NDArray[np.float64]) -> None:
+    """Advance one control period (``kp.n_sub`` PWM steps); ``noise`` has shape (n_sub, 4).
+
+    ``trace`` (n_sub, 3) receives the duties of each PWM period (legs a, b, c): the switching
+    states the DSP applied, which the FDI's line-current observer replays (thesis 5.25).
+    """
     period_out[:] = 0.0
     all_normal = pf[PF_SHORT_PAIR] < 0.0
     for k in range(3):
@@ -481,7 +492,9 @@ def advance_period(x: NDArray[np.float64], dstate: NDArray[np.float64], kp: Plan
     h_mech = kp.h * kp.mech_every
     for j in range(kp.n_sub):
         tau_sum += fast_step(x, dstate, kp, tau_m_des, tau_in, noise[j], health, enabled,
-                             all_normal, period_out, pf)
+                             all_normal, period_out, pf, (j % kp.mech_every) * kp.h)
+        for leg in range(3):
+            trace[j, leg] = dstate[DRV_DUTY_A + leg]
         if (j + 1) % kp.mech_every == 0:
             # multi-rate: the mechanics step spans mech_every PWM periods with their mean torque
             mechanical_step(x, kp, tau_sum / kp.mech_every, tau_in, h_mech, pf)
