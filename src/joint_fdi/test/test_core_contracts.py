@@ -1,0 +1,152 @@
+"""Contracts of the FDI core: availability, parameters, thresholds, isolation, independence."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from joint_fdi.core import FdiCore, FdiError
+from joint_fdi.isolation import Isolator, suspect
+from joint_fdi.params import FdiParameterError, dump_fdi_params, load_fdi_params
+from joint_fdi.signals import (
+    GROUP_NAMES, N_RES, PROTOTYPE_RESIDUALS, RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUALS,
+    availability, labelled_name,
+)
+from joint_fdi.thresholds import ThresholdError, Thresholds, calibrate
+
+PKG = Path(__file__).resolve().parents[1] / 'joint_fdi'
+#: modules that may look at a simulation (evaluation only) or that are ROS nodes
+EVALUATION = {'evaluation.py', 'table.py', 'calibrate.py', 'benchmark.py', 'node_benchmark.py'}
+#: the numerical core: no ROS at all
+NUMERIC = {'kernel.py', 'core.py', 'signals.py', 'params.py', 'thresholds.py', 'isolation.py',
+           'recording.py', 'comm.py', 'identify.py', 'compare.py'}
+
+
+def test_core_never_sees_the_plant():
+    """The FDI never imports the simulation or the fault layer; its numerical core not rclpy."""
+    for path in sorted(PKG.glob('*.py')) + sorted((PKG / 'nodes').glob('*.py')):
+        if path.name in EVALUATION:
+            continue
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            for n in names:
+                top = n.split('.')[0]
+                assert top not in ('joint_sim', 'joint_faults'), f'{path.name} imports {n}'
+                if path.name in NUMERIC:
+                    assert top != 'rclpy', f'{path.name} imports {n}'
+
+
+def test_full_signal_set_runs_every_residual():
+    av = availability(GROUP_NAMES)
+    assert av.enabled == RESIDUAL_NAMES and not av.missing and av.current == 'line'
+
+
+def test_prototype_variant_runs_on_iq_and_says_what_cannot_run():
+    av = availability(('link_encoder', 'motor_encoder', 'joint_torque', 'i_q'))
+    assert av.current == 'iq'
+    assert set(av.enabled) == set(PROTOTYPE_RESIDUALS) - {'obs_tau_cmd'}
+    assert av.missing['obs_i1'] == 'needs line_currents, switching'
+    assert av.missing['par_iso_i2'] == 'needs line_currents'
+    assert 'obs_tau_cmd' in av.missing and 'command' in av.missing['obs_tau_cmd']
+    report = av.report()
+    assert 'not evaluated: lim_i_sum: needs line_currents' in report
+
+
+def test_encoders_only():
+    av = availability(('link_encoder', 'motor_encoder'))
+    assert set(av.enabled) == {'lim_dq', 'lim_dtheta_m', 'obs_tau_d'}
+    with pytest.raises(FdiError, match='no residual can run'):
+        FdiCore(load_fdi_params(), Thresholds(values=np.ones(N_RES)), ('bus_voltage',))
+    with pytest.raises(ValueError, match='unknown signal group'):
+        availability(('gyro',))
+
+
+def test_labelled_names_carry_units():
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['obs_q']]) == 'obs_q_rad'
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['par_none']]) == 'par_none_nm'
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['est_k']]) == 'est_k_nm_per_rad'
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['est_n']]) == 'est_n'
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['lim_dq']]) == 'lim_dq_rad_s'
+
+
+def test_parameters_round_trip_and_refuse_bad_values(tmp_path):
+    fp = load_fdi_params()
+    dump_fdi_params(fp, tmp_path / 'p.yaml')
+    assert load_fdi_params(tmp_path / 'p.yaml') == fp
+    for dotted, value, match in (
+            ('model.gear_ratio', 0.5, 'gear_ratio'),
+            ('model.resistance_ohm', -1.0, 'resistance_ohm'),
+            ('processing.current_source', 'both', 'current_source'),
+            ('processing.rls_forgetting', 1.5, 'rls_forgetting'),
+            ('model.inductance_h', float('nan'), 'inductance_h'),
+            ('model.mutual_inductance_h', 0.001, 'inductance_h - mutual')):
+        with pytest.raises(FdiParameterError, match=match):
+            load_fdi_params(overrides={dotted: value})
+    with pytest.raises(FdiParameterError, match='unknown FDI parameter'):
+        load_fdi_params(overrides={'model.colour': 1})
+    with pytest.raises(FdiParameterError, match='cannot read'):
+        load_fdi_params(tmp_path / 'absent.yaml')
+
+
+def test_thresholds_round_trip_and_errors(tmp_path):
+    runs = [np.vstack([np.full(N_RES, 1.0), np.full(N_RES, -2.0)]), np.full((3, N_RES), 0.5)]
+    runs[1][:, 0] = np.nan
+    runs[0][:, 0] = np.nan
+    thr = calibrate(runs, margin=1.5, sources=['a', 'b'])
+    assert np.isinf(thr.values[0])                          # never evaluated: never flags
+    np.testing.assert_allclose(thr.values[1:], 3.0)         # 1.5 x max |r| = 1.5 x 2
+    thr.save(tmp_path / 't.yaml')
+    back = Thresholds.load(tmp_path / 't.yaml')
+    np.testing.assert_array_equal(back.values, thr.values)
+    assert back.sources == ('a', 'b')
+    (tmp_path / 'bad.yaml').write_text('fdi_thresholds: {residuals: {obs_q: {threshold: -1}}}')
+    with pytest.raises(ThresholdError, match='missing threshold|must be > 0'):
+        Thresholds.load(tmp_path / 'bad.yaml')
+    with pytest.raises(ThresholdError):
+        calibrate([])
+    f = thr.flags(np.array([np.nan] + [3.5] * (N_RES - 1)))
+    assert not f[0] and f[1:].all()
+
+
+def _flags(*names):
+    f = [False] * N_RES
+    for n in names:
+        f[RESIDUAL_INDEX[n]] = True
+    return tuple(f)
+
+
+@pytest.mark.parametrize('names, expected', [
+    ((), ''),
+    (('lim_i_sum', 'obs_i2'), 'current_sensor_2'),
+    (('lim_i_sum', 'par_none', 'par_iso_i1', 'par_iso_i2'), 'current_sensor_3'),
+    (('lim_i_sum', 'obs_i1', 'obs_i2', 'obs_i3'), 'inverter_motor'),
+    (('obs_q', 'par_none', 'par_iso_theta_m', 'par_iso_tau_j'), 'link_encoder'),
+    (('obs_q', 'par_none', 'par_iso_q', 'par_iso_tau_j'), 'motor_encoder'),
+    (('obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m'), 'torque_sensor'),
+    (('obs_q',), 'link_encoder'),
+    (('obs_i1', 'obs_i3'), 'inverter_motor'),
+    (('obs_tau_cmd',), 'inverter_motor'),
+    (('obs_tau_ext', 'lim_tau_j'), 'mechanics'),
+])
+def test_isolation_rules(names, expected):
+    assert suspect(_flags(*names)) == expected
+
+
+def test_verdict_is_held_then_cleared():
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    f = np.array(_flags('obs_q'))
+    z = np.zeros(N_RES, dtype=bool)
+    assert iso.step(1.0, f) == 'link_encoder'
+    assert iso.step(1.4, z) == 'link_encoder'
+    assert iso.step(1.51, z) == ''
+    t = np.array([1.0, 1.4, 1.51, 1.6])
+    iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert iso2.run(t, np.vstack([f, z, z, f])) == ['link_encoder', 'link_encoder', '',
+                                                     'link_encoder']
