@@ -14,7 +14,10 @@ a sample is held by the core and the residuals using it are not evaluated):
 - ``late``: a message for a slot already released (arrived after the window);
 - ``duplicate``: a second message for the same slot (a stale repeat of an old stamp lands here
   or in ``late``);
-- ``out_of_order``: a message older than the previous one of its group (still used if in time).
+- ``out_of_order``: a message older than the previous one of its group (still used if in time);
+- ``delayed``: a message that arrived after messages two or more samples newer (used, but
+  flagged in the sample's communication code).  In lock-step runs this never happens without
+  a fault; in real time it measures transport delay.
 
 The same class runs in the FDI node (arrival order) and in the offline replay (bag order), so the
 two produce the same samples from the same message sequence.
@@ -27,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from joint_fdi.recording import COMM_EVENTS, COMM_MISSING, COMM_NONFINITE, COMM_OK
+from joint_fdi.recording import COMM_DELAYED, COMM_EVENTS, COMM_MISSING, COMM_NONFINITE, COMM_OK
 from joint_fdi.signals import G_SW, GROUP_INPUTS, GROUP_NAMES, N_GROUPS, N_IN
 
 
@@ -68,6 +71,7 @@ class Aligner:
         self._newest = -1                       # newest slot index seen
         self._last_k = [-(1 << 62)] * N_GROUPS  # last slot per group (order check)
         self._hold = np.zeros(N_IN)
+        self._delayed: dict[int, set] = {}
 
     def push(self, group: int, stamp_ns: int, values) -> list[Sample]:
         """Add one message; returns the samples it released (possibly none)."""
@@ -96,6 +100,9 @@ class Aligner:
             self.counts[name]['duplicate'] += 1
         else:
             slot[group] = tuple(float(v) for v in values)
+            if self._newest >= k + 2:
+                self.counts[name]['delayed'] += 1
+                self._delayed.setdefault(k, set()).add(group)
         self._newest = max(self._newest, k)
         return self._release(flush=False)
 
@@ -121,6 +128,7 @@ class Aligner:
 
     def _emit(self, k: int) -> Sample:
         slot = self._slots.pop(k, {})
+        delayed = self._delayed.pop(k, ())
         u = self._hold.copy()
         valid = np.zeros(N_GROUPS, dtype=np.uint8)
         code = np.full(N_GROUPS, COMM_MISSING, dtype=np.int8)
@@ -141,7 +149,7 @@ class Aligner:
             if len(vals) > n_in:
                 trace = np.array(vals[n_in:], dtype=np.float64)
             valid[g] = 1
-            code[g] = COMM_OK
+            code[g] = COMM_DELAYED if g in delayed else COMM_OK
         self._hold = u
         return Sample(k=k, t=k * self.period_ns * 1e-9, u=u, valid=valid, code=code,
                       trace=trace)

@@ -82,11 +82,15 @@ class FdiCore:
         ``trace``: the sample's per-PWM duties, leg-major (``3 * pwm_steps_per_sample``).
         """
         tr, has = self._trace(trace)
-        kn.fdi_step(self.state, self.pv, self.table, self.dep, np.asarray(u, np.float64),
-                    np.asarray(valid, np.uint8), tr, has, self._r)
+        used = kn.fdi_step(self.state, self.pv, self.table, self.dep, np.asarray(u, np.float64),
+                           np.asarray(valid, np.uint8), tr, has, self._r)
         r = self._r.copy()
-        f = self.thresholds.flags(r)
-        return r, f, self.isolator.step(t, f, r / self.thresholds.values)
+        f = self.thresholds.flags(r, bool(used))
+        return r, f, self.isolator.step(t, f, valid)
+
+    def run_recording(self, rec) -> FdiOutput:
+        """A whole :class:`joint_fdi.recording.Recording` (with its duty trace, if any)."""
+        return self.run(rec.t, rec.u, rec.valid, rec.trace)
 
     def run(self, t: NDArray[np.float64], u: NDArray[np.float64],
             valid: NDArray[np.uint8], trace: NDArray[np.float64] | None = None) -> FdiOutput:
@@ -107,10 +111,9 @@ class FdiCore:
         else:
             tr = np.ascontiguousarray(trace, dtype=np.float64)
             has = np.all(np.isfinite(tr), axis=1).astype(np.uint8)
-        kn.fdi_run(self.state, self.pv, self.table, self.dep, u, valid, tr, has, r)
-        flags = self.thresholds.flags(r)
-        with np.errstate(invalid='ignore'):
-            norm = r / self.thresholds.values
-        verdict = self.isolator.run(np.asarray(t, np.float64), flags, norm)
+        used = np.zeros(n, dtype=np.uint8)
+        kn.fdi_run(self.state, self.pv, self.table, self.dep, u, valid, tr, has, r, used)
+        flags = self.thresholds.flags(r, used.astype(bool))
+        verdict = self.isolator.run(np.asarray(t, np.float64), flags, valid)
         return FdiOutput(t=np.asarray(t, np.float64), residuals=r, flags=flags,
                          verdict=verdict, availability=self.availability)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from joint_fdi.recording import COMM_MISSING, COMM_OK, Recording, from_signals
+from joint_fdi.recording import COMM_MISSING, Recording, from_signals
 
 #: FDI input <- (SimResult group, signal name)
 SIM_INPUTS = {
@@ -25,11 +25,14 @@ TOPIC_GROUP = {'motor_encoder': 'motor_encoder', 'link_encoder': 'link_encoder',
                'bus_voltage': 'bus_voltage'}
 
 
-def recording_from_sim(result, inputs=None, source: str = 'simulation') -> Recording:
+def recording_from_sim(result, inputs=None, source: str = 'simulation',
+                       window_s: float | None = None) -> Recording:
     """The FDI's view of a :class:`joint_sim.simulate.SimResult` (measured signals only).
 
-    ``inputs`` restricts the inputs (e.g. the prototype set ``q, theta_m, tau_j, i_q``).
-    Samples a message fault kept from the receivers (``result.delivered``) are missing.
+    ``inputs`` restricts the inputs (e.g. the prototype set ``q, theta_m, tau_j, i_q``).  A run
+    with message faults (``result.messages``) is replayed message by message, in delivery order,
+    through the same :class:`joint_fdi.comm.Aligner` as in the graph, so drops, delays, stale
+    repeats and reordering reach the FDI as they would on the wire.
     """
     names = list(SIM_INPUTS) if inputs is None else list(inputs)
     signals = {}
@@ -41,16 +44,58 @@ def recording_from_sim(result, inputs=None, source: str = 'simulation') -> Recor
             and result.duty_trace.shape[:1] == result.t.shape:
         # (n, S, 3) -> leg-major (n, 3 S), as the drive-state message carries it
         trace = np.transpose(result.duty_trace, (0, 2, 1)).reshape(result.t.shape[0], -1)
-    rec = from_signals(result.t, signals, source=source,
-                       extra={f'true/{k}': v for k, v in result.true.items()}, trace=trace)
-    from joint_fdi.signals import GROUP_NAMES
-    for topic, flags in result.delivered.items():
-        g = TOPIC_GROUP.get(topic)
-        if g is None or g not in rec.groups:
-            continue
-        gi = GROUP_NAMES.index(g)
-        lost = np.asarray(flags) == 0
-        rec.valid[lost, gi] = 0
-        rec.comm_code[lost, gi] = COMM_MISSING
-        rec.comm[g]['missing'] = int(np.count_nonzero(rec.comm_code[:, gi] != COMM_OK))
+    extra = {f'true/{k}': v for k, v in result.true.items()}
+    rec = from_signals(result.t, signals, source=source, extra=extra, trace=trace)
+    if getattr(result, 'messages', None):
+        if window_s is None:
+            from joint_fdi.params import load_fdi_params
+            window_s = load_fdi_params().processing.align_window_s
+        rec = _through_aligner(result, rec, signals, trace, window_s, source, extra)
     return rec
+
+
+def _through_aligner(result, rec: Recording, signals: dict, trace, window_s: float,
+                     source: str, extra: dict) -> Recording:
+    """Replay the delivered sensor messages and the drive/command streams through the aligner."""
+    from joint_fdi.comm import Aligner
+    from joint_fdi.signals import G_CMD, G_IQ, G_SW, GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES
+    period = float(result.t[1] - result.t[0]) if result.t.size > 1 else 1e-3
+    ns = int(round(period * 1e9))
+    groups = set(rec.groups)
+    al = Aligner(period, window_s, expected=tuple(groups))
+    by_k: dict[int, list] = {}
+    for k, topic, stamp_k, values in result.messages:
+        by_k.setdefault(k, []).append((topic, stamp_k, values))
+    out = []
+    n = result.t.size
+    for k in range(n):
+        for topic, stamp_k, values in by_k.get(k, ()):
+            g = TOPIC_GROUP.get(topic)
+            if g not in groups:
+                continue
+            gi = GROUP_NAMES.index(g)
+            out += al.push(gi, stamp_k * ns, tuple(values[:len(GROUP_INPUTS[gi])]))
+        for gi in (G_SW, G_IQ, G_CMD):
+            if GROUP_NAMES[gi] not in groups:
+                continue
+            vals = tuple(float(signals[INPUT_NAMES[i]][k]) for i in GROUP_INPUTS[gi])
+            if gi == G_SW and trace is not None:
+                vals = vals + tuple(trace[k].tolist())
+            out += al.push(gi, k * ns, vals)
+    out += al.flush()
+    out = [s for s in out if 0 <= s.k < n]
+    idx = np.array([s.k for s in out], dtype=np.int64)
+    u = rec.u.copy()
+    valid = np.zeros_like(rec.valid)
+    code = np.full_like(rec.comm_code, COMM_MISSING)
+    tr = None if trace is None else np.full_like(trace, np.nan)
+    for j, smp in zip(idx, out):
+        u[j] = smp.u
+        valid[j] = smp.valid
+        code[j] = smp.code
+        if tr is not None and smp.trace is not None and smp.trace.shape == tr[j].shape:
+            tr[j] = smp.trace
+    comm = al.summary()
+    return Recording(t=rec.t, u=u, valid=valid, groups=rec.groups, source=source,
+                     comm={g: comm.get(g, rec.comm[g]) for g in rec.groups}, comm_code=code,
+                     extra=extra, trace=tr)

@@ -16,8 +16,12 @@ The rules follow the structure of the residuals:
 - the parity equations or tau_ext flagged with consistent sensors point to the mechanics
   (friction, blocked link or motor, collision, gear).
 
-The verdict is held for ``hold_s`` after the last flag (a fault that flags intermittently stays
-isolated).  The rules use the flags only, so live and offline verdicts are identical.
+A signal stream that is missing (dropped, late, silent, NaN) comes first: the verdict is then
+``comm:<group>`` -- the residuals that need it are not evaluated, and what the others flag may
+be the controller reacting to the missing signal (e.g. a silent motor encoder makes the link
+move).  The verdict is held for ``hold_s`` after the last flag or gap (a fault that flags
+intermittently stays isolated).  The rules use the flags and the validity only, so live and
+offline verdicts are identical.
 """
 from __future__ import annotations
 
@@ -26,11 +30,11 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from joint_fdi.signals import RESIDUAL_INDEX, Availability
+from joint_fdi.signals import GROUP_NAMES, RESIDUAL_INDEX, Availability
 
 COMPONENTS = ('link_encoder', 'motor_encoder', 'torque_sensor', 'current_sensor_1',
               'current_sensor_2', 'current_sensor_3', 'inverter_motor', 'mechanics',
-              'position_torque_sensors', 'unknown')
+              'position_torque_sensors', 'unknown') + tuple(f'comm:{g}' for g in GROUP_NAMES)
 HOLD_S = 0.5
 
 _I = RESIDUAL_INDEX
@@ -89,6 +93,7 @@ class Isolator:
     def __init__(self, availability: Availability, hold_s: float = HOLD_S) -> None:
         self.availability = availability
         self.hold_s = hold_s
+        self._avail = np.array([g in availability.groups for g in GROUP_NAMES])
         self.reset()
 
     def reset(self) -> None:
@@ -96,9 +101,16 @@ class Isolator:
         self._verdict = ''
         self._until = -np.inf
 
-    def step(self, t: float, flags: NDArray[np.bool_], _norm=None) -> str:
-        """Verdict at time ``t`` for one flag vector."""
-        s = suspect(tuple(bool(x) for x in flags))
+    def _instant(self, flags, valid) -> str:
+        if valid is not None:
+            gaps = np.flatnonzero(self._avail & (np.asarray(valid) == 0))
+            if gaps.size:
+                return f'comm:{GROUP_NAMES[gaps[0]]}'
+        return suspect(tuple(bool(x) for x in flags))
+
+    def step(self, t: float, flags: NDArray[np.bool_], valid=None) -> str:
+        """Verdict at time ``t`` for one flag vector (``valid``: one flag per signal group)."""
+        s = self._instant(flags, valid)
         if s:
             self._verdict = s
             self._until = t + self.hold_s
@@ -106,15 +118,15 @@ class Isolator:
             self._verdict = ''
         return self._verdict
 
-    def run(self, t: NDArray[np.float64], flags: NDArray[np.bool_], _norm=None) -> list:
-        """Verdicts of every row (the rows without any flag are skipped quickly)."""
+    def run(self, t: NDArray[np.float64], flags: NDArray[np.bool_], valid=None) -> list:
+        """Verdicts of every row (rows without flags or gaps are skipped quickly)."""
         out = [''] * len(t)
-        anyf = flags.any(axis=1)
+        active = flags.any(axis=1)
+        if valid is not None:
+            active = active | np.any(self._avail & (np.asarray(valid) == 0), axis=1)
         verdict, until = self._verdict, self._until
-        rows = np.flatnonzero(anyf)
-        # rows with flags: compute; rows without: hold or clear
         last = 0
-        for j in rows:
+        for j in np.flatnonzero(active):
             if verdict and last < j:
                 stop = int(np.searchsorted(t, until, side='right'))
                 stop = min(max(stop, last), j)
@@ -122,7 +134,7 @@ class Isolator:
                     out[i] = verdict
                 if stop < j:
                     verdict = ''
-            s = suspect(tuple(bool(x) for x in flags[j]))
+            s = self._instant(flags[j], None if valid is None else valid[j])
             if s:
                 verdict, until = s, t[j] + self.hold_s
             elif t[j] > until:

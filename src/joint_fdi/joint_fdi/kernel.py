@@ -367,8 +367,11 @@ def _start(st, pv, x) -> None:
 @numba.njit(cache=True, error_model='numpy')
 def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np.float64],
              dep: NDArray[np.uint8], u: NDArray[np.float64], valid: NDArray[np.uint8],
-             trace: NDArray[np.float64], has_trace: int, r: NDArray[np.float64]) -> None:
+             trace: NDArray[np.float64], has_trace: int, r: NDArray[np.float64]) -> int:
     """One sample of every residual (see the module docstring); ``r`` NaN where not evaluated.
+
+    Returns 1 when the line-current observer ran on a duty trace this sample (PWM rate), 0 when
+    it ran on the period-mean duties (its residuals then use their coarser thresholds).
 
     ``dep[i, g]`` = 1 where residual i uses group g (``dep[i, :]`` all 0: residual disabled).
     ``trace`` holds the duties of the sample's PWM periods, leg-major (3 P_NSUB values) when
@@ -399,7 +402,7 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
         # start once every available group has delivered
         for g in range(N_GROUPS):
             if st[S_AVAIL + g] != 0.0 and st[S_SEEN + g] == 0.0:
-                return
+                return 0
         x0 = st[S_HOLD:S_HOLD + N_IN]
         _start(st, pv, x0)
         for g in range(N_GROUPS):
@@ -536,10 +539,11 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
     e_bc = ke * w_mean * table_lookup(table, th_mid - TWO_PI / 3.0)
     e_ca = ke * w_mean * table_lookup(table, th_mid + TWO_PI / 3.0)
     nsub = int(pv[P_NSUB])
+    used_trace = 1 if nsub > 0 and st[S_PREV_HAS_TRACE] > 0.0 else 0
     if st[S_N] == 0.0:
         # first sample: the observer starts on the measured currents
         x_ab, x_bc, x_ca = st[S_IOBS], st[S_IOBS + 1], st[S_IOBS + 2]
-    elif nsub > 0 and st[S_PREV_HAS_TRACE] > 0.0:
+    elif used_trace:
         # PWM-rate replay of the switching states: exact for the averaged inverter
         oa, ob = pv[P_OBS_AS], pv[P_OBS_BS]
         x_ab, x_bc, x_ca = st[S_IOBS], st[S_IOBS + 1], st[S_IOBS + 2]
@@ -585,6 +589,7 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
                     off = True
         if off or not used:
             r[i] = np.nan
+    return used_trace
 
 
 @numba.njit(cache=True, error_model='numpy')
@@ -630,13 +635,15 @@ def _group_of(i: int) -> int:
 def fdi_run(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np.float64],
             dep: NDArray[np.uint8], u: NDArray[np.float64], valid: NDArray[np.uint8],
             trace: NDArray[np.float64], has_trace: NDArray[np.uint8],
-            r: NDArray[np.float64]) -> None:
+            r: NDArray[np.float64], used_trace: NDArray[np.uint8]) -> None:
     """:func:`fdi_step` over every row of ``u`` (n, N_IN) / ``valid`` (n, N_GROUPS) into ``r``.
 
-    ``trace`` (n, 3 P_NSUB) and ``has_trace`` (n,) are the duty traces per sample.
+    ``trace`` (n, 3 P_NSUB) and ``has_trace`` (n,) are the duty traces per sample;
+    ``used_trace`` (n,) receives fdi_step's return value.
     """
     for j in range(u.shape[0]):
-        fdi_step(st, pv, table, dep, u[j], valid[j], trace[j], has_trace[j], r[j])
+        used_trace[j] = fdi_step(st, pv, table, dep, u[j], valid[j], trace[j], has_trace[j],
+                                 r[j])
 
 
 def new_state() -> NDArray[np.float64]:

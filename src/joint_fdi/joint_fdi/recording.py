@@ -16,8 +16,8 @@ from joint_fdi.signals import (
 )
 
 #: per group and sample: why a sample is not valid
-COMM_OK, COMM_MISSING, COMM_NONFINITE = 0, 1, 2
-COMM_EVENTS = ('missing', 'non_finite', 'late', 'duplicate', 'out_of_order')
+COMM_OK, COMM_MISSING, COMM_NONFINITE, COMM_DELAYED = 0, 1, 2, 3
+COMM_EVENTS = ('missing', 'non_finite', 'late', 'duplicate', 'out_of_order', 'delayed')
 
 
 class RecordingError(ValueError):

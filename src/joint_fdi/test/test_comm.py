@@ -142,3 +142,15 @@ def test_every_permutation_of_one_sample_gives_the_same_result():
         for a, b in zip(ref, got):
             np.testing.assert_array_equal(a.u, b.u)
     assert GROUP_NAMES[G_Q] == 'link_encoder'
+
+
+def test_a_delayed_message_is_used_and_marked():
+    seq = messages(30)
+    late = next(m for m in seq if m[0] == G_THM and m[1] == 12 * NS)
+    seq.remove(late)
+    seq.insert(seq.index((G_I, 14 * NS, (0.1, -0.2, 0.1 + 14e-3))) + 1, late)
+    samples, al = run(seq)
+    s12 = next(x for x in samples if x.k == 12)
+    assert s12.valid[G_THM] == 1 and s12.code[G_THM] == 3       # COMM_DELAYED
+    assert s12.u[IN_THETA_M] == pytest.approx(1.6 * 12)
+    assert al.counts['motor_encoder']['delayed'] == 1

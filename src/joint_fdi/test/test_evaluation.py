@@ -68,3 +68,23 @@ def test_recording_from_sim_is_measured_only(run):
     proto = recording_from_sim(run, inputs=('q', 'theta_m', 'tau_j', 'i_q'))
     assert set(proto.groups) == {'link_encoder', 'motor_encoder', 'joint_torque', 'i_q'}
     assert proto.trace is None
+
+
+@pytest.mark.parametrize('kind, extra, event', [
+    ('msg_stale', {}, 'late'), ('msg_drop', {'magnitude': 0.5, 'aux': {'seed': 2}}, 'missing'),
+    ('msg_delay', {'magnitude': 0.005}, 'delayed'), ('cable_break', {}, 'missing')])
+def test_message_faults_reach_the_fdi_as_on_the_wire(kind, extra, event):
+    """Offline runs replay the delivered messages through the graph's aligner."""
+    from joint_faults.schedule import Schedule
+    from joint_sim.faults import Injector
+    p = load_params()
+    sch = Schedule.from_dict({'faults': [dict(kind=kind, target='motor_encoder', start_s=0.5,
+                                              duration_s=0.3, **extra)]})
+    rec = recording_from_sim(simulate(p, 1.0, faults=Injector(p, sch)))
+    assert rec.comm['motor_encoder'][event] > 0
+    from joint_fdi.signals import GROUP_NAMES
+    gi = GROUP_NAMES.index('motor_encoder')
+    bad = np.flatnonzero(rec.comm_code[:, gi] != 0)
+    assert bad.size and rec.t[bad[0]] >= 0.5 - 1e-9 and rec.t[bad[-1]] < 0.8 + 0.03
+    out = FdiCore(load_fdi_params(), INF, rec.groups).run_recording(rec)
+    assert any(v == 'comm:motor_encoder' for v in out.verdict) or event == 'delayed'

@@ -373,6 +373,8 @@ class Injector:
         self.sensor_faults = SensorFaults(params, schedule)
         self.comm = CommFaults(params.dt_control_s, schedule)
         self.commands = CommandFaults(params.dt_control_s, schedule)
+        #: every sensor message as delivered: (period k, topic, stamp period, values), in order
+        self.message_log: list[tuple] = []
 
     def plant(self, t: float):
         return self.plant_faults.at(t)
@@ -388,6 +390,8 @@ class Injector:
         for topic, slots in TOPIC_SLOTS.items():
             got = self.comm.deliver(k, t, topic, tuple(float(meas[s]) for s in slots))
             flags[topic] = 1 if got else 0
+            for stamp_k, values in got:
+                self.message_log.append((k, topic, stamp_k, values))
             for _, values in got:           # the newest delivered message counts
                 for s, v in zip(slots, values):
                     view[s] = v

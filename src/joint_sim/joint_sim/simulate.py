@@ -53,6 +53,9 @@ class SimResult:
     #: (n, n_sub, 3): the duties of legs a, b, c in each PWM period of each control period (the
     #: DSP's switching states; ``period['duty_*']`` are their means)
     duty_trace: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    #: runs with message faults: every sensor message as the receivers got it,
+    #: ``(period k delivered, topic, stamp period, values)`` in delivery order
+    messages: list = field(default_factory=list)
 
     def save_npz(self, path: str | Path) -> None:
         """Write all signals to one .npz file (keys '<group>/<name>')."""
@@ -237,7 +240,8 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
         measured={nm: meas_out[:, i].copy() for i, nm in enumerate(MEAS_NAMES)},
         command={nm: cmd_out[:, i].copy() for i, nm in enumerate(COMMAND_NAMES)},
         period={nm: per_out[:, i].copy() for i, nm in enumerate(PERIOD_NAMES)},
-        units=units, params=params, delivered=delivered, duty_trace=trace_out)
+        units=units, params=params, delivered=delivered, duty_trace=trace_out,
+        messages=list(getattr(faults, 'message_log', ()) or ()))
 
 
 def tracking_summary(res: SimResult) -> dict:

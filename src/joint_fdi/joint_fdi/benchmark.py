@@ -1,0 +1,174 @@
+"""Benchmark of the FDI replay: samples per second and real-time factor (``fdi_benchmark``).
+
+Simulates the reference joint once (fault-free, thesis trajectory), turns it into the FDI's
+recording (every signal, and the prototype's q, theta_m, tau_J, i_q), replicates the arrays to
+``--duration`` seconds and times :meth:`joint_fdi.core.FdiCore.run` on them (compiled kernel +
+flags + isolation), best of ``--repeat`` runs, pinned to one core after a warm-up that loads the
+compiled kernel.  As a baseline in the same run it times the live path
+(:meth:`FdiCore.step`, one Python call per sample) on a shorter stretch.  If
+:mod:`joint_fdi.replay` offers a bag replay function and ``--bag`` names a recorded bag, the
+end-to-end figure including bag decoding is printed too.  Prints figures; asserts nothing
+(benchmarks are scripts, not tests).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import inspect
+import os
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+SAMPLE_RATE_HZ = 1000.0
+TARGET_FACTOR = 200.0
+#: names under which joint_fdi.replay may offer "replay this bag"
+REPLAY_FUNCTIONS = ('replay_bag', 'replay_path', 'replay_file', 'replay')
+
+
+def _tile(rec, n: int):
+    """``rec`` repeated to ``n`` samples on a continuous time base."""
+    from joint_fdi.recording import Recording
+    reps = int(np.ceil(n / rec.n))
+    u = np.tile(rec.u, (reps, 1))[:n]
+    valid = np.tile(rec.valid, (reps, 1))[:n]
+    dt = float(np.median(np.diff(rec.t)))
+    out = Recording(t=np.arange(n) * dt, u=u, valid=valid, groups=rec.groups,
+                    source=f'{rec.source} x{reps}')
+    trace = getattr(rec, 'trace', None)
+    if trace is not None:
+        out.trace = np.tile(trace, (reps, 1))[:n]
+    return out
+
+
+def _best(fn: Callable[[], object], repeat: int) -> float:
+    walls = []
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        fn()
+        walls.append(time.perf_counter() - t0)
+    return min(walls)
+
+
+def _bag_replay_function() -> tuple[Callable | None, str]:
+    try:
+        mod = importlib.import_module('joint_fdi.replay')
+    except ImportError as err:
+        return None, f'joint_fdi.replay is not available ({err})'
+    for name in REPLAY_FUNCTIONS:
+        fn = getattr(mod, name, None)
+        if callable(fn) and not inspect.isclass(fn):
+            return fn, f'joint_fdi.replay.{name}'
+    return None, ('joint_fdi.replay has no bag replay function (looked for '
+                  f'{", ".join(REPLAY_FUNCTIONS)})')
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``fdi_benchmark``."""
+    ap = argparse.ArgumentParser(prog='fdi_benchmark', description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=60.0,
+                    help='replayed data in s (replicated from one simulation)')
+    ap.add_argument('--sim-duration', type=float, default=6.0,
+                    help='simulated s that are replicated')
+    ap.add_argument('--step-duration', type=float, default=5.0,
+                    help='s of data for the per-sample (live path) baseline')
+    ap.add_argument('--repeat', type=int, default=3, help='timed runs (best is reported)')
+    ap.add_argument('--bag', help='recorded bag for the end-to-end figure (joint_fdi.replay)')
+    args = ap.parse_args(argv)
+    if not (args.duration > 0 and args.sim_duration > 0 and args.step_duration > 0):
+        print('fdi_benchmark: error: durations must be > 0 s', file=sys.stderr)
+        return 2
+    try:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        pinned = 'pinned to one core'
+    except (AttributeError, OSError):
+        pinned = 'not pinned'
+    t0 = time.perf_counter()
+    from joint_sim.params import load_params
+    from joint_sim.simulate import simulate
+
+    from joint_fdi.calibrate import VARIANTS, run_core
+    from joint_fdi.core import FdiCore
+    from joint_fdi.evaluation import recording_from_sim
+    from joint_fdi.params import load_fdi_params
+    from joint_fdi.thresholds import Thresholds
+    fp = load_fdi_params()
+    try:
+        th = Thresholds.load()
+        th_note = 'shipped thresholds'
+    except ValueError:
+        from joint_fdi.calibrate import infinite_thresholds
+        th = infinite_thresholds()
+        th_note = 'infinite thresholds (no shipped file)'
+    res = simulate(load_params(overrides={'trajectory.kind': 'thesis'}), args.sim_duration)
+    n = int(round(args.duration * SAMPLE_RATE_HZ))
+    n_step = int(round(args.step_duration * SAMPLE_RATE_HZ))
+    print(f'FDI replay benchmark: {args.duration:g} s of data at {SAMPLE_RATE_HZ:g} Hz '
+          f'({n} samples, {args.sim_duration:g} s simulated and replicated), {th_note}, '
+          f'{pinned}, best of {args.repeat}')
+    for variant, inputs in VARIANTS.items():
+        rec = _tile(recording_from_sim(res, inputs=inputs), n)
+        core = FdiCore(fp, th, rec.groups)
+        run_core(core, rec.slice(0, 200))                          # load the compiled kernel
+        if variant == 'full':
+            print(f'import + simulation + kernel load: {time.perf_counter() - t0:.2f} s')
+
+        def run(core=core, rec=rec):
+            core.reset()
+            return run_core(core, rec)
+        wall = _best(run, args.repeat)
+        trace = getattr(rec, 'trace', None)
+
+        def step(core=core, rec=rec, trace=trace):
+            core.reset()
+            for i in range(n_step):
+                if trace is None:
+                    core.step(rec.t[i], rec.u[i], rec.valid[i])
+                else:
+                    core.step(rec.t[i], rec.u[i], rec.valid[i], trace=trace[i])
+        wall_step = _best(step, 1)
+        rate, rate_step = n / wall, n_step / wall_step
+        ok = 'meets' if rate / SAMPLE_RATE_HZ >= TARGET_FACTOR else 'BELOW'
+        print(f'{variant:>9} ({len(core.availability.enabled)} residuals): FdiCore.run '
+              f'{wall:.3f} s -> {rate:,.0f} samples/s = {rate / SAMPLE_RATE_HZ:,.0f}x real time '
+              f'at 1 kHz ({ok} the {TARGET_FACTOR:g}x target); per-sample FdiCore.step '
+              f'baseline {rate_step:,.0f} samples/s = {rate_step / SAMPLE_RATE_HZ:,.1f}x; '
+              f'ratio {rate / rate_step:,.0f}')
+    fn, what = _bag_replay_function()
+    if fn is None:
+        print(f'end-to-end bag replay: skipped: {what}')
+    elif not args.bag:
+        print(f'end-to-end bag replay: skipped: {what} exists; give --bag <recorded bag>')
+    else:
+        try:
+            walls = []
+            for _ in range(2):                   # the first call includes one-time imports
+                t1 = time.perf_counter()
+                out = fn(args.bag)
+                walls.append(time.perf_counter() - t1)
+            first, wall = walls
+        except (ValueError, RuntimeError, OSError, TypeError) as err:
+            print(f'end-to-end bag replay: failed: {what}({args.bag!r}): {err}')
+        else:
+            print(f'end-to-end bag replay: first call {first:.3f} s (one-time imports '
+                  'included), second call:')
+            t = getattr(out, 't', None)
+            if t is None and hasattr(getattr(out, 'recording', None), 't'):
+                t = out.recording.t                      # joint_fdi.replay.ReplayResult
+            if t is None and isinstance(out, tuple) and out and hasattr(out[0], 't'):
+                t = out[0].t
+            if t is not None and len(t) > 1:
+                span = float(t[-1] - t[0])
+                print(f'end-to-end bag replay ({what}, decoding included): {len(t)} samples '
+                      f'({span:.1f} s) in {wall:.3f} s -> {len(t) / wall:,.0f} samples/s = '
+                      f'{span / wall:,.0f}x real time')
+            else:
+                print(f'end-to-end bag replay ({what}, decoding included): {wall:.3f} s '
+                      '(sample count unknown)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,477 @@
+"""The detection tables of the FDI (thesis Tables 5.2, 5.3 and 6.3-6.5): ``fdi_table``.
+
+Every kind of the fault catalogue (for kinds with several targets one representative target per
+sensor / component type) is injected once into the offline closed loop -- abrupt, permanent,
+onset 1.5 s, thesis trajectory, 3 s, seed 0 -- with a magnitude that changes a measured signal
+clearly beyond its noise, and the FDI (every signal, shipped thresholds) classifies each
+residual over [onset, end] (:func:`classify`):
+
+- ``✓`` steady: flags spanning >= 0.2 s (first to last flag), or >= 0.1 s in total;
+- ``✓*`` short peak(s) only, then no flag;
+- ``-`` never flagged.
+
+The ``comm`` column lists the signal groups whose messages were missing after the onset (a
+communication fault makes the residuals that need the group *not evaluated*, so it shows here,
+not as a residual flag); ``verdict`` is the most frequent non-empty isolation verdict after the
+onset.
+
+Table E repeats the prototype experiment of chapter 6 (inputs q, theta_m, tau_J and the DSP's
+i_q; prototype trajectory; the faults of thesis Table 6.2) beside the thesis's marks.  The
+catalogue has no i_q target: the i_q faults are, as on the prototype (Table 6.2 "software"),
+applied to the recorded i_q column after the simulation, so they never reach the controller.
+
+This module runs simulations; like :mod:`joint_fdi.evaluation` it is an evaluation tool, never
+part of the FDI core.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from joint_fdi.signals import IN_IQ, RESIDUAL_INDEX, RESIDUAL_NAMES
+
+STEADY = '✓'
+PEAK = '✓*'
+NONE = '-'
+ONSET_S = 1.5
+DURATION_S = 3.0
+STEADY_SPAN_S = 0.2
+STEADY_TOTAL_S = 0.1
+MARK_START = '<!-- fdi-table:start -->'
+MARK_END = '<!-- fdi-table:end -->'
+PROTOTYPE_INPUTS = ('q', 'theta_m', 'tau_j', 'i_q')
+
+
+class TableError(ValueError):
+    """Bad input to the table generator (flags, options, README markers)."""
+
+
+# ----------------------------------------------------------------------------- classification
+def classify(flags: NDArray[np.bool_], t: NDArray[np.float64], onset_s: float,
+             end_s: float | None = None, steady_span_s: float = STEADY_SPAN_S,
+             steady_total_s: float = STEADY_TOTAL_S) -> str:
+    """Mark of one residual's flags over ``onset_s <= t <= end_s``.
+
+    Parameters
+    ----------
+    flags
+        Flags of one residual, shape (n,).
+    t
+        Sample times in s, shape (n,), increasing.
+    onset_s, end_s
+        The window in s (``end_s`` None: to the last sample).
+    steady_span_s, steady_total_s
+        A flag is steady when the flagged samples span ``>= steady_span_s`` (first to last
+        flagged sample, gaps included: the residual keeps crossing its threshold) or add up to
+        ``>= steady_total_s`` (each flagged sample counts one sample period, the median
+        spacing of ``t``); otherwise the flags are a short peak.
+
+    Returns
+    -------
+    str
+        ``'✓'`` steady, ``'✓*'`` short peak(s) only, ``'-'`` never flagged.
+    """
+    f = np.asarray(flags, dtype=bool)
+    t = np.asarray(t, dtype=np.float64)
+    if f.ndim != 1 or t.shape != f.shape:
+        raise TableError(f'flags and t must be 1-D of the same length, got {f.shape} and '
+                         f'{t.shape}')
+    if t.size < 2:
+        raise TableError('need at least two samples to know the sample period')
+    dt = float(np.median(np.diff(t)))
+    if not dt > 0.0:
+        raise TableError('t must increase')
+    end = math.inf if end_s is None else end_s
+    sel = f[(t >= onset_s - 1e-12) & (t <= end + 1e-12)]
+    if not sel.any():
+        return NONE
+    total = float(sel.sum()) * dt
+    idx = np.flatnonzero(sel)
+    span = float(idx[-1] - idx[0] + 1) * dt
+    eps = 1e-9
+    if span >= steady_span_s - eps or total >= steady_total_s - eps:
+        return STEADY
+    return PEAK
+
+
+# ----------------------------------------------------------------------------- the cases
+@dataclass(frozen=True)
+class Case:
+    """One table row: a catalogue fault (or a software-side i_q manipulation)."""
+
+    label: str                 # row label
+    kind: str                  # catalogue kind, or 'software_iq'
+    target: str
+    magnitude: float | None    # None: the kind has no size
+    unit: str
+    aux: tuple = ()            # sorted (name, value)
+    iq_mode: str = ''          # software_iq: 'zero', 'gain' or 'offset'
+
+    def spec(self, onset_s: float) -> dict:
+        """The fault mapping for :meth:`joint_faults.schedule.Schedule.from_dict`."""
+        d = {'id': 'table', 'kind': self.kind, 'target': self.target, 'start_s': onset_s}
+        if self.magnitude is not None:
+            d['magnitude'] = self.magnitude
+        if self.aux:
+            d['aux'] = dict(self.aux)
+        return d
+
+    def size_text(self) -> str:
+        """Magnitude as printed in the table."""
+        parts = []
+        if self.magnitude is not None:
+            unit = '' if self.unit == '-' else self.unit
+            parts.append(f'{self.magnitude:g} {unit}'.strip())
+        parts += [f'{k} {v:g}' for k, v in self.aux]
+        return ', '.join(parts) or '-'
+
+
+_SENS = ('q', 'theta_m', 'tau_j', 'i1', 'u_dc')
+_SU = {'q': 'rad', 'theta_m': 'rad', 'tau_j': 'N m', 'i1': 'A', 'u_dc': 'V'}
+#: offsets clearly beyond the sensor noise / resolution.  theta_m: 2 pi/p = 0.628 rad would be
+#: invisible to the commutation; 0.3 rad (3 rad electrical) is a real encoder offset.
+_OFFSET = {'q': 0.02, 'theta_m': 0.3, 'tau_j': 5.0, 'i1': 0.5, 'u_dc': 5.0}
+_NOISE = {'q': 0.002, 'theta_m': 0.1, 'tau_j': 1.0, 'i1': 0.3, 'u_dc': 3.0}
+_PEAKV = {'q': 0.05, 'theta_m': 2.0, 'tau_j': 20.0, 'i1': 5.0, 'u_dc': 20.0}
+_DRIFT = {'q': 0.02, 'theta_m': 0.5, 'tau_j': 5.0, 'i1': 0.5, 'u_dc': 5.0}
+_TOPICS = ('motor_encoder', 'link_encoder')
+
+
+def _c(kind: str, target: str, magnitude: float | None = None, unit: str = '-',
+       aux: dict | None = None) -> Case:
+    return Case(f'{kind} {target}', kind, target, magnitude, unit,
+                tuple(sorted((aux or {}).items())))
+
+
+def catalogue_cases() -> list[Case]:
+    """The rows of Tables A-D: every catalogue kind, one target per sensor/component type."""
+    cases: list[Case] = []
+    for s in _SENS:
+        u = _SU[s]
+        cases += [_c('sensor_gain', s, 1.5), _c('sensor_offset', s, _OFFSET[s], u),
+                  _c('sensor_noise', s, _NOISE[s], u), _c('sensor_hold', s),
+                  _c('sensor_zero', s), _c('sensor_peak', s, _PEAKV[s], u),
+                  _c('sensor_drift', s, _DRIFT[s], f'{u}/s'),
+                  _c('sensor_calibration', s, 1.1, aux={'offset': _OFFSET[s] / 2})]
+    cases += [_c('adc_bit_stuck', 'tau_j', aux={'bit': 10, 'level': 1}),
+              _c('adc_bit_stuck', 'i1', aux={'bit': 6, 'level': 1}),
+              _c('adc_bit_stuck', 'u_dc', aux={'bit': 8, 'level': 1}),
+              _c('current_burned', 'i1')]
+    for s in ('q', 'theta_m'):
+        cases += [_c('encoder_skip', s), _c('encoder_line_loss', s, aux={'line': 0}),
+                  _c('position_shift', s, 0.02 if s == 'q' else 0.5, 'rad/s')]
+    cases += [_c('torque_positioning', 'tau_j', 0.8, 'rad'),
+              _c('torque_overrange', 'tau_j', 5.0, 'N m', aux={'range': 1.0, 'gain': 1.0}),
+              _c('inverter_shutdown', 'inverter'), _c('switch_open', 's1'),
+              _c('switch_closed', 's1'), _c('balanced_closed', 'odd'),
+              _c('switch_short', 's1'), _c('balanced_short', 'odd'), _c('switch_idle', 's1'),
+              _c('phase_break', 'ab'), _c('phase_short', 'ab'),
+              _c('winding_short', 'ab', 0.5), _c('side_current', 'a', 5.0, 'ohm'),
+              _c('gear_break', 'gear'), _c('link_blocked', 'link'),
+              _c('motor_blocked', 'motor'), _c('friction_gain', 'motor', 20.0),
+              _c('friction_gain', 'link', 20.0),
+              _c('torque_ripple', 'motor', 5.0, aux={'position': 0.0, 'width': 1.0}),
+              _c('bearing_wear', 'motor', 0.2, 'N m', aux={'order': 7.0}),
+              _c('ratcheting', 'gear', 2.0, 'N m', aux={'step': 0.02}),
+              _c('bus_noise', 'bus', 5.0, 'V'), _c('bus_drop', 'bus', 0.5),
+              _c('bus_shutdown', 'bus')]
+    for topic in _TOPICS:
+        cases += [_c('msg_drop', topic, 0.5, aux={'seed': 1}),
+                  _c('msg_delay', topic, 0.01, 's'), _c('msg_stale', topic),
+                  _c('msg_reorder', topic), _c('cable_break', topic)]
+    cases += [_c('command_late', 'command', 0.01, 's'), _c('command_missing', 'command')]
+    return cases
+
+
+_IQ_OFFSET_A = 0.5
+#: rows of thesis Tables 6.3-6.5 and the thesis's marks (limit checks dq, dtheta_m, tau_J, i_q;
+#: observers tau_m, tau_f, tau_D, tau_ext, q; parity none, iso q, iso theta_m, iso tau_J)
+PROTOTYPE_ROWS = (
+    ('shutdown q', ('sensor_zero', 'q'), '*---', '--XXX', '*-XX'),
+    ('shutdown theta_m', ('sensor_zero', 'theta_m'), '-*--', '--XXX', 'XX-X'),
+    ('shutdown i_q', ('software_iq', 'zero'), '----', '-----', '----'),
+    ('shutdown tau_J', ('sensor_zero', 'tau_j'), '----', '-----', '----'),
+    ('amplify q', ('sensor_gain', 'q'), '*---', '--X*X', 'X-XX'),
+    ('amplify theta_m', ('sensor_gain', 'theta_m'), '-*--', '--XXX', 'XX-X'),
+    ('amplify i_q', ('software_iq', 'gain'), '----', '-----', 'XXXX'),
+    ('amplify tau_J', ('sensor_gain', 'tau_j'), '----', '-----', '----'),
+    ('offset q', ('sensor_offset', 'q'), '*---', '--**X', '*-*X'),
+    ('offset theta_m', ('sensor_offset', 'theta_m'), '-*--', '--**X', '**-X'),
+    ('offset i_q', ('software_iq', 'offset'), '----', '-----', '----'),
+    ('offset tau_J', ('sensor_offset', 'tau_j'), '----', '-----', '----'),
+    ('unplug q', ('cable_break', 'link_encoder'), '*---', '--XXX', '--XX'),
+    ('unplug theta_m', ('cable_break', 'motor_encoder'), '-*--', '--*-X', 'XXXX'),
+    ('unplug tau_J', ('cable_break', 'joint_torque'), '--X-', '---XX', 'XXX-'),
+    ('friction gain', ('friction_gain', 'motor'), '----', '-----', 'XXXX'),
+)
+PROTO_LIM = ('lim_dq', 'lim_dtheta_m', 'lim_tau_j', 'lim_i_q')
+PROTO_OBS = ('obs_tau_m', 'obs_tau_f', 'obs_tau_d', 'obs_tau_ext', 'obs_q')
+PROTO_PAR = ('par_none', 'par_iso_q', 'par_iso_theta_m', 'par_iso_tau_j')
+_THESIS_MARK = {'X': STEADY, '*': PEAK, '-': NONE}
+
+
+def prototype_cases() -> list[Case]:
+    """The rows of Table E (thesis Table 6.2 faults)."""
+    out = []
+    for label, (kind, tgt), *_ in PROTOTYPE_ROWS:
+        if kind == 'software_iq':
+            mag = {'zero': None, 'gain': 1.5, 'offset': _IQ_OFFSET_A}[tgt]
+            unit = {'zero': '-', 'gain': '-', 'offset': 'A'}[tgt]
+            out.append(Case(label, kind, 'i_q', mag, unit, (), tgt))
+        elif kind == 'sensor_gain':
+            out.append(Case(label, kind, tgt, 1.5, '-'))
+        elif kind == 'sensor_offset':
+            out.append(Case(label, kind, tgt, _OFFSET[tgt], _SU[tgt]))
+        elif kind == 'friction_gain':
+            out.append(Case(label, kind, tgt, 20.0, '-'))
+        else:
+            out.append(Case(label, kind, tgt, None, '-'))
+    return out
+
+
+# ----------------------------------------------------------------------------- running
+@dataclass
+class CaseResult:
+    """Marks of one row: per residual name, plus the comm column and the verdict."""
+
+    case: Case
+    marks: dict = field(default_factory=dict)
+    comm: str = NONE
+    verdict: str = NONE
+    error: str = ''
+
+
+def _iq_manipulation(rec, case: Case, onset_s: float) -> None:
+    """Software-side fault on the recorded i_q (thesis Table 6.2), in place."""
+    after = rec.t >= onset_s
+    col = rec.u[:, IN_IQ]
+    if case.iq_mode == 'zero':
+        col[after] = 0.0
+    elif case.iq_mode == 'gain':
+        col[after] *= case.magnitude
+    elif case.iq_mode == 'offset':
+        col[after] += case.magnitude
+    else:
+        raise TableError(f'unknown i_q manipulation {case.iq_mode!r}')
+
+
+def _comm_text(rec, onset_s: float) -> str:
+    from joint_fdi.signals import GROUP_NAMES
+    after = rec.t >= onset_s
+    parts = []
+    for g in rec.groups:
+        gi = GROUP_NAMES.index(g)
+        share = float(np.mean(rec.comm_code[after, gi] != 0)) if after.any() else 0.0
+        if share > 0.0:
+            parts.append(f'{g} {100.0 * share:.0f} %')
+    return ', '.join(parts) or NONE
+
+
+def run_case(case: Case, seed: int = 0, trajectory: str = 'thesis',
+             inputs: Sequence[str] | None = None, onset_s: float = ONSET_S,
+             duration_s: float = DURATION_S, thresholds_path: str | None = None
+             ) -> CaseResult:
+    """Simulate one fault, run the FDI with the shipped thresholds and classify every residual."""
+    from joint_faults.schedule import Schedule
+    from joint_sim.faults import Injector
+    from joint_sim.params import load_params
+    from joint_sim.simulate import simulate
+
+    from joint_fdi.calibrate import run_core
+    from joint_fdi.core import FdiCore
+    from joint_fdi.evaluation import recording_from_sim
+    from joint_fdi.params import load_fdi_params
+    from joint_fdi.thresholds import Thresholds
+
+    p = load_params(overrides={'trajectory.kind': trajectory, 'sim.seed': seed})
+    try:
+        if case.kind == 'software_iq':
+            res = simulate(p, duration_s)
+        else:
+            sched = Schedule.from_dict({'faults': [case.spec(onset_s)]})
+            res = simulate(p, duration_s, faults=Injector(p, sched))
+    except (ValueError, RuntimeError) as err:
+        return CaseResult(case, error=f'simulation failed: {err}')
+    rec = recording_from_sim(res, inputs=inputs)
+    if case.kind == 'software_iq':
+        if 'i_q' not in rec.groups:
+            raise TableError('the i_q manipulation needs the i_q input')
+        _iq_manipulation(rec, case, onset_s)
+    core = FdiCore(load_fdi_params(), Thresholds.load(thresholds_path), rec.groups)
+    out = run_core(core, rec)
+    enabled = set(core.availability.enabled)
+    marks = {}
+    for name in RESIDUAL_NAMES:
+        if name in enabled:
+            marks[name] = classify(out.flags[:, RESIDUAL_INDEX[name]], out.t, onset_s)
+        else:
+            marks[name] = 'n/a'
+    after = [v for v, t in zip(out.verdict, out.t) if t >= onset_s and v]
+    verdict = Counter(after).most_common(1)[0][0] if after else NONE
+    return CaseResult(case, marks=marks, comm=_comm_text(rec, onset_s), verdict=verdict)
+
+
+def _run_job(job: tuple) -> CaseResult:
+    case, seed, trajectory, inputs, thresholds_path = job
+    return run_case(case, seed, trajectory, inputs, thresholds_path=thresholds_path)
+
+
+def run_all(seed: int = 0, jobs: int = 2, thresholds_path: str | None = None,
+            cases: Iterable[Case] | None = None, proto_cases: Iterable[Case] | None = None
+            ) -> tuple[list[CaseResult], list[CaseResult]]:
+    """Results of Tables A-D (full variant, thesis trajectory) and Table E (prototype)."""
+    full = list(catalogue_cases() if cases is None else cases)
+    proto = list(prototype_cases() if proto_cases is None else proto_cases)
+    work = ([(c, seed, 'thesis', None, thresholds_path) for c in full]
+            + [(c, seed, 'prototype', PROTOTYPE_INPUTS, thresholds_path) for c in proto])
+    if jobs <= 1:
+        results = [_run_job(w) for w in work]
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            results = list(ex.map(_run_job, work, chunksize=2))
+    return results[:len(full)], results[len(full):]
+
+
+# ----------------------------------------------------------------------------- Markdown
+def _md_table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]:
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '|'.join('---' for _ in header) + '|']
+    lines += ['| ' + ' | '.join(r) + ' |' for r in rows]
+    return lines
+
+
+def _result_rows(results: Sequence[CaseResult], names: Sequence[str]) -> list[list[str]]:
+    rows = []
+    for r in results:
+        c = r.case
+        lead = [f'`{c.kind}`', f'`{c.target}`', c.size_text()]
+        if r.error:
+            rows.append(lead + [r.error] + [''] * (len(names) + 1))
+        else:
+            rows.append(lead + [r.marks[n] for n in names] + [r.comm, r.verdict])
+    return rows
+
+
+_GROUPS = (
+    ('A', 'limit checks', 'lim_', 'Thesis Table 5.2: dq: noise, amplification, offset, shutdown '
+     'of q; dtheta_m: the same of theta_m; tau_J: blocked link; |i_k|: no reliable detection; '
+     'sum of line currents: noise, amplification, offset, hold/shutdown of any current sensor.'),
+    ('B', 'parameter estimation', 'est_', 'Thesis 5.2: the direct quotients are singular where '
+     'the deflection crosses zero (their calibrated thresholds are huge, so they never flag); '
+     'the thesis found parameter estimation not promising.'),
+    ('C', 'observers', 'obs_', 'Thesis Table 5.3: tau_m, tau_f: no reliable detection; tau_D: '
+     'every fault of q and theta_m, blocked link, gear break; tau_ext: sudden changes of q, '
+     'blocked link; q^: every fault of q and theta_m; i_line: every fault of the current '
+     'sensors, the inverter and the BLDC.'),
+    ('D', 'parity equations', 'par_', 'Thesis 5.4: each isolating equation stays quiet for '
+     'faults of the signal it replaces.'),
+)
+
+
+def markdown(full: Sequence[CaseResult], proto: Sequence[CaseResult], seed: int = 0) -> str:
+    """Tables A-E as Markdown."""
+    lines = [
+        f'Generated by `fdi_table --seed {seed}` with the shipped thresholds.  Each fault: '
+        f'abrupt, permanent, onset {ONSET_S:g} s, {DURATION_S:g} s run, seed {seed}.  '
+        f'`{STEADY}` steady flag (flags spanning >= {STEADY_SPAN_S:g} s or >= '
+        f'{STEADY_TOTAL_S:g} s in total after the onset), `{PEAK}` short peak then no flag, '
+        f'`{NONE}` not detected, `n/a` residual not evaluated on these signals; `comm`: signal '
+        'groups with missing messages after the onset (share of samples; the residuals that '
+        'need them are not evaluated meanwhile); `verdict`: most frequent isolation verdict '
+        'after the onset.', '']
+    for letter, title, prefix, note in _GROUPS:
+        names = [n for n in RESIDUAL_NAMES if n.startswith(prefix)]
+        lines += [f'**Table {letter}: {title}** (every signal, thesis trajectory)', '']
+        lines += _md_table(['fault', 'target', 'magnitude'] + [f'`{n}`' for n in names]
+                           + ['comm', 'verdict'], _result_rows(full, names))
+        lines += ['', note, '']
+    lines += [
+        '**Table E: prototype variant** (chapter 6: inputs q, theta_m, tau_J, i_q; prototype '
+        'trajectory; the faults of thesis Table 6.2).  Cell: this FDI / thesis Tables 6.3-6.5.  '
+        'The i_q faults are software-side manipulations of the recorded i_q after the '
+        'simulation (as on the prototype, Table 6.2 "software"); the other sensor faults act '
+        'in the sensors, so theta_m faults also reach the controller and the commutation.  '
+        'unplug = `cable_break` of the sensor topic (the FDI then marks the signal missing '
+        'instead of reading zeros).', '']
+    idx = {row[0]: row for row in PROTOTYPE_ROWS}
+    for sub, names, col in (('E1', PROTO_LIM, 2), ('E2', PROTO_OBS, 3), ('E3', PROTO_PAR, 4)):
+        title = {'E1': 'limit checks (Table 6.3)', 'E2': 'observers (Table 6.4)',
+                 'E3': 'parity equations (Table 6.5)'}[sub]
+        rows = []
+        for r in proto:
+            thesis = idx[r.case.label][col]
+            lead = [r.case.label, r.case.size_text()]
+            if r.error:
+                rows.append(lead + [r.error] + [''] * (len(names) + 1))
+                continue
+            rows.append(lead + [f'{r.marks[n]} / {_THESIS_MARK[thesis[i]]}'
+                                for i, n in enumerate(names)] + [r.comm, r.verdict])
+        lines += [f'**Table {sub}: prototype, {title}**', '']
+        lines += _md_table(['fault', 'magnitude'] + [f'`{n}`' for n in names]
+                           + ['comm', 'verdict'], rows)
+        lines.append('')
+    return '\n'.join(lines).rstrip() + '\n'
+
+
+def replace_between_markers(text: str, body: str) -> str:
+    """``text`` with everything between the fdi-table markers replaced by ``body``."""
+    a = text.find(MARK_START)
+    b = text.find(MARK_END)
+    if a < 0 or b < 0 or b < a:
+        raise TableError(f'README has no {MARK_START} ... {MARK_END} markers (in this order)')
+    return text[:a + len(MARK_START)] + '\n' + body + text[b:]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``fdi_table``; 0, or 2 on bad input (nothing written)."""
+    ap = argparse.ArgumentParser(prog='fdi_table', description=__doc__.splitlines()[0])
+    ap.add_argument('--out-md', help='write the tables to this Markdown file')
+    ap.add_argument('--readme', help='replace the text between the markers '
+                                     f'{MARK_START} and {MARK_END} of this file')
+    ap.add_argument('--seed', type=int, default=0, help='simulation seed')
+    ap.add_argument('--jobs', type=int, default=2, help='worker processes')
+    ap.add_argument('--thresholds', help='thresholds file (default: the shipped one)')
+    args = ap.parse_args(argv)
+    readme_text = None
+    try:
+        if args.jobs < 1:
+            raise TableError(f'--jobs must be >= 1, got {args.jobs}')
+        if args.seed < 0:
+            raise TableError(f'--seed must be >= 0, got {args.seed}')
+        from joint_fdi.thresholds import ThresholdError, Thresholds
+        try:
+            Thresholds.load(args.thresholds)
+        except ThresholdError as err:
+            raise TableError(str(err)) from err
+        if args.readme:
+            try:
+                readme_text = Path(args.readme).read_text()
+            except OSError as err:
+                raise TableError(f'cannot read {args.readme}: {err}') from err
+            replace_between_markers(readme_text, '')
+    except TableError as err:
+        print(f'fdi_table: error: {err}', file=sys.stderr)
+        return 2
+    full, proto = run_all(args.seed, args.jobs, args.thresholds)
+    md = markdown(full, proto, args.seed)
+    if args.out_md:
+        Path(args.out_md).write_text(md)
+        print(f'wrote {args.out_md}')
+    if readme_text is not None:
+        Path(args.readme).write_text(replace_between_markers(readme_text, md))
+        print(f'updated {args.readme}')
+    if not args.out_md and readme_text is None:
+        print(md)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,133 @@
+"""Tests of joint_fdi.compare against closed-form figures, simulated runs and the CLI."""
+from __future__ import annotations
+
+import sys
+import types
+
+import numpy as np
+import pytest
+import yaml
+from joint_fdi.compare import ComparisonError, compare, main
+from joint_fdi.recording import from_signals
+from numpy.testing import assert_allclose
+
+DT = 1e-3
+
+
+def _rec(f, n: int = 3000, t0: float = 0.0, source: str = ''):
+    t = t0 + np.arange(n) * DT
+    return from_signals(t, {'q': f(t), 'tau_j': 5.0 * np.cos(2 * np.pi * 0.9 * t)},
+                        source=source)
+
+
+def _q(t):
+    return 0.2 * np.sin(2 * np.pi * 0.8 * t) + 0.05 * np.sin(2 * np.pi * 3.1 * t)
+
+
+def test_self_comparison_is_exact():
+    r = _rec(_q)
+    c = compare(r, r)
+    assert c.lag_s == pytest.approx(0.0, abs=1e-6)
+    for s in c.signals.values():
+        assert s.rms_error == pytest.approx(0.0, abs=1e-9)
+        assert s.correlation == pytest.approx(1.0, abs=1e-9)
+    assert set(c.signals) == {'q', 'tau_j'}
+
+
+def test_offset_gives_rms_equal_offset():
+    """proto = sim + c: RMS error = mean error = max |error| = c, correlation 1."""
+    c0 = 0.01
+    sim, proto = _rec(_q), _rec(lambda t: _q(t) + c0)
+    s = compare(sim, proto, signals=['q'], max_lag_s=0.0)['q']
+    assert_allclose([s.rms_error, s.mean_error, s.max_abs_error], c0, rtol=1e-9)
+    assert_allclose(s.correlation, 1.0, atol=1e-12)
+    assert_allclose(s.nrms, c0 / np.sqrt(np.mean(proto.signal('q') ** 2)), rtol=1e-9)
+
+
+def test_gain_closed_form():
+    """proto = g sim: RMS error = |g - 1| rms(sim), nRMS = |g - 1| / g, correlation 1."""
+    g = 1.2
+    sim, proto = _rec(_q), _rec(lambda t: g * _q(t))
+    s = compare(sim, proto, signals=['q'], max_lag_s=0.0)['q']
+    assert_allclose(s.rms_error, (g - 1) * np.sqrt(np.mean(sim.signal('q') ** 2)), rtol=1e-9)
+    assert_allclose(s.nrms, (g - 1) / g, rtol=1e-9)
+    assert_allclose(s.correlation, 1.0, atol=1e-12)
+
+
+def test_lag_is_found_and_removed():
+    """proto(t) = sim(t - L) with L = 12.4 ms: lag found to 0.05 ms, residual error tiny."""
+    lag = 0.0124
+    sim = _rec(_q)
+    proto = from_signals(sim.t, {'q': _q(sim.t - lag),
+                                 'tau_j': 5.0 * np.cos(2 * np.pi * 0.9 * (sim.t - lag))})
+    c = compare(sim, proto, max_lag_s=0.05)
+    assert_allclose(c.lag_s, lag, atol=5e-5)
+    assert c['q'].nrms < 1e-3
+    # without the lag search the error is the closed form of a shifted sine pair (first order)
+    c0 = compare(sim, proto, max_lag_s=0.0)
+    assert c0['q'].nrms > 10 * c['q'].nrms
+
+
+def test_different_time_bases_use_overlap():
+    sim = _rec(_q, n=3000)
+    t = 0.5 + np.arange(1000) * 2e-3
+    proto = from_signals(t, {'q': _q(t)})
+    c = compare(sim, proto, max_lag_s=0.0)
+    assert c.t_start_s == pytest.approx(0.5)
+    assert c.sample_period_s == pytest.approx(2e-3)
+    assert list(c.signals) == ['q']
+    assert c['q'].nrms < 1e-4
+
+
+def test_sim_vs_sim_other_seed_small_nrms():
+    """Two fault-free thesis runs differing only in noise seed: nRMS of q, theta_m < 1 %,
+    tau_j < 10 %."""
+    from joint_fdi.evaluation import recording_from_sim
+    from joint_sim.params import load_params
+    from joint_sim.simulate import simulate
+    recs = [recording_from_sim(simulate(load_params(overrides={'sim.seed': s}), 3.0),
+                               inputs=['q', 'theta_m', 'tau_j', 'i_q']) for s in (0, 1)]
+    c = compare(*recs)
+    assert c['q'].nrms < 0.01 and c['theta_m'].nrms < 0.01
+    assert c['tau_j'].nrms < 0.10
+    assert c['q'].correlation > 0.999
+    assert abs(c.lag_s) <= 2e-3
+
+
+def test_errors():
+    r = _rec(_q)
+    with pytest.raises(ComparisonError, match='overlap'):
+        compare(r, _rec(_q, t0=10.0))
+    with pytest.raises(ComparisonError, match='not in both'):
+        compare(r, r, signals=['i_q'])
+    with pytest.raises(ComparisonError, match='unknown signal'):
+        compare(r, r, signals=['bogus'])
+    other = from_signals(r.t, {'theta_m': r.signal('q')})
+    with pytest.raises(ComparisonError, match='share no signal'):
+        compare(r, other)
+    with pytest.raises(ComparisonError, match='too short'):
+        compare(r, _rec(_q, n=5))
+
+
+def test_cli_writes_yaml_and_plots(tmp_path, monkeypatch, capsys):
+    """main() with the loader monkeypatched: comparison.yaml and one PNG per signal."""
+    recs = {'sim.csv': _rec(_q, source='sim'), 'proto.csv': _rec(lambda t: _q(t) + 0.01)}
+    mod = types.ModuleType('joint_fdi.sources')
+    mod.load_recording = lambda path, mapping=None, params=None: recs[path.name]
+    monkeypatch.setitem(sys.modules, 'joint_fdi.sources', mod)
+    for name in recs:
+        (tmp_path / name).write_text('placeholder\n')
+    out = tmp_path / 'cmp'
+    assert main([str(tmp_path / 'sim.csv'), str(tmp_path / 'proto.csv'), '--out',
+                 str(out)]) == 0
+    doc = yaml.safe_load((out / 'comparison.yaml').read_text())
+    assert_allclose(doc['signals']['q']['rms_error'], 0.01, rtol=1e-6)
+    assert sorted(p.name for p in out.glob('*.png')) == ['compare_q.png', 'compare_tau_j.png']
+    assert 'rms err' in capsys.readouterr().out
+
+
+def test_cli_bad_input_exit_2(tmp_path, capsys):
+    out = tmp_path / 'cmp'
+    assert main([str(tmp_path / 'a.csv'), str(tmp_path / 'b.csv'), '--out', str(out)]) == 2
+    assert 'does not exist' in capsys.readouterr().err
+    assert not out.exists()
