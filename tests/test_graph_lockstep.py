@@ -32,7 +32,7 @@ def lockstep_run(tmp_path_factory):
 def test_all_processes_end_cleanly(lockstep_run):
     summary, _ = lockstep_run
     assert summary.exit_codes == {'recorder': 0, 'fault_manager': 0, 'sensors': 0,
-                                  'controller': 0, 'plant': 0}
+                                  'controller': 0, 'plant': 0, 'fdi': 0}
     assert summary.killed == []
     assert summary.misses == 0
 

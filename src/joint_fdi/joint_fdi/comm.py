@@ -16,8 +16,8 @@ a sample is held by the core and the residuals using it are not evaluated):
   or in ``late``);
 - ``out_of_order``: a message older than the previous one of its group (still used if in time);
 - ``delayed``: a message that arrived after messages two or more samples newer (used, but
-  flagged in the sample's communication code).  In lock-step runs this never happens without
-  a fault; in real time it measures transport delay.
+  flagged in the sample's communication code): a delay fault, or transport jitter (a loaded
+  machine stalls one topic's delivery by tens of ms now and then).
 
 The same class runs in the FDI node (arrival order) and in the offline replay (bag order), so the
 two produce the same samples from the same message sequence.

@@ -8,9 +8,9 @@ The rules follow the structure of the residuals:
   inverter (a current that leaves the delta);
 - the output observer q^ (5.24) ties q, theta_m and tau_J together; the parity equations with
   one of them replaced by its analytical redundancy (5.46, 5.49, 5.54) tell which: the one that
-  stays quiet while the others flag is the suspect (the idea of 5.4; q enters the motor-side
-  balance only through the damping, so q^ alone without a parity flag points to the link
-  encoder);
+  stays quiet while the others flag is the suspect (the idea of 5.4); q^ alone (a slow fault)
+  cannot tell the three apart: the verdict is then the class, or the specific sensor isolated
+  earlier from the onset's transient; a fast motion that q^ confirms is not a sensor fault;
 - line-current observer residuals (several) without a sum flag, or the drive not delivering the
   commanded torque, point to the inverter / motor;
 - the parity equations or tau_ext flagged with consistent sensors point to the mechanics
@@ -36,6 +36,10 @@ COMPONENTS = ('link_encoder', 'motor_encoder', 'torque_sensor', 'current_sensor_
               'current_sensor_2', 'current_sensor_3', 'inverter_motor', 'mechanics',
               'position_torque_sensors', 'unknown') + tuple(f'comm:{g}' for g in GROUP_NAMES)
 HOLD_S = 0.5
+#: verdicts that name a class of components; a held verdict inside the class is kept (the
+#: specific one was isolated from a more telling pattern, e.g. the transient at the onset)
+GENERIC = {'position_torque_sensors': {'link_encoder', 'motor_encoder', 'torque_sensor'},
+           'unknown': set(COMPONENTS)}
 
 _I = RESIDUAL_INDEX
 
@@ -66,12 +70,11 @@ def suspect(f: tuple) -> str:
                                          ('torque_sensor', par_tj)) if not flag]
         if len(quiet) == 1 and (par_none or sum((par_q, par_th, par_tj)) == 2):
             return quiet[0]
-        if f[_I['lim_dq']] and not f[_I['lim_dtheta_m']]:
-            return 'link_encoder'
+        if not f[_I['obs_q']]:
+            # the position sensors agree: the joint really moves that fast
+            return 'mechanics'
         if f[_I['lim_dtheta_m']] and not f[_I['lim_dq']] and not par_th:
             return 'motor_encoder'
-        if not (par_none or par_q or par_th or par_tj):
-            return 'link_encoder'
         return 'position_torque_sensors'
     if sum(obs_i) >= 2 or f[_I['obs_tau_cmd']]:
         return 'inverter_motor'
@@ -108,11 +111,18 @@ class Isolator:
                 return f'comm:{GROUP_NAMES[gaps[0]]}'
         return suspect(tuple(bool(x) for x in flags))
 
+    @staticmethod
+    def _merge(held: str, held_until: float, t: float, s: str) -> str:
+        """The verdict after ``s`` at ``t``: a generic ``s`` keeps a specific held verdict."""
+        if held and t <= held_until and held in GENERIC.get(s, ()):
+            return held
+        return s
+
     def step(self, t: float, flags: NDArray[np.bool_], valid=None) -> str:
         """Verdict at time ``t`` for one flag vector (``valid``: one flag per signal group)."""
         s = self._instant(flags, valid)
         if s:
-            self._verdict = s
+            self._verdict = self._merge(self._verdict, self._until, t, s)
             self._until = t + self.hold_s
         elif t > self._until:
             self._verdict = ''
@@ -136,7 +146,7 @@ class Isolator:
                     verdict = ''
             s = self._instant(flags[j], None if valid is None else valid[j])
             if s:
-                verdict, until = s, t[j] + self.hold_s
+                verdict, until = self._merge(verdict, until, t[j], s), t[j] + self.hold_s
             elif t[j] > until:
                 verdict = ''
             out[j] = verdict

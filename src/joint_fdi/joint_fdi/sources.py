@@ -765,20 +765,28 @@ def _read_bag(path: Path, mapping: SourceMapping | None, params: FdiParams,
     col = _Collector(params, groups)
     raw, error = [], None
     malformed: dict[str, int] = {}
+    pending: list = []
     try:
         for m in reader.messages(in_topics):
             if keep_raw and kind == 'graph':
                 raw.append(m)
             for g, stamp, vals in decode(m):
-                try:
-                    col.push(g, stamp, vals)
-                except AlignError as err:
-                    raise SourceError(f'{path}: message on {m.topic} at log time '
-                                      f'{m.log_time_ns} ns: {err}') from err
+                pending.append((stamp, g, vals, m.topic, m.log_time_ns))
     except SourceError as err:
         if not err.partial:
             raise
         error = err
+    # in stamp order (stable): a recorder takes its topics' queues in turns, so the bag's
+    # interleaving of topics is not the order in which the FDI node received them; within one
+    # stamp the bag order is kept.  A message the node got later than the alignment window (a
+    # delay fault) is therefore counted 'late' live but used here -- the only difference.
+    pending.sort(key=lambda item: item[0])
+    for stamp, g, vals, topic, log_ns in pending:
+        try:
+            col.push(g, stamp, vals)
+        except AlignError as err:
+            raise SourceError(f'{path}: message on {topic} at log time {log_ns} ns: '
+                              f'{err}') from err
     rec = col.recording(str(path))
     for g in rec.comm:
         rec.comm[g]['malformed'] = malformed.get(g, 0)

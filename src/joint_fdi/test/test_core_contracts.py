@@ -130,7 +130,8 @@ def _flags(*names):
     (('obs_q', 'par_none', 'par_iso_theta_m', 'par_iso_tau_j'), 'link_encoder'),
     (('obs_q', 'par_none', 'par_iso_q', 'par_iso_tau_j'), 'motor_encoder'),
     (('obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m'), 'torque_sensor'),
-    (('obs_q',), 'link_encoder'),
+    (('obs_q',), 'position_torque_sensors'),
+    (('lim_dq',), 'mechanics'),
     (('obs_i1', 'obs_i3'), 'inverter_motor'),
     (('obs_tau_cmd',), 'inverter_motor'),
     (('obs_tau_ext', 'lim_tau_j'), 'mechanics'),
@@ -143,10 +144,18 @@ def test_verdict_is_held_then_cleared():
     iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
     f = np.array(_flags('obs_q'))
     z = np.zeros(N_RES, dtype=bool)
-    assert iso.step(1.0, f) == 'link_encoder'
-    assert iso.step(1.4, z) == 'link_encoder'
+    assert iso.step(1.0, f) == 'position_torque_sensors'
+    assert iso.step(1.4, z) == 'position_torque_sensors'
     assert iso.step(1.51, z) == ''
     t = np.array([1.0, 1.4, 1.51, 1.6])
     iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
-    assert iso2.run(t, np.vstack([f, z, z, f])) == ['link_encoder', 'link_encoder', '',
-                                                     'link_encoder']
+    assert iso2.run(t, np.vstack([f, z, z, f])) == [
+        'position_torque_sensors', 'position_torque_sensors', '', 'position_torque_sensors']
+    # a specific verdict (from the onset's transient) survives the generic pattern that follows
+    onset = np.array(_flags('obs_q', 'par_none', 'par_iso_theta_m', 'par_iso_tau_j'))
+    iso3 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    t = np.array([1.0, 1.3, 1.7, 2.1, 2.7])
+    rows = np.vstack([onset, f, f, f, z])
+    assert iso3.run(t, rows) == ['link_encoder'] * 4 + ['']      # cleared 0.5 s after
+    iso4 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert [iso4.step(a, b) for a, b in zip(t, rows)] == ['link_encoder'] * 4 + ['']

@@ -1,11 +1,12 @@
 """Start the joint graph as separate processes, run a scenario, stop everything, summarize.
 
 This is what ``ros2 launch joint_sim joint_graph.launch.py`` does for users with a ROS 2
-install, for machines without ``ros2 launch``: it starts the recorder, the sensor publishers,
-the torque controller and the plant (each its console script, in its own process group, on a
-private ROS_DOMAIN_ID), waits for the plant to finish the scenario, stops the other processes
-with SIGINT (SIGKILL only after a bounded wait), checks that the recorder got every published
-message, prints a summary and writes the plots from the recorded bag.
+install, for machines without ``ros2 launch``: it starts the recorder, the FDI node (joint_fdi's
+``fdi``), the sensor publishers, the torque controller and the plant (each its console script,
+in its own process group, on a private ROS_DOMAIN_ID), waits for the plant to finish the
+scenario, stops the other processes with SIGINT (SIGKILL only after a bounded wait), checks that
+the recorder got every published message, prints a summary and writes the plots from the
+recorded bag.
 """
 from __future__ import annotations
 
@@ -124,11 +125,14 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
               bag: str | Path | None = None, domain_id: int | None = None,
               timeout_s: float | None = None, log_dir: Path | None = None,
               clock_every: int = 1, faults: bool = True,
-              scenario: str | Path | None = None) -> RunSummary:
+              scenario: str | Path | None = None, fdi: bool = True) -> RunSummary:
     """Run the graph once; ``bag=None`` runs without the recorder.
 
     ``faults`` starts the fault-injection service (``fault_manager``) with the optional
     ``scenario`` file; the plant starts only when the plant and sensor nodes hold the schedule.
+    ``fdi`` starts the FDI node (``joint_fdi``, shipped parameters and thresholds); the plant
+    waits for it too, and at the end it is stopped after the plant and the controller and
+    before the recorder, so that it evaluates and publishes every sample.
     """
     if scenario is not None and not faults:
         raise LaunchError('a scenario needs the fault service (faults=True)')
@@ -165,6 +169,10 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
             procs.append(_start('recorder', _script('recorder') + [
                 '--ros-args', '-p', f'bag_path:={bag_path}', '-p', f'params_file:={pfile}',
                 '-p', 'use_sim_time:=true'], env, log_dir))
+        if fdi:
+            # its times come from the message stamps (no /clock); its own parameter files
+            procs.append(_start('fdi', _script('fdi') + [
+                '--ros-args', '-p', f'observers:={observers}'], env, log_dir))
         # sensors and controller take every time from the message stamps: no use_sim_time, so
         # they need no /clock subscription (each one costs a message per period)
         wait = ['-p', 'wait_faults:=true'] if faults else []
@@ -175,7 +183,8 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
                 env, log_dir))
         procs.append(_start('sensors', _script('sensors') + common + wait, env, log_dir))
         procs.append(_start('controller', _script('controller') + common, env, log_dir))
-        wait_for = ['joint_sensors', 'joint_controller'] + (['joint_faults'] if faults else [])
+        wait_for = ['joint_sensors', 'joint_controller'] + (['joint_faults'] if faults else []) \
+            + (['joint_fdi'] if fdi else [])
         plant = _start('plant', _script('plant') + common + wait + [
             '-p', f'mode:={mode}', '-p', f'duration_s:={float(duration_s)}',
             '-p', f'wait_for:=[{",".join(wait_for)}]',
@@ -201,10 +210,14 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
         time.sleep(3.0 if mode == 'realtime' else 0.2)
         cpu = {p.name: cpu_seconds(p.popen.pid) for p in procs if p is not plant}
     finally:
-        # stop the consumers first and the recorder last, so that it drains everything
-        for p in [p for p in procs if p.name != 'recorder'] + \
-                [p for p in procs if p.name == 'recorder']:
+        # stop the producers first, then the FDI (it takes what is queued, evaluates the last
+        # samples and waits for their acks) and the recorder last, so that it drains everything
+        last = ('fdi', 'recorder')
+        for p in [p for p in procs if p.name not in last]:
             stop(p)
+        for name in last:
+            for p in [p for p in procs if p.name == name]:
+                stop(p, timeout_s=30.0 if name == 'fdi' else 10.0)
     wall = time.perf_counter() - t0
     published: dict = {}
     for p in procs:
@@ -267,13 +280,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--scenario', help='fault scenario YAML loaded by the fault service')
     ap.add_argument('--no-faults', action='store_true',
                     help='run without the fault-injection service')
+    ap.add_argument('--no-fdi', action='store_true', help='run without the FDI node')
     args = ap.parse_args(argv)
     bag = None if args.no_record else (
         args.bag or f'bags/{time.strftime("%Y%m%d_%H%M%S")}_{args.mode}')
     try:
         summary = run_graph(args.duration, args.mode, args.params, bag, args.domain_id,
                             clock_every=args.clock_every, faults=not args.no_faults,
-                            scenario=args.scenario)
+                            scenario=args.scenario, fdi=not args.no_fdi)
     except (LaunchError, ParameterError) as err:
         print(f'run_graph: {err}', file=sys.stderr)
         return 1

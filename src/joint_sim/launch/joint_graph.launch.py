@@ -2,10 +2,11 @@
 
     ros2 launch joint_sim joint_graph.launch.py mode:=lockstep duration_s:=3.0 bag:=bags/run1
 
-Starts the recorder (unless ``record:=false``), the sensor publishers, the torque controller and
-the plant, all with the same parameter file; the plant ends the run after ``duration_s`` and
-the launch shuts the rest down (SIGINT).  Without ``ros2 launch`` use the ``run_graph`` console
-script, which does the same and also checks the recording and writes the plots.
+Starts the recorder (unless ``record:=false``), the FDI node (joint_fdi ``fdi``), the sensor
+publishers, the torque controller and the plant, all with the same parameter file; the plant
+ends the run after ``duration_s`` and the launch shuts the rest down (SIGINT). Without ``ros2
+launch`` use the ``run_graph`` console script, which does the same and also checks the recording
+and writes the plots.
 """
 import os
 
@@ -31,7 +32,7 @@ def generate_launch_description():
                                        'duration_s': LaunchConfiguration('duration_s'),
                                        'wait_faults': True,
                                        'wait_for': ['joint_sensors', 'joint_controller',
-                                                    'joint_faults']}])
+                                                    'joint_faults', 'joint_fdi']}])
     return LaunchDescription([
         DeclareLaunchArgument('params_file', default_value=params),
         DeclareLaunchArgument('mode', default_value='lockstep',
@@ -51,6 +52,9 @@ def generate_launch_description():
              condition=IfCondition(record),
              parameters=[{'bag_path': LaunchConfiguration('bag'), 'params_file': params_file,
                           'use_sim_time': True}]),
+        # the FDI: shipped FDI parameters and thresholds, times from the message stamps
+        Node(package='joint_fdi', executable='fdi', name='joint_fdi', output='screen',
+             parameters=[{'observers': observers}]),
         # sensors and controller take their times from the message stamps (no /clock needed)
         Node(package='joint_sim', executable='sensors', name='joint_sensors', output='screen',
              parameters=common + [{'wait_faults': True}]),

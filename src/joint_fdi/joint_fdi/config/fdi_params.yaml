@@ -34,4 +34,4 @@
       recovery_s: 0.1
       current_source: auto
       pwm_steps_per_sample: 20           # 20 kHz PWM / 1 kHz samples
-      align_window_s: 0.02
+      align_window_s: 0.5                # a loaded 2-core machine stalls one topic by tens of ms

@@ -1,0 +1,198 @@
+"""FDI node ``joint_fdi``: measured signals in; residuals, flags, verdict, diagnostics out.
+
+Subscribes (deep, reliable) to the FDI input topics (``inputs``), runs
+:class:`joint_fdi.live.LiveFdi` on every message and publishes, per released sample, the
+residual vector and the method flags, the verdict when it changes (latched) and, every 0.1 s of
+plant time and on every level change, the DiagnosticArrays of ``/joint/fdi/diagnostics/<group>``
+and ``/diagnostics``. Dropped, late, duplicate and NaN messages are counted (communication
+diagnostics); a malformed message is logged (throttled), counted and skipped. On SIGINT/SIGTERM
+it takes what is still queued, flushes the aligner, publishes the rest, waits (bounded) for its
+readers' acks and prints ``published <topic> <n>`` lines and ``fdi: samples=.. latency_p50_ms=..
+p99_ms=.. cpu_s=..``.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from joint_fdi.core import FdiError
+from joint_fdi.live import DIAGNOSTIC_GROUPS, FLAG_NAMES, LiveError, LiveFdi, MalformedMessage
+from joint_fdi.params import FdiParameterError, load_fdi_params
+from joint_fdi.recording import COMM_EVENTS
+from joint_fdi.signals import RESIDUAL_NAMES
+from joint_fdi.thresholds import ThresholdError, Thresholds
+from joint_fdi.topics import FDI_INPUT_TOPICS
+from joint_msgs_py import interface as itf
+from joint_msgs_py.node_tools import ReadyAnnouncer, declare_observers
+
+DRAIN_IDLE_S = 0.3      # at exit: stop taking messages after this long without one [s]
+DRAIN_LIMIT_S = 8.0     # ... and after this long in any case [s]
+ACK_TIMEOUT_S = 5.0     # wait for the readers' acks at most this long per publisher [s]
+
+
+class FdiNodeError(ValueError):
+    """A parameter of the FDI node is invalid (bad file, unknown input topic)."""
+
+
+class FdiNode(Node):
+    """Thin node around :class:`LiveFdi`."""
+
+    def __init__(self) -> None:
+        super().__init__('joint_fdi')
+
+        def declare(name, default, text):
+            return self.declare_parameter(name, default, ParameterDescriptor(
+                description=text, read_only=True)).value
+        pfile = declare('params_file', '', 'FDI parameter YAML ("" = the shipped one)')
+        tfile = declare('thresholds_file', '', 'thresholds YAML ("" = the shipped one)')
+        inputs = declare('inputs', list(FDI_INPUT_TOPICS), 'input topics (subset of the '
+                         'FDI input topics; decides which residuals run)')
+        self.wait_for = set(declare('wait_for', Parameter.Type.STRING_ARRAY, 'nodes that must '
+                                    'announce /joint/ready before this one does') or [])
+        window = self.declare_parameter('align_window_s', -1.0, ParameterDescriptor(
+            description='alignment window [s] overriding processing.align_window_s of the '
+            'params file (-1: keep it)', read_only=True, floating_point_range=[
+                FloatingPointRange(from_value=-1.0, to_value=10.0)])).value
+        observers = declare_observers(self)
+        try:
+            over = {'processing.align_window_s': window} if window >= 0.0 else None
+            self.live = LiveFdi(load_fdi_params(pfile or None, over),
+                                Thresholds.load(tfile or None), inputs)
+        except (FdiParameterError, ThresholdError, LiveError, FdiError) as err:
+            raise FdiNodeError(str(err)) from None
+        self.get_logger().info('availability:\n' + self.live.core.availability.report())
+        pub = self.create_publisher
+        self.pub_res = pub(itf.JointState, itf.TOPIC_FDI_RESIDUALS, itf.QOS_STREAM)
+        self.pub_flags = pub(itf.JointState, itf.TOPIC_FDI_FLAGS, itf.QOS_STREAM)
+        # latched with its history (as the fault schedule): a verdict that changes quickly must
+        # not overwrite changes a slow reader (the recorder) has not acknowledged yet
+        self.pub_verdict = pub(itf.String, itf.TOPIC_FDI_VERDICT, itf.QOS_FAULTS)
+        self.pub_diag = {g: pub(itf.DiagnosticArray, f'{itf.TOPIC_FDI_DIAGNOSTICS}/{g}',
+                                itf.QOS_STREAM) for g in DIAGNOSTIC_GROUPS}
+        self.pub_all = pub(itf.DiagnosticArray, itf.TOPIC_DIAGNOSTICS, itf.QOS_STREAM)
+        self.pubs = [self.pub_res, self.pub_flags, self.pub_verdict, *self.pub_diag.values(),
+                     self.pub_all]
+        self.counts = {p.topic_name: 0 for p in self.pubs}
+        n = len(RESIDUAL_NAMES)
+        self.msg_res = itf.fdi_residuals_msg(0, self.live.names, [0.0] * n,
+                                             self.live.thresholds, [0.0] * n)
+        self.msg_flags = itf.named_vector_msg(0, FLAG_NAMES, [0.0] * len(FLAG_NAMES))
+        subs = [self.create_subscription(itf.msg_class(itf.TOPIC_TYPES[t]), t,
+                                         lambda m, t=t: self._on_msg(t, m), itf.recorder_qos(t))
+                for t in self.live.topics]
+        self.ready_nodes: set[str] = set()
+        if self.wait_for:
+            self.create_subscription(itf.String, itf.TOPIC_READY,
+                                     lambda m: self.ready_nodes.add(m.data), itf.QOS_LATCHED)
+        self.ready = ReadyAnnouncer(self, [(p, 0) for p in self.pubs], observers, subs,
+                                    extra=lambda: self.wait_for <= self.ready_nodes)
+        self.last_rx = 0.0
+        self.cpu0: float | None = None
+        self.cpu1 = 0.0
+
+    def _on_msg(self, topic: str, msg) -> None:
+        recv = time.perf_counter()
+        self.last_rx = recv
+        if self.cpu0 is None:
+            self.cpu0 = time.process_time()
+            self.ready.stop_repeating()
+        try:
+            outs = self.live.push(topic, msg, recv)
+        except MalformedMessage as err:
+            self.get_logger().warning(f'message skipped: {err}', throttle_duration_sec=1.0)
+            return
+        if outs:
+            self._publish(outs)
+
+    def _send(self, pub, msg) -> None:
+        pub.publish(msg)
+        self.counts[pub.topic_name] += 1
+
+    def _publish(self, outs) -> None:
+        for o in outs:
+            itf.fill_joint_state(self.msg_res, o.residuals, effort=o.flags.astype(float))
+            self._send(self.pub_res, itf.restamp(self.msg_res, o.stamp_ns))
+            itf.fill_joint_state(self.msg_flags, o.method_flags)
+            self._send(self.pub_flags, itf.restamp(self.msg_flags, o.stamp_ns))
+            if o.verdict_changed:
+                flagged = [RESIDUAL_NAMES[i] for i in o.flags.nonzero()[0]]
+                self._send(self.pub_verdict, itf.fdi_verdict_msg(o.stamp_ns, o.verdict, flagged))
+            if o.diag_due:
+                diag = self.live.diagnostics(o.t)
+                for g, statuses in diag.items():
+                    self._send(self.pub_diag[g], itf.diagnostics_msg(o.stamp_ns, statuses))
+                self._send(self.pub_all, itf.diagnostics_msg(
+                    o.stamp_ns, [s for g in DIAGNOSTIC_GROUPS for s in diag[g]]))
+        self.live.mark_published(outs, time.perf_counter())
+        self.cpu1 = time.process_time()
+
+    def finish(self, executor) -> None:
+        """Take what is still queued, flush the aligner, publish, wait for the acks."""
+        t_stop = time.perf_counter()
+        while rclpy.ok() and time.perf_counter() - t_stop < DRAIN_LIMIT_S and \
+                time.perf_counter() - max(self.last_rx, t_stop) < DRAIN_IDLE_S:
+            executor.spin_once(timeout_sec=0.05)
+        if not rclpy.ok():
+            return
+        outs = self.live.flush()
+        if outs:
+            self._publish(outs)
+        for p in self.pubs:
+            p.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+
+    def report(self) -> None:
+        """Print the published counts and the figures (read by the launcher / benchmark)."""
+        for topic in sorted(self.counts):
+            print(f'published {topic} {self.counts[topic]}')
+        lat = self.live.latency()
+        comm = self.live.comm_counts()
+        run_cpu = self.cpu1 - self.cpu0 if self.cpu0 is not None else 0.0
+        print(f'fdi: samples={self.live.samples} latency_p50_ms={lat["p50_ms"]:.3f} '
+              f'p99_ms={lat["p99_ms"]:.3f} max_ms={lat["max_ms"]:.3f} '
+              f'cpu_s={time.process_time():.3f} run_cpu_s={run_cpu:.3f} '
+              f'malformed={sum(self.live.malformed.values())} ' + ' '.join(
+                  f'{e}={sum(c[e] for c in comm.values())}' for e in COMM_EVENTS), flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``fdi`` (jazzy pattern; SIGINT/SIGTERM end the spin, then drain)."""
+    rclpy.init(args=argv if argv is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    node = None
+    try:
+        try:
+            node = FdiNode()
+        except (ValueError, ParameterException) as err:
+            print(f'fdi: invalid parameters: {err}', file=sys.stderr)
+            return 2
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
+        node.finish(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.report()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
