@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from joint_faults.catalogue import FIELDS, KINDS
+from joint_faults.catalogue import KINDS
 from joint_faults.client import _param
 from joint_msgs_py import interface as itf
 

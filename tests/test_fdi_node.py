@@ -55,7 +55,10 @@ def test_graph_with_fdi_records_every_sample(graph_run):
     res = [m for t, m in msgs if t == itf.TOPIC_FDI_RESIDUALS]
     assert [itf.stamp_ns(m.header.stamp) for m in res] == [k * 1_000_000 for k in range(n)]
     assert list(res[0].name) == [labelled_name(r) for r in RESIDUALS]
-    assert_array_equal(res[0].velocity, Thresholds.load().values)
+    # the thresholds applied: the line-current observer runs on the drive's duty trace from the
+    # second sample on (the first one has no previous period)
+    assert_array_equal(res[-1].velocity, Thresholds.load().values)
+    assert_array_equal(res[0].velocity, Thresholds.load().values_no_trace)
     topics = {t for t, _ in msgs}
     assert itf.TOPIC_FDI_VERDICT in topics and set(itf.FDI_DIAGNOSTIC_TOPICS) <= topics
     diag = [m for t, m in msgs if t == itf.TOPIC_DIAGNOSTICS]

@@ -5,16 +5,15 @@ recording (every signal, and the prototype's q, theta_m, tau_J, i_q), replicates
 ``--duration`` seconds and times :meth:`joint_fdi.core.FdiCore.run` on them (compiled kernel +
 flags + isolation), best of ``--repeat`` runs, pinned to one core after a warm-up that loads the
 compiled kernel.  As a baseline in the same run it times the live path
-(:meth:`FdiCore.step`, one Python call per sample) on a shorter stretch.  If
-:mod:`joint_fdi.replay` offers a bag replay function and ``--bag`` names a recorded bag, the
-end-to-end figure including bag decoding is printed too.  Prints figures; asserts nothing
+(:meth:`FdiCore.step`, one Python call per sample) on a shorter stretch.  End to end it times,
+on a graph bag (``--bag``, or one written from a ``--bag-duration`` simulation), reading it
+into a recording (:func:`joint_fdi.sources.load_recording`), ``replay`` without an output folder
+(read + FDI + summary) and ``replay`` writing its output bag.  Prints figures; asserts nothing
 (benchmarks are scripts, not tests).
 """
 from __future__ import annotations
 
 import argparse
-import importlib
-import inspect
 import os
 import sys
 import time
@@ -24,8 +23,6 @@ import numpy as np
 
 SAMPLE_RATE_HZ = 1000.0
 TARGET_FACTOR = 200.0
-#: names under which joint_fdi.replay may offer "replay this bag"
-REPLAY_FUNCTIONS = ('replay_bag', 'replay_path', 'replay_file', 'replay')
 
 
 def _tile(rec, n: int):
@@ -52,17 +49,43 @@ def _best(fn: Callable[[], object], repeat: int) -> float:
     return min(walls)
 
 
-def _bag_replay_function() -> tuple[Callable | None, str]:
+def _end_to_end(args, fp, th) -> None:
+    """Reading, replay without and with the output bag, on a graph bag; prints the figures."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from joint_fdi.replay import replay
+    from joint_fdi.sources import load_recording
+    tmp = Path(tempfile.mkdtemp(prefix='fdi_benchmark_'))
     try:
-        mod = importlib.import_module('joint_fdi.replay')
-    except ImportError as err:
-        return None, f'joint_fdi.replay is not available ({err})'
-    for name in REPLAY_FUNCTIONS:
-        fn = getattr(mod, name, None)
-        if callable(fn) and not inspect.isclass(fn):
-            return fn, f'joint_fdi.replay.{name}'
-    return None, ('joint_fdi.replay has no bag replay function (looked for '
-                  f'{", ".join(REPLAY_FUNCTIONS)})')
+        if args.bag:
+            bag = Path(args.bag)
+        else:
+            from joint_fdi.evaluation import write_graph_bag
+            from joint_sim.params import load_params
+            from joint_sim.simulate import simulate
+            bag = write_graph_bag(tmp / 'graph_bag', simulate(load_params(), args.bag_duration))
+        rec = load_recording(bag, params=fp)
+        span = float(rec.t[-1] - rec.t[0]) if rec.n > 1 else float('nan')
+        runs = {'read (load_recording)': lambda: load_recording(bag, params=fp),
+                'replay, no output folder': lambda: replay(bag, params=fp, thresholds=th,
+                                                           plots=False),
+                'replay, output bag + summary': lambda: replay(
+                    bag, params=fp, thresholds=th, out_dir=_fresh(tmp / 'out'), plots=False)}
+        print(f'end to end on {bag} ({rec.n} samples, {span:.1f} s), best of {args.repeat}:')
+        for name, fn in runs.items():
+            wall = _best(fn, args.repeat)
+            print(f'  {name:30s} {wall:7.3f} s -> {rec.n / wall:>10,.0f} samples/s = '
+                  f'{span / wall:7,.1f}x real time')
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _fresh(path):
+    import shutil
+    shutil.rmtree(path, ignore_errors=True)
+    return path
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,7 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--step-duration', type=float, default=5.0,
                     help='s of data for the per-sample (live path) baseline')
     ap.add_argument('--repeat', type=int, default=3, help='timed runs (best is reported)')
-    ap.add_argument('--bag', help='recorded bag for the end-to-end figure (joint_fdi.replay)')
+    ap.add_argument('--bag', help='graph bag for the end-to-end figures (default: one written '
+                                  'from a simulation)')
+    ap.add_argument('--bag-duration', type=float, default=10.0,
+                    help='s of the simulated graph bag written when --bag is not given')
     args = ap.parse_args(argv)
     if not (args.duration > 0 and args.sim_duration > 0 and args.step_duration > 0):
         print('fdi_benchmark: error: durations must be > 0 s', file=sys.stderr)
@@ -136,37 +162,7 @@ def main(argv: list[str] | None = None) -> int:
               f'at 1 kHz ({ok} the {TARGET_FACTOR:g}x target); per-sample FdiCore.step '
               f'baseline {rate_step:,.0f} samples/s = {rate_step / SAMPLE_RATE_HZ:,.1f}x; '
               f'ratio {rate / rate_step:,.0f}')
-    fn, what = _bag_replay_function()
-    if fn is None:
-        print(f'end-to-end bag replay: skipped: {what}')
-    elif not args.bag:
-        print(f'end-to-end bag replay: skipped: {what} exists; give --bag <recorded bag>')
-    else:
-        try:
-            walls = []
-            for _ in range(2):                   # the first call includes one-time imports
-                t1 = time.perf_counter()
-                out = fn(args.bag)
-                walls.append(time.perf_counter() - t1)
-            first, wall = walls
-        except (ValueError, RuntimeError, OSError, TypeError) as err:
-            print(f'end-to-end bag replay: failed: {what}({args.bag!r}): {err}')
-        else:
-            print(f'end-to-end bag replay: first call {first:.3f} s (one-time imports '
-                  'included), second call:')
-            t = getattr(out, 't', None)
-            if t is None and hasattr(getattr(out, 'recording', None), 't'):
-                t = out.recording.t                      # joint_fdi.replay.ReplayResult
-            if t is None and isinstance(out, tuple) and out and hasattr(out[0], 't'):
-                t = out[0].t
-            if t is not None and len(t) > 1:
-                span = float(t[-1] - t[0])
-                print(f'end-to-end bag replay ({what}, decoding included): {len(t)} samples '
-                      f'({span:.1f} s) in {wall:.3f} s -> {len(t) / wall:,.0f} samples/s = '
-                      f'{span / wall:,.0f}x real time')
-            else:
-                print(f'end-to-end bag replay ({what}, decoding included): {wall:.3f} s '
-                      '(sample count unknown)')
+    _end_to_end(args, fp, th)
     return 0
 
 

@@ -22,6 +22,7 @@ The shipped ``config/fdi_thresholds.yaml`` was generated with::
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import sys
 from collections.abc import Iterable, Sequence
@@ -134,13 +135,22 @@ def fault_free_residuals(seeds: Iterable[int] = DEFAULT_SEEDS,
         One ``(label, residuals)`` per run; residuals (n, N_RES), NaN where not evaluated.
         One simulation serves every variant of the same seed, trajectory, duration and load.
     """
+    fp = load_fdi_params() if fdi_params is None else fdi_params
+    return [(label, recording_residuals(rec, fp)) for label, rec in fault_free_recordings(
+        seeds, trajectories, durations_s, loads_nm, variants)]
+
+
+def fault_free_recordings(seeds: Iterable[int] = DEFAULT_SEEDS,
+                          trajectories: Iterable[str] = TRAJECTORIES,
+                          durations_s: Iterable[float] = DEFAULT_DURATIONS_S,
+                          loads_nm: Iterable[float] = DEFAULT_LOADS_NM,
+                          variants: Iterable[str] = tuple(VARIANTS)):
+    """``(label, Recording)`` of simulated fault-free runs (one simulation per variant set)."""
     grid = simulated_run_labels(seeds, trajectories, durations_s, loads_nm, variants)
     from joint_sim.params import load_params
     from joint_sim.simulate import simulate
 
     from joint_fdi.evaluation import recording_from_sim
-    fp = load_fdi_params() if fdi_params is None else fdi_params
-    out = []
     cache: dict = {}
     for seed, traj, dur, load, variant in grid:
         key = (seed, traj, dur, load)
@@ -152,9 +162,7 @@ def fault_free_residuals(seeds: Iterable[int] = DEFAULT_SEEDS,
         rec = recording_from_sim(cache[key], inputs=VARIANTS[variant])
         if variant == 'full_no_trace':
             rec.trace = None
-        label = f'sim:{traj}:seed={seed}:load={load:g}Nm:{dur:g}s:{variant}'
-        out.append((label, recording_residuals(rec, fp)))
-    return out
+        yield f'sim:{traj}:seed={seed}:load={load:g}Nm:{dur:g}s:{variant}', rec
 
 
 def calibrate_from_runs(runs: Sequence[tuple[str, NDArray]], margin: float = DEFAULT_MARGIN,
@@ -242,13 +250,65 @@ def build_parser() -> argparse.ArgumentParser:
                     help='constant link load torque(s) in N m, comma-separated')
     ap.add_argument('--variants', default=','.join(VARIANTS),
                     help='FDI input variants: full (every signal), prototype (q, theta_m, '
-                         'tau_j, i_q)')
+                         'tau_j, i_q), full_no_trace (every signal without the per-PWM duties)')
+    ap.add_argument('--check', metavar='THRESHOLDS', nargs='?', const='',
+                    help='validate instead of calibrate: run the given runs against a '
+                         "thresholds file ('' or none: the shipped one), print the largest "
+                         '|r|/threshold per residual and the false alarms; exit 1 if any')
     ap.add_argument('--margin', type=float, default=DEFAULT_MARGIN,
                     help='threshold = margin x fault-free max (>= 1)')
     ap.add_argument('--fdi-params', help='FDI parameter file (default: the shipped one)')
     ap.add_argument('--out', help='thresholds YAML to write (default: the shipped '
                                   'config/fdi_thresholds.yaml)')
     return ap
+
+
+def false_alarms(recordings, thresholds: Thresholds, fdi_params: FdiParams
+                 ) -> tuple[NDArray, NDArray, int, int]:
+    """Fault-free recordings through the FDI with ``thresholds``.
+
+    Returns per residual the largest |r|/threshold and the number of flagged samples, the
+    number of samples with a non-empty isolation verdict, and the number of runs.
+    """
+    worst = np.zeros(N_RES)
+    flagged = np.zeros(N_RES, dtype=np.int64)
+    verdicts = runs = 0
+    for _, rec in recordings:
+        out = FdiCore(fdi_params, thresholds, rec.groups).run_recording(rec)
+        thr = np.where(out.used_trace[:, None], thresholds.values, thresholds.values_no_trace)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            ratio = np.abs(out.residuals) / thr
+        worst = np.fmax(worst, np.nanmax(ratio, axis=0, initial=0.0))
+        flagged += out.flags.sum(axis=0)
+        verdicts += sum(1 for v in out.verdict if v)
+        runs += 1
+    return worst, flagged, verdicts, runs
+
+
+def _check(args, fp: FdiParams) -> int:
+    """``--check``: fault-free runs against a thresholds file; 1 if anything flags."""
+    th = Thresholds.load(args.check or None)
+    recs: list = []
+    if args.bags:
+        from joint_fdi.sources import load_recording
+        for bag in args.bags:
+            if not Path(bag).exists():
+                raise CalibrationError(f'bag {bag} does not exist')
+            recs.append((f'bag:{bag}', load_recording(bag, mapping=args.mapping, params=fp)))
+    if args.simulate:
+        recs = itertools.chain(recs, fault_free_recordings(
+            parse_seeds(args.seeds), _names(args.trajectories),
+            _floats(args.duration_s, '--duration-s'), _floats(args.loads, '--loads'),
+            _names(args.variants)))
+    worst, flagged, verdicts, runs = false_alarms(recs, th, fp)
+    print(f'{runs} fault-free runs against {args.check or "the shipped thresholds"}')
+    print(f'{"residual":17s} {"max |r|/threshold":>18s} {"flagged samples":>16s}')
+    for i, name in enumerate(RESIDUAL_NAMES):
+        print(f'{name:17s} {worst[i]:18.3f} {flagged[i]:16d}')
+    total = int(flagged.sum())
+    print(f'false alarms: {total} flagged samples, {verdicts} samples with a verdict, '
+          f'in {runs} runs')
+    return 1 if total or verdicts else 0
 
 
 def _command_line(argv: Sequence[str]) -> str:
@@ -266,6 +326,8 @@ def main(argv: list[str] | None = None) -> int:
         if not (math.isfinite(args.margin) and args.margin >= 1.0):
             raise CalibrationError(f'--margin must be a number >= 1, got {args.margin!r}')
         fp = load_fdi_params(args.fdi_params)
+        if args.check is not None:
+            return _check(args, fp)
         runs: list[tuple[str, NDArray]] = []
         if args.bags:
             try:

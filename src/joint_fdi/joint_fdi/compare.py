@@ -4,8 +4,9 @@ Both are interpolated (linearly) onto a common uniform time base over their over
 coarser of the two sample periods.  Optionally a constant time lag is estimated first: ``lag_s``
 is defined by ``proto(t) ~ sim(t - lag_s)`` (positive: the prototype lags), found by normalized
 cross-correlation of all common signals within ``+- max_lag_s`` and refined to a fraction of a
-sample by maximizing the summed correlation (so offsets and gains do not bias the lag); the simulation is then evaluated at
-``t - lag_s``.  Per signal: RMS error, mean error (bias), max abs error, Pearson correlation and
+sample by maximizing the summed correlation (so offsets and gains do not bias the lag); the
+simulation is then evaluated at ``t - lag_s``.  Per signal: RMS error, mean error (bias), max abs
+error, Pearson correlation and
 normalized RMS (RMS error / RMS of the prototype signal); errors are ``proto - sim``.
 """
 from __future__ import annotations

@@ -34,6 +34,8 @@ class FdiOutput:
     flags: NDArray[np.bool_]            # (n, N_RES)
     verdict: list = field(default_factory=list)   # per sample: suspected component ('' = none)
     availability: Availability | None = None
+    #: per sample: the line-current observer ran on a duty trace (its thresholds apply)
+    used_trace: NDArray[np.bool_] | None = None
 
 
 class FdiCore:
@@ -60,6 +62,7 @@ class FdiCore:
         self.isolator = Isolator(av)
         self._r = np.empty(N_RES)
         self.n_trace = 3 * params.processing.pwm_steps_per_sample
+        self.last_used_trace = False
         self._no_trace = np.zeros(max(self.n_trace, 1))
 
     def reset(self) -> None:
@@ -85,6 +88,8 @@ class FdiCore:
         used = kn.fdi_step(self.state, self.pv, self.table, self.dep, np.asarray(u, np.float64),
                            np.asarray(valid, np.uint8), tr, has, self._r)
         r = self._r.copy()
+        #: whether the line-current observer ran on a duty trace in the last step
+        self.last_used_trace = bool(used)
         f = self.thresholds.flags(r, bool(used))
         return r, f, self.isolator.step(t, f, valid)
 
@@ -116,4 +121,5 @@ class FdiCore:
         flags = self.thresholds.flags(r, used.astype(bool))
         verdict = self.isolator.run(np.asarray(t, np.float64), flags, valid)
         return FdiOutput(t=np.asarray(t, np.float64), residuals=r, flags=flags,
-                         verdict=verdict, availability=self.availability)
+                         verdict=verdict, availability=self.availability,
+                         used_trace=used.astype(bool))

@@ -7,6 +7,8 @@ fault schedule aside (``Recording.extra``) for scoring only.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from joint_fdi.recording import COMM_MISSING, Recording, from_signals
@@ -99,3 +101,35 @@ def _through_aligner(result, rec: Recording, signals: dict, trace, window_s: flo
     return Recording(t=rec.t, u=u, valid=valid, groups=rec.groups, source=source,
                      comm={g: comm.get(g, rec.comm[g]) for g in rec.groups}, comm_code=code,
                      extra=extra, trace=tr)
+
+
+def write_graph_bag(path: Path, res, n: int | None = None) -> Path:
+    """Write the FDI input messages of a simulation as the graph's nodes publish them.
+
+    A rosbag2 MCAP bag at ``path`` with the sensor topics, the drive state (with its duty trace)
+    and the command, one message each per sample (the first ``n`` samples): a graph recording
+    made without ROS, for replay tests and benchmarks.
+    """
+    from rclpy.serialization import serialize_message
+
+    from joint_fdi.topics import FDI_INPUT_TOPICS
+    from joint_msgs_py import interface as itf
+    from joint_msgs_py.bag import BagWriter
+    from joint_sim.plant.core import PERIOD_NAMES
+    me, per, cmd = res.measured, res.period, res.command
+    n = len(res.t) if n is None else n
+    with BagWriter(path) as w:
+        for topic, msgtype in FDI_INPUT_TOPICS.items():
+            w.add_topic(topic, msgtype)
+        for k, t_ns in enumerate(np.round(np.asarray(res.t) * 1e9).astype(np.int64)[:n]):
+            t_ns = int(t_ns)
+            msgs = itf.sensor_msgs_of(t_ns, me['q'][k], me['dq'][k], me['theta_m'][k],
+                                      me['dtheta_m'][k], me['tau_j'][k], me['i1'][k],
+                                      me['i2'][k], me['i3'][k], me['u_dc'][k])
+            msgs[itf.TOPIC_DRIVE_STATE] = itf.set_duty_trace(itf.named_vector_msg(
+                t_ns, PERIOD_NAMES, [per[p][k] for p in PERIOD_NAMES]), res.duty_trace[k])
+            msgs[itf.TOPIC_COMMAND] = itf.command_msg(t_ns, cmd['tau_m_des'][k], cmd['q_d'][k],
+                                                      cmd['dq_d'][k], cmd['ddq_d'][k])
+            for topic, msg in msgs.items():
+                w.write(topic, t_ns, serialize_message(msg))
+    return path

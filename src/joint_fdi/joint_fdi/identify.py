@@ -144,8 +144,8 @@ class Identification:
                      f'{"se x":>6} {"cond":>9} {"res.corr":>8}  equation')
         for r in self.regressions.values():
             lines.append(f'{r.name:<8} {r.n_samples:>8d} {r.r2:>9.6f} {r.residual_rms:>11.4g} '
-                         f'{r.se_inflation:>6.2f} {r.condition:>9.3g} {r.residual_corr_samples:>8d}  '
-                         f'{r.equation}')
+                         f'{r.se_inflation:>6.2f} {r.condition:>9.3g} '
+                         f'{r.residual_corr_samples:>8d}  {r.equation}')
         if self.warnings:
             lines.append('')
             lines.extend(f'WARNING: {w}' for w in self.warnings)

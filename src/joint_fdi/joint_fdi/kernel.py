@@ -23,8 +23,9 @@ are marked *fixed*):
   B_m dtheta_m)``, so that d tau_f^/dt = L_f (tau_f - tau_f^)); tau_ext^ = tau_J + tau_D^ - M ddq
   - tau_g(q) (*fixed*: the motor-side tau_f of 5.22 does not act on the link; the gravity model
   is subtracted when its parameter is set; ddq is taken from q^ = theta_m/N - tau_J/K, 90 times
-  finer than the link encoder, instead of differentiating q twice); q^ = theta_m/N - tau_J/K (5.46, *fixed* from 5.23,
-  which divides a torque by N); the line-current observer 5.25-5.36, an exact discretization of
+  finer than the link encoder, instead of differentiating q twice); q^ = theta_m/N - tau_J/K
+  (5.46, *fixed* from 5.23, which divides a torque by N); the line-current observer 5.25-5.36, an
+  exact discretization of
   ``(L - M) di/dt = v_ph - R i - e`` driven by the controller's switching states (period-mean
   duties x U_dc) and the BEMF table; beyond the thesis tau_m^ - tau_m,des.
 - **parity equations** 5.37-5.56: ``B_m ddtheta_m + tau_J/N + tau_D^/N + tau_f^ - tau_m^``
@@ -162,7 +163,7 @@ def parameter_vector(params: FdiParams, current_mode: float) -> NDArray[np.float
 # ----------------------------------------------------------------------------- building blocks
 @numba.njit(cache=True, error_model='numpy')
 def spring(defl: float, k: float, a2: float, a3: float, d_max: float) -> float:
-    """Nominal spring torque (N m) of the deflection (rad): K D + a2 D^3 + a3 D^5, linear beyond."""
+    """Nominal spring torque (N m) of a deflection (rad): K D + a2 D^3 + a3 D^5, linear beyond."""
     ad = abs(defl)
     if ad <= d_max:
         d2 = defl * defl

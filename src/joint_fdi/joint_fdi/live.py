@@ -78,6 +78,7 @@ class LiveOutput:
     diag_due: bool                          # publish the diagnostics with this sample
     code: NDArray[np.int8]                  # communication code per group (COMM_*)
     recv_wall_s: float | None = None        # wall time of the message that released it [s]
+    thresholds: NDArray[np.float64] | None = None   # the thresholds applied to this sample
 
 
 def _percentile_ms(x: NDArray[np.float64], q: float) -> float:
@@ -184,7 +185,8 @@ class LiveFdi:
                          method_flags=mflags, verdict=verdict,
                          verdict_changed=verdict != self._verdict, levels=levels,
                          levels_changed=levels_changed, diag_due=due, code=s.code,
-                         recv_wall_s=recv_wall_s)
+                         recv_wall_s=recv_wall_s,
+                         thresholds=self.core.thresholds.threshold(self.core.last_used_trace))
         self._verdict = verdict
         self._levels = levels
         self.last = out
@@ -249,7 +251,7 @@ class LiveFdi:
             statuses = []
             for i in idx:
                 res = RESIDUALS[i]
-                thr = float(self.thresholds[i])
+                thr = float(last.thresholds[i] if last is not None else self.thresholds[i])
                 ri = float(r[i])
                 if f[i]:
                     level, text = ERROR, 'flagged'

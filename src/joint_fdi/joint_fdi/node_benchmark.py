@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 from joint_fdi.topics import FDI_INPUT_TOPICS
+from joint_sim.launcher import cpu_seconds
 
 _EXIT = re.compile(r'^fdi: (.*)$', re.M)
 
@@ -42,14 +43,6 @@ def _stop(p: subprocess.Popen, timeout_s: float = 30.0) -> int:
     except subprocess.TimeoutExpired:
         os.killpg(p.pid, signal.SIGKILL)
         return p.wait(timeout=5.0)
-
-
-def _proc_cpu_s(pid: int) -> float:
-    try:
-        f = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-    except OSError:
-        return float('nan')
-    return (int(f[11]) + int(f[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def bench_once(bag: Path, rate: float, env: dict, log_dir: Path, tag: str) -> dict:
@@ -69,7 +62,7 @@ def bench_once(bag: Path, rate: float, env: dict, log_dir: Path, tag: str) -> di
         finally:
             _stop(play)
         time.sleep(0.5)
-        cpu_proc = _proc_cpu_s(fdi.pid)
+        cpu_proc = cpu_seconds(fdi.pid)
     finally:
         code = _stop(fdi)
     m = _EXIT.search(flog.read_text())

@@ -163,7 +163,8 @@ def load_fdi_params(path: str | Path | None = None,
         raise FdiParameterError(str(err)) from err
     for dotted, value in (overrides or {}).items():
         keys = dotted.split('.')
-        if len(keys) != 2 or not isinstance(data.get(keys[0]), dict) or keys[1] not in data[keys[0]]:
+        section = data.get(keys[0]) if len(keys) == 2 else None
+        if not isinstance(section, dict) or keys[1] not in section:
             raise FdiParameterError(f'unknown FDI parameter {dotted}')
         data[keys[0]][keys[1]] = value
     return fdi_params_from_mapping(data, str(p))

@@ -152,8 +152,10 @@ def _fmt(x: float) -> str:
 class _Diagnostics:
     """The live node's diagnostic statuses (joint_fdi.live rules) at chosen samples."""
 
-    def __init__(self, rec: Recording, out: FdiOutput, thr: NDArray[np.float64]) -> None:
+    def __init__(self, rec: Recording, out: FdiOutput, thr: NDArray[np.float64],
+                 thr_no_trace: NDArray[np.float64] | None = None) -> None:
         self.rec, self.out, self.thr = rec, out, thr
+        self.thr_no_trace = thr if thr_no_trace is None else thr_no_trace
         self.last_flag = _last_true_time(rec.t, out.flags)
         self.expected = [GROUP_NAMES.index(g) for g in rec.groups]
         bad = rec.comm_code != COMM_OK
@@ -162,8 +164,16 @@ class _Diagnostics:
         self.cum = {g: np.cumsum(rec.comm_code[:, GROUP_NAMES.index(g)] != COMM_OK)
                     for g in rec.groups}
 
+    def threshold(self, j: int) -> NDArray[np.float64]:
+        """The thresholds applied to sample ``j`` (with or without the duty trace)."""
+        used = self.out.used_trace
+        if used is None or used[j]:
+            return self.thr
+        return self.thr_no_trace
+
     def statuses(self, j: int) -> list:
         t, r, f = self.rec.t[j], self.out.residuals[j], self.out.flags[j]
+        thr = self.threshold(j)
         out = []
         for method in METHODS:
             sts = []
@@ -182,7 +192,8 @@ class _Diagnostics:
                     level, text = OK, 'ok'
                 sts.append((f'joint_fdi/{method}/{res.name}', level, text, {
                     f'residual ({res.unit})': _fmt(r[i]),
-                    f'threshold ({res.unit})': _fmt(self.thr[i]),
+                    f'threshold ({res.unit})': _fmt(thr[i]),
+                    'margin (-)': _fmt(math.inf if r[i] == 0.0 else thr[i] / abs(r[i])),
                     'flagged (-)': 'true' if f[i] else 'false'}))
             out += [_summary(method, sts)] + sts
         sts = []
@@ -249,12 +260,14 @@ def write_output_bag(path: Path, data: SourceData, out: FdiOutput,
     stamps = [int(s) for s in rec.extra['stamp_ns']]
     thr = np.asarray(thresholds.values, dtype=np.float64)
     written = 0
+    known: set = set()
     with BagWriter(path) as w:
         def put(topic: str, t_ns: int, raw: bytes, msgtype: str | None = None) -> None:
             nonlocal written
-            if topic not in w.topics:
+            if topic not in known:
                 w.add_topic(topic, msgtype or itf.TOPIC_TYPES[topic], itf.TOPIC_QOS[topic]
                             if topic in itf.TOPIC_QOS else None)
+                known.add(topic)
             w.write(topic, t_ns, raw)
             written += 1
 
@@ -274,11 +287,12 @@ def write_output_bag(path: Path, data: SourceData, out: FdiOutput,
                       for m in METHODS]
         mflags = np.column_stack([out.flags[:, idx].any(axis=1) for idx in method_idx]
                                  + [comm_invalid(rec)]).astype(np.float64)
-        diag = _Diagnostics(rec, out, thr)
+        diag = _Diagnostics(rec, out, thr, np.asarray(thresholds.values_no_trace, np.float64))
         diag_ns = int(round(DIAG_PERIOD_S * 1e9))
         prev_verdict, prev_slot = None, None
         for j, t_ns in enumerate(stamps):
-            itf.fill_joint_state(res_msg, out.residuals[j], effort=out.flags[j].astype(float))
+            itf.fill_joint_state(res_msg, out.residuals[j], velocity=diag.threshold(j),
+                                 effort=out.flags[j].astype(float))
             put(itf.TOPIC_FDI_RESIDUALS, t_ns, serialize_message(itf.restamp(res_msg, t_ns)))
             itf.fill_joint_state(flag_msg, mflags[j])
             put(itf.TOPIC_FDI_FLAGS, t_ns, serialize_message(itf.restamp(flag_msg, t_ns)))

@@ -23,6 +23,10 @@ path as the live FDI node: messages in bag order -> ``(group, stamp_ns, values)`
 Foreign bags and CSV logs carry the period-mean duties only (no per-PWM trace): the line-current
 observer then uses the mean duties, as the core does for any sample without a trace.
 
+A graph bag that is a complete, indexed MCAP file is read by the vectorized path of
+:mod:`joint_fdi.fastread` (the same recording, bit for bit, ~15x faster); any other bag, and any
+bag that path has a doubt about, goes message by message as described above.
+
 Bad input raises :class:`SourceError` naming the file and the problem.  A bag that breaks off
 (truncated or corrupt MCAP) still yields every message before the break, then raises
 :class:`SourceError` with ``partial`` set: :func:`load_recording` attaches the recording of what
@@ -665,7 +669,9 @@ class SourceData:
 
     recording: Recording
     kind: str                      # 'graph', 'foreign' or 'csv'
-    raw: list = field(default_factory=list)   # BagMessage of the FDI inputs (graph bags)
+    #: the FDI input messages of a graph bag in bag order (BagMessage, or fastread.RawMessage
+    #: with the same fields; ``msg`` decoded on access), when asked for with ``keep_raw``
+    raw: list = field(default_factory=list)
     error: SourceError | None = None
 
 
@@ -762,6 +768,17 @@ def _read_bag(path: Path, mapping: SourceMapping | None, params: FdiParams,
         def decode(m: BagMessage):
             return fdec(m.topic, m.log_time_ns, m.msg)
         kind = 'foreign'
+    if kind == 'graph' and reader.mode == 'mcap':
+        # vectorized path for complete indexed MCAP files (bit-identical; None: not applicable)
+        from joint_fdi import fastread
+        fast = fastread.read_graph_bag(reader, in_topics,
+                                       tuple(g for g in GROUP_NAMES if g in set(groups)),
+                                       params, keep_raw, str(path))
+        if fast is not None:
+            rec, raw, malformed = fast
+            for g in rec.comm:
+                rec.comm[g]['malformed'] = malformed.get(g, 0)
+            return SourceData(rec, kind, raw)
     col = _Collector(params, groups)
     raw, error = [], None
     malformed: dict[str, int] = {}

@@ -7,8 +7,9 @@ messages: same field names), so both see the same values.  The FDI reads:
   ``joint_torque`` -> tau_J, ``line_currents`` -> i1, i2, i3, ``bus_voltage`` -> U_dc;
 - ``/joint/drive/state`` -> switching (the DSP's period-mean duties of the three legs and, in
   the message's effort field, the duties of every PWM period -- the switching states of thesis
-  Fig. 4.3 / eq. 5.25 -- which the aligner hands on as ``Sample.trace``) and i_q (the DSP's own d/q current, chapter 6); it does *not* read the plant-side
-  fields of that message (tau_m_mean, shoot_through, leg_off_*), which only a simulation has;
+  Fig. 4.3 / eq. 5.25 -- which the aligner hands on as ``Sample.trace``) and i_q (the DSP's
+  own d/q current, chapter 6); it does *not* read the plant-side fields of that message
+  (tau_m_mean, shoot_through, leg_off_*), which only a simulation has;
 - ``/joint/command`` -> command (tau_m,des).
 
 The encoders' velocity fields are not used: the FDI differentiates the positions itself.

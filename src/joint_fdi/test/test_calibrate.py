@@ -134,3 +134,17 @@ def test_cli_bad_input_exit_2_nothing_written(tmp_path, capsys, argv, message) -
     assert main(argv + ['--out', str(out)]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_check_mode_validates_shipped_thresholds_and_catches_tight_ones(tmp_path, capsys):
+    """``--check``: a held-out fault-free run passes the shipped file; halved thresholds fail."""
+    run = ['--simulate', '--seeds', '13', '--trajectories', 'thesis', '--duration-s', '2',
+           '--loads', '0', '--variants', 'full,full_no_trace']
+    assert main(run + ['--check']) == 0
+    out = capsys.readouterr().out
+    assert 'false alarms: 0 flagged samples, 0 samples with a verdict, in 2 runs' in out
+    th = Thresholds.load()
+    tight = Thresholds(values=th.values * 0.5, values_no_trace=th.values_no_trace * 0.5)
+    tight.save(tmp_path / 'tight.yaml')
+    assert main(run + ['--check', str(tmp_path / 'tight.yaml')]) == 1
+    assert 'false alarms: 0 flagged' not in capsys.readouterr().out

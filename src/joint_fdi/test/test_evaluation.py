@@ -1,4 +1,4 @@
-"""The FDI's models against the simulated joint: with the plant's true signals the residuals vanish."""
+"""The FDI's models against the simulated joint: on the plant's true signals they balance."""
 from __future__ import annotations
 
 import numpy as np

@@ -195,7 +195,7 @@ def test_friction_observer_converges_and_parity_balances():
     ('q', 'par_iso_q'), ('theta_m', 'par_iso_theta_m'), ('tau_j', 'par_iso_tau_j'),
     ('i1', 'par_iso_i1'), ('i2', 'par_iso_i2'), ('i3', 'par_iso_i3')])
 def test_isolating_parity_equation_ignores_its_sensor(sensor, residual):
-    """The residual that replaces a sensor by its analytical redundancy (5.40-5.54) is blind to it."""
+    """A residual replacing a sensor by its analytical redundancy (5.40-5.54) is blind to it."""
     fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
     t, sig, _ = synthetic(fp)
     base = run(fp, t, sig)

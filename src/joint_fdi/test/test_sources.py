@@ -13,7 +13,7 @@ from std_msgs.msg import Float64
 
 from joint_fdi import sources
 from joint_fdi.core import FdiCore
-from joint_fdi.evaluation import recording_from_sim
+from joint_fdi.evaluation import recording_from_sim, write_graph_bag
 from joint_fdi.params import load_fdi_params
 from joint_fdi.signals import GROUP_NAMES, N_RES, RESIDUAL_NAMES
 from joint_fdi.sources import SourceError, load_mapping, load_messages, load_recording
@@ -22,7 +22,6 @@ from joint_fdi.topics import FDI_INPUT_TOPICS
 from joint_msgs_py import interface as itf
 from joint_msgs_py.bag import BagWriter
 from joint_sim.params import load_params
-from joint_sim.plant.core import PERIOD_NAMES
 from joint_sim.simulate import simulate
 
 DURATION_S = 2.0
@@ -57,27 +56,6 @@ def sim_run(duration_s: float = DURATION_S):
 def stamps_ns(res) -> np.ndarray:
     """Integer ns stamps of a simulation's samples."""
     return np.round(np.asarray(res.t) * 1e9).astype(np.int64)
-
-
-def write_graph_bag(path: Path, res, n: int | None = None) -> Path:
-    """The graph's FDI input messages of a simulation, as the sensor nodes publish them."""
-    me, per, cmd = res.measured, res.period, res.command
-    n = len(res.t) if n is None else n
-    with BagWriter(path) as w:
-        for topic, msgtype in FDI_INPUT_TOPICS.items():
-            w.add_topic(topic, msgtype)
-        for k, t_ns in enumerate(stamps_ns(res)[:n]):
-            t_ns = int(t_ns)
-            msgs = itf.sensor_msgs_of(t_ns, me['q'][k], me['dq'][k], me['theta_m'][k],
-                                      me['dtheta_m'][k], me['tau_j'][k], me['i1'][k],
-                                      me['i2'][k], me['i3'][k], me['u_dc'][k])
-            msgs[itf.TOPIC_DRIVE_STATE] = itf.set_duty_trace(itf.named_vector_msg(
-                t_ns, PERIOD_NAMES, [per[p][k] for p in PERIOD_NAMES]), res.duty_trace[k])
-            msgs[itf.TOPIC_COMMAND] = itf.command_msg(t_ns, cmd['tau_m_des'][k], cmd['q_d'][k],
-                                                      cmd['dq_d'][k], cmd['ddq_d'][k])
-            for topic, msg in msgs.items():
-                w.write(topic, t_ns, serialize_message(msg))
-    return path
 
 
 def write_foreign_bag(path: Path, res) -> Path:

@@ -63,10 +63,10 @@ SERVICE_FAULT_CLEAR = '/joint/faults/clear'          # std_srvs/srv/Trigger
 SERVICE_FAULT_LIST = '/joint/faults/list'            # std_srvs/srv/Trigger (YAML in message)
 
 # fault detection and isolation (joint_fdi)
-TOPIC_FDI_RESIDUALS = '/joint/fdi/residuals'   # JointState: name = residual (with unit), position =
-#                                                 value (NaN: not evaluated), velocity = threshold,
-#                                                 effort = flag (1.0 / 0.0)
-TOPIC_FDI_FLAGS = '/joint/fdi/flags'           # named vector: one flag per method + comm (1.0 / 0.0)
+# residuals: JointState, name = residual (with unit), position = value (NaN: not evaluated),
+# velocity = threshold, effort = flag (1.0 / 0.0)
+TOPIC_FDI_RESIDUALS = '/joint/fdi/residuals'
+TOPIC_FDI_FLAGS = '/joint/fdi/flags'           # named vector: a flag per method + comm (1 / 0)
 TOPIC_FDI_VERDICT = '/joint/fdi/verdict'       # std_msgs/String YAML: stamp_ns, suspect, flagged
 TOPIC_FDI_DIAGNOSTICS = '/joint/fdi/diagnostics'  # prefix: /joint/fdi/diagnostics/<method>
 TOPIC_DIAGNOSTICS = '/diagnostics'             # diagnostic_msgs/DiagnosticArray (ROS standard)

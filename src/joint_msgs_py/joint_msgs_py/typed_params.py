@@ -19,8 +19,9 @@ class ParameterError(ValueError):
     """A parameter file or value is invalid; the message names the offending field."""
 
 
-def field_spec(unit: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
-       hi_open: bool = False, doc: str = '', default: Any = dataclasses.MISSING) -> Any:
+def field_spec(unit: str, lo: float | None = None, hi: float | None = None, *,
+               lo_open: bool = False, hi_open: bool = False, doc: str = '',
+               default: Any = dataclasses.MISSING) -> Any:
     """Declare a numeric field with unit, range and description metadata."""
     meta = {'unit': unit, 'min': lo, 'max': hi, 'min_open': lo_open, 'max_open': hi_open,
             'doc': doc}

@@ -121,7 +121,8 @@ class FdiNode(Node):
 
     def _publish(self, outs) -> None:
         for o in outs:
-            itf.fill_joint_state(self.msg_res, o.residuals, effort=o.flags.astype(float))
+            itf.fill_joint_state(self.msg_res, o.residuals, velocity=o.thresholds,
+                                 effort=o.flags.astype(float))
             self._send(self.pub_res, itf.restamp(self.msg_res, o.stamp_ns))
             itf.fill_joint_state(self.msg_flags, o.method_flags)
             self._send(self.pub_flags, itf.restamp(self.msg_flags, o.stamp_ns))

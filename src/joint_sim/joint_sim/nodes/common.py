@@ -1,4 +1,4 @@
-"""The joint nodes' plumbing (:mod:`joint_msgs_py.node_tools`) with joint_sim's parameter errors."""
+"""The joint nodes' plumbing (:mod:`joint_msgs_py.node_tools`), joint_sim's parameter errors."""
 from __future__ import annotations
 
 from typing import Callable
@@ -10,7 +10,8 @@ from joint_msgs_py.node_tools import declare_observers as _declare_observers
 from joint_msgs_py.node_tools import run as _run
 from joint_sim.params import ParameterError
 
-__all__ = ['REPEAT_S', 'ReadyAnnouncer', 'declare', 'declare_observers', 'run', 'steady_clock']
+__all__ = ['REPEAT_S', 'ReadyAnnouncer', 'declare', 'declare_observers', 'follow_faults', 'run',
+           'steady_clock']
 
 
 def declare_observers(node: Node) -> int:
@@ -19,6 +20,35 @@ def declare_observers(node: Node) -> int:
         return _declare_observers(node)
     except ValueError as err:
         raise ParameterError(str(err)) from None
+
+
+def follow_faults(node: Node, layers) -> None:
+    """Subscribe ``node`` to the latched fault schedule; each valid one goes to every layer.
+
+    A layer is anything with ``set_schedule(schedule)`` (joint_sim.faults); the node's
+    ``schedule_seen`` becomes True at the first valid schedule; an invalid one is logged and
+    ignored (the previous schedule stays).
+    """
+    from std_msgs.msg import String
+
+    from joint_faults.catalogue import FaultError
+    from joint_faults.schedule import Schedule
+    from joint_msgs_py import interface as itf
+
+    def on_faults(msg: String) -> None:
+        try:
+            sched = Schedule.from_yaml(msg.data)
+        except FaultError as err:
+            node.get_logger().error(f'fault schedule refused: {err}')
+            return
+        for layer in layers:
+            layer.set_schedule(sched)
+        node.schedule_seen = True
+        node.get_logger().info(f'fault schedule revision {sched.revision}: '
+                               f'{len(sched.faults)} fault(s)')
+
+    node.schedule_seen = False
+    node.create_subscription(String, itf.TOPIC_FAULTS, on_faults, itf.QOS_LATCHED)
 
 
 def run(make_node: Callable[[], Node], argv: list[str] | None = None) -> int:

@@ -25,11 +25,9 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from joint_faults.catalogue import FaultError
-from joint_faults.schedule import Schedule
 from joint_msgs_py import interface as itf
 from joint_sim.faults import CommandFaults, PlantFaults
-from joint_sim.nodes.common import declare, declare_observers, run, steady_clock
+from joint_sim.nodes.common import declare, declare_observers, follow_faults, run, steady_clock
 from joint_sim.params import ParameterError
 from joint_sim.params import to_dict
 from joint_sim.plant.core import (P_LEN, PERIOD_NAMES, TR_LEN, TRUE_NAMES, advance_period,
@@ -121,23 +119,13 @@ class PlantNode(Node):
         self.sub_cmd = self.create_subscription(itf.JointState, itf.TOPIC_COMMAND,
                                                 self._on_command, itf.QOS_COMMAND)
         self.create_subscription(String, itf.TOPIC_READY, self._on_ready, itf.QOS_LATCHED)
-        self.create_subscription(String, itf.TOPIC_FAULTS, self._on_faults, itf.QOS_LATCHED)
+        follow_faults(self, (self.plant_faults, self.command_faults))
         self.start_timer = self.create_timer(0.01, self._try_start, clock=steady_clock())
         self.watchdog = None
 
     # ------------------------------------------------------------------ start-up
     def _on_ready(self, msg: String) -> None:
         self.ready_nodes.add(msg.data)
-
-    def _on_faults(self, msg: String) -> None:
-        try:
-            sched = Schedule.from_yaml(msg.data)
-        except FaultError as err:
-            self.get_logger().error(f'fault schedule refused: {err}')
-            return
-        self.plant_faults.set_schedule(sched)
-        self.command_faults.set_schedule(sched)
-        self.schedule_seen = True
 
     def _waiting_for(self) -> list[str]:
         """What the start still waits for (empty: ready to start)."""

@@ -15,10 +15,9 @@ import numpy as np
 from rclpy.node import Node
 
 from joint_msgs_py import interface as itf
-from joint_faults.catalogue import FaultError
-from joint_faults.schedule import Schedule
 from joint_sim.faults import TOPIC_SLOTS, CommFaults, SensorFaults
-from joint_sim.nodes.common import ReadyAnnouncer, declare, declare_observers, run
+from joint_sim.nodes.common import (ReadyAnnouncer, declare, declare_observers, follow_faults,
+                                    run)
 from joint_sim.plant.core import TR_Q, TR_THETA_M, TRUE_NAMES
 from joint_sim.ros_params import declare_joint_params
 from joint_sim.sensors import (N_MEAS, N_TRUE, bank_sample, draw_sensor_noise, new_bank_state)
@@ -60,8 +59,7 @@ class SensorsNode(Node):
         lf, fr = self.sensor_faults.encoders(0.0)
         bank_sample(scratch, self.sk, np.zeros(N_TRUE), np.zeros(5), self.dt, lf, fr,
                     self.meas)
-        self.create_subscription(itf.String, itf.TOPIC_FAULTS, self._on_faults,
-                                 itf.QOS_LATCHED)
+        follow_faults(self, (self.sensor_faults, self.comm))
         true_to_sensor_input(np.zeros(len(TRUE_NAMES)), self.tv)
         sub = self.create_subscription(itf.JointState, itf.TOPIC_TRUE_SIGNALS, self._on_true,
                                        itf.QOS_STREAM)
@@ -72,18 +70,6 @@ class SensorsNode(Node):
         pubs = [(pub, consumers.get(t, 0)) for t, pub in self.pubs.items()]
         self.ready = ReadyAnnouncer(self, pubs + [(self.pub_frame, 1)], observers, [sub],
                                     extra=lambda: self.schedule_seen or not self.wait_faults)
-
-    def _on_faults(self, msg) -> None:
-        try:
-            sched = Schedule.from_yaml(msg.data)
-        except FaultError as err:
-            self.get_logger().error(f'fault schedule refused: {err}')
-            return
-        self.sensor_faults.set_schedule(sched)
-        self.comm.set_schedule(sched)
-        self.schedule_seen = True
-        self.get_logger().info(f'fault schedule revision {sched.revision}: '
-                               f'{len(sched.faults)} fault(s)')
 
     def _on_true(self, msg) -> None:
         if self.count == 0:
