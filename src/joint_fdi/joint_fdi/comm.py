@@ -2,9 +2,12 @@
 
 Every message is ``(group, stamp_ns, values)``.  Its stamp puts it into slot
 ``k = round(stamp / period)`` of the sample grid.  A slot is *released* (handed to the FDI core)
-once every expected group has delivered for it, or once a message at least ``window`` newer has
-arrived (so a dropped message never stalls the FDI), or at :meth:`Aligner.flush`.  Slots are
-released in order; an empty slot in between is released too (all groups missing).
+once every expected group has delivered for it; or when each group still missing has moved on
+(delivered slot k + 2 or later: its message for k was dropped -- one sample of reordering is
+tolerated); or once a message ``window`` newer has arrived (a silent stream, a stalled
+delivery); or at :meth:`Aligner.flush`.  So a dropped message delays its sample by two samples,
+a silent stream (cable break) every sample by the window.  Slots are released in order; an empty slot in
+between is released too (all groups missing).
 
 Checked and counted per group (never fed to the model residuals -- a group that is not valid in
 a sample is held by the core and the residuals using it are not evaluated):
@@ -114,13 +117,20 @@ class Aligner:
         slot = self._slots.get(k)
         return slot is not None and all(g in slot for g in self.expected)
 
+    def _ready(self, k: int) -> bool:
+        """Slot ``k`` can go: complete, a window passed, or each missing group moved on."""
+        slot = self._slots.get(k, {})
+        if all(g in slot for g in self.expected) or self._newest >= k + self.window:
+            return True
+        return all(g in slot or self._last_k[g] >= k + 2 for g in self.expected)
+
     def _release(self, flush: bool) -> list[Sample]:
         out: list[Sample] = []
         if self._next is None:
             return out
         while self._next <= self._newest:
             k = self._next
-            if not (flush or self._complete(k) or self._newest >= k + self.window):
+            if not (flush or self._ready(k)):
                 break
             out.append(self._emit(k))
             self._next = k + 1

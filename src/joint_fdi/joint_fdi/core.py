@@ -63,7 +63,13 @@ class FdiCore:
         self._r = np.empty(N_RES)
         self.n_trace = 3 * params.processing.pwm_steps_per_sample
         self.last_used_trace = False
+        # load (or compile) the kernel now, on a scratch state: not on the first live sample,
+        # where a cold numba cache would stall a node for seconds
+        scratch = kn.new_state()
+        kn.fdi_init(scratch, self.avail)
         self._no_trace = np.zeros(max(self.n_trace, 1))
+        kn.fdi_step(scratch, self.pv, self.table, self.dep, np.zeros(N_IN),
+                    np.zeros(N_GROUPS, dtype=np.uint8), self._no_trace, 0, self._r)
 
     def reset(self) -> None:
         """Start over (new recording)."""

@@ -454,9 +454,10 @@ def align_sorted(period_ns: int, window: int, expected: Iterable[int],
     On that input every slot from the first to the last is emitted; per group and slot the
     first message is the one used; nothing is out of order or delayed.  A later message of a
     slot is a ``duplicate`` if it arrives before the slot is released, else ``late``: slot k is
-    releasable once all expected groups delivered for it (completion) or a message of slot
-    ``k + window`` or newer arrived, and slots are released in order, so its release happens at
-    the running maximum of those positions over the slots up to k.  A slot without the
+    releasable once all expected groups delivered for it (completion), every group missing in
+    it delivered slot ``k + 2`` or later (moved on), or a message of slot ``k + window`` or newer
+    arrived, and slots are released in order, so its release happens at the running maximum of
+    the earliest of those positions over the slots up to k.  A slot without the
     group's message is ``missing``; a first message with a non-finite input is ``non_finite``;
     ``u`` forward-fills the last valid values (zeros before); the trace comes with the valid
     switching message.
@@ -507,7 +508,19 @@ def align_sorted(period_ns: int, window: int, expected: Iterable[int],
     # first push of a message of slot >= k + window
     w = np.searchsorted(k_sorted, np.arange(k0, k1 + 1) + window, side='left').astype(np.int64)
     w[w >= len(perm)] = BIG
-    release = np.maximum.accumulate(np.minimum(complete, w))
+    # every group delivered k or moved on: the first of its push for k and its first push of a
+    # slot >= k + 2 (in stamp order the former comes first where it exists)
+    moved = np.zeros(n, np.int64)
+    for g in expected:
+        if g not in have:
+            moved[:] = BIG
+    for g, r, kk, v, firstm in per_group:
+        ks, rs = kk[firstm], r[firstm]          # the group's slots and first push ranks (rising)
+        j = np.searchsorted(ks, np.arange(k0, k1 + 1) + 2, side='left')
+        on = np.where(j < len(ks), rs[np.minimum(j, len(ks) - 1)], BIG)
+        on[ks - k0] = rs                         # delivered k: from its first message on
+        np.maximum(moved, on, out=moved)
+    release = np.maximum.accumulate(np.minimum(np.minimum(complete, w), moved))
     u = np.zeros((n, N_IN))
     valid = np.zeros((n, N_GROUPS), np.uint8)
     code = np.full((n, N_GROUPS), COMM_MISSING, np.int8)

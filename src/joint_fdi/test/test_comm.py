@@ -44,19 +44,26 @@ def test_complete_samples_in_order():
     assert all(v == 0 for c in al.summary().values() for v in c.values())
 
 
-def test_release_does_not_depend_on_interleaving_within_the_window():
+def test_release_does_not_depend_on_interleaving_by_up_to_a_sample():
     base, _ = run(messages())
     rng = np.random.default_rng(1)
     seq = messages()
-    # shuffle messages locally (each moves by at most 3 places: well inside a 5-sample window)
-    keys = np.arange(len(seq)) + rng.uniform(0, 3 * 3, len(seq))
+    # shuffle messages locally: each moves by less than one sample (3 messages per sample)
+    keys = np.arange(len(seq)) + rng.uniform(0, 3, len(seq))
     shuffled = [seq[i] for i in np.argsort(keys)]
     again, al = run(shuffled)
     assert [s.k for s in again] == [s.k for s in base]
     for a, b in zip(base, again):
         np.testing.assert_array_equal(a.u, b.u)
         np.testing.assert_array_equal(a.valid, b.valid)
-    assert sum(c['out_of_order'] for c in al.summary().values()) > 0
+    # a stream's own messages swapped (slots 20 and 21): counted, and still the same samples
+    i20 = seq.index((G_Q, 20 * NS, (0.2,)))
+    i21 = seq.index((G_Q, 21 * NS, (0.21,)))
+    seq[i20], seq[i21] = seq[i21], seq[i20]
+    again, al = run(seq)
+    for a, b in zip(base, again):
+        np.testing.assert_array_equal(a.u, b.u)
+    assert al.counts['link_encoder']['out_of_order'] == 1
 
 
 def test_a_dropped_message_is_missing_and_does_not_stall():
@@ -144,13 +151,32 @@ def test_every_permutation_of_one_sample_gives_the_same_result():
     assert GROUP_NAMES[G_Q] == 'link_encoder'
 
 
-def test_a_delayed_message_is_used_and_marked():
+def test_a_delayed_stream_is_waited_for_used_and_marked():
+    """The motor encoder's messages 12-14 arrive after slot 14 of the others: used, marked."""
     seq = messages(30)
-    late = next(m for m in seq if m[0] == G_THM and m[1] == 12 * NS)
-    seq.remove(late)
-    seq.insert(seq.index((G_I, 14 * NS, (0.1, -0.2, 0.1 + 14e-3))) + 1, late)
+    held = [m for m in seq if m[0] == G_THM and 12 * NS <= m[1] <= 14 * NS]
+    for m in held:
+        seq.remove(m)
+    at = seq.index((G_I, 14 * NS, (0.1, -0.2, 0.1 + 14e-3))) + 1
+    seq[at:at] = held
     samples, al = run(seq)
-    s12 = next(x for x in samples if x.k == 12)
-    assert s12.valid[G_THM] == 1 and s12.code[G_THM] == 3       # COMM_DELAYED
-    assert s12.u[IN_THETA_M] == pytest.approx(1.6 * 12)
+    for k in (12, 13, 14):
+        s = next(x for x in samples if x.k == k)
+        assert s.valid[G_THM] == 1 and s.u[IN_THETA_M] == pytest.approx(1.6 * k)
+        # two samples behind the newest message: delayed (COMM_DELAYED); one behind: in time
+        assert s.code[G_THM] == (3 if k == 12 else 0)
     assert al.counts['motor_encoder']['delayed'] == 1
+    assert al.counts['motor_encoder']['late'] == 0
+
+
+def test_a_dropped_message_releases_its_sample_two_samples_later():
+    """A drop is not waited for a whole window: the stream's slot k + 2 shows it moved on."""
+    seq = [m for m in messages(40) if not (m[0] == G_Q and m[1] == 10 * NS)]
+    al = Aligner(P, 0.5, expected=GROUPS)
+    for g, s, v in seq:
+        out = al.push(g, s, v)
+        if 10 in [x.k for x in out]:
+            assert g == G_Q and s == 12 * NS
+            break
+    else:
+        raise AssertionError('slot 10 was not released before the end')
