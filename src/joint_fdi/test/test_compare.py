@@ -1,8 +1,6 @@
 """Tests of joint_fdi.compare against closed-form figures, simulated runs and the CLI."""
 from __future__ import annotations
 
-import sys
-import types
 
 import numpy as np
 import pytest
@@ -109,20 +107,21 @@ def test_errors():
         compare(r, _rec(_q, n=5))
 
 
-def test_cli_writes_yaml_and_plots(tmp_path, monkeypatch, capsys):
-    """main() with the loader monkeypatched: comparison.yaml and one PNG per signal."""
-    recs = {'sim.csv': _rec(_q, source='sim'), 'proto.csv': _rec(lambda t: _q(t) + 0.01)}
-    mod = types.ModuleType('joint_fdi.sources')
-    mod.load_recording = lambda path, mapping=None, params=None: recs[path.name]
-    monkeypatch.setitem(sys.modules, 'joint_fdi.sources', mod)
-    for name in recs:
-        (tmp_path / name).write_text('placeholder\n')
+def test_cli_on_two_recorded_bags_writes_yaml_and_plots(tmp_path, capsys):
+    """``compare <bag> <bag>``: two seeds of one trajectory agree closely, per signal."""
+    from joint_fdi.evaluation import write_graph_bag
+    from joint_sim.params import load_params
+    from joint_sim.simulate import simulate
+    bags = [write_graph_bag(tmp_path / f'seed{s}', simulate(load_params(
+        overrides={'sim.seed': s}), 1.5)) for s in (0, 1)]
     out = tmp_path / 'cmp'
-    assert main([str(tmp_path / 'sim.csv'), str(tmp_path / 'proto.csv'), '--out',
-                 str(out)]) == 0
+    assert main([str(bags[0]), str(bags[1]), '--out', str(out), '--signals', 'q', 'theta_m',
+                 'tau_j']) == 0
     doc = yaml.safe_load((out / 'comparison.yaml').read_text())
-    assert_allclose(doc['signals']['q']['rms_error'], 0.01, rtol=1e-6)
-    assert sorted(p.name for p in out.glob('*.png')) == ['compare_q.png', 'compare_tau_j.png']
+    for name in ('q', 'theta_m'):
+        assert doc['signals'][name]['correlation'] > 0.999
+    assert sorted(p.name for p in out.glob('*.png')) == ['compare_q.png', 'compare_tau_j.png',
+                                                         'compare_theta_m.png']
     assert 'rms err' in capsys.readouterr().out
 
 

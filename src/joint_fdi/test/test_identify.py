@@ -156,15 +156,15 @@ def _fake_sources(monkeypatch, rec):
     monkeypatch.setitem(sys.modules, 'joint_fdi.sources', mod)
 
 
-def test_cli_writes_loadable_parameter_file(tmp_path, monkeypatch, capsys, sim_run):
-    """The CLI (loader monkeypatched) writes a file load_fdi_params reads back."""
-    _fake_sources(monkeypatch, sim_run[1])
-    src = tmp_path / 'run.csv'
-    src.write_text('placeholder\n')
+def test_cli_on_a_recorded_bag_writes_a_loadable_parameter_file(tmp_path, capsys, sim_run):
+    """``identify <graph bag>``: a file load_fdi_params reads back, with the run's N and k_m."""
+    from joint_fdi.evaluation import write_graph_bag
+    bag = write_graph_bag(tmp_path / 'run', sim_run[0])
     out = tmp_path / 'fdi_params_identified.yaml'
-    assert main([str(src), '--out', str(out), '--start-s', '0.0', '--end-s', '8.0']) == 0
+    assert main([str(bag), '--out', str(out), '--current', 'iq']) == 0
     p = load_fdi_params(out)
     assert_allclose(p.model.gear_ratio, 160.0, rtol=0.005)
+    assert_allclose(p.model.torque_constant_nm_per_a, 0.21555, rtol=0.05)
     assert 'K' in capsys.readouterr().out
 
 
