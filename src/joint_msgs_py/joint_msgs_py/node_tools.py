@@ -9,14 +9,17 @@ are matched, so no sample of a run is published into the void.
 """
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Callable
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from joint_msgs_py.interface import QOS_LATCHED, TOPIC_READY
@@ -24,6 +27,8 @@ from joint_msgs_py.interface import QOS_LATCHED, TOPIC_READY
 
 #: period of repeating the /joint/ready announcement until the run starts [s]
 REPEAT_S = 0.25
+#: how long a node at its end waits for each publisher's readers to acknowledge [s]
+ACK_TIMEOUT_S = 5.0
 
 
 def steady_clock() -> Clock:
@@ -97,9 +102,16 @@ def run(make_node: Callable[[], Node], argv: list[str] | None = None,
     """Jazzy main pattern with an EventsExecutor; returns the process exit code.
 
     ``config_errors`` raised while the node is built (bad parameters) end the process with
-    exit code 2 and the reason on stderr.
+    exit code 2 and the reason on stderr.  SIGINT and SIGTERM end the spin loop (rclpy's own
+    handler would tear the context down first); then every publisher of the node waits, bounded
+    by ``ACK_TIMEOUT_S``, until its reliable readers acknowledged all it sent -- a reader that
+    fell behind (a loaded recorder) still gets every sample before the writer goes away.
     """
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    rclpy.init(args=argv if argv is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop: list = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
     node = None
     code = 0
     try:
@@ -109,9 +121,12 @@ def run(make_node: Callable[[], Node], argv: list[str] | None = None,
         executor.add_node(node)
         # spin_once in a loop: EventsExecutor.spin() / spin_until_future_complete() were seen to
         # hang here (no timers, SIGTERM not honoured) with rclpy 7.1 from the PyPI wheels
-        while rclpy.ok() and not getattr(node, 'finished', False):
+        while rclpy.ok() and not stop and not getattr(node, 'finished', False):
             executor.spin_once(timeout_sec=0.1)
         code = getattr(node, 'exit_code', 0)
+        if rclpy.ok():
+            for pub in list(node.publishers):
+                pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
     except config_errors as err:
         print(f'{make_node.__name__}: invalid parameters: {err}', file=sys.stderr)
         code = 2
