@@ -35,6 +35,8 @@ setup(
             'fdi_table = joint_fdi.table:main',
             'fdi_benchmark = joint_fdi.benchmark:main',
             'fdi_node_benchmark = joint_fdi.node_benchmark:main',
+            'campaign = joint_fdi.campaign:main',
+            'campaign_report = joint_fdi.report:main',
         ],
     },
 )
