@@ -19,7 +19,7 @@ from joint_fdi.thresholds import ThresholdError, Thresholds, calibrate
 PKG = Path(__file__).resolve().parents[1] / 'joint_fdi'
 #: modules that may look at a simulation (evaluation only) or that are ROS nodes
 EVALUATION = {'evaluation.py', 'table.py', 'calibrate.py', 'benchmark.py', 'node_benchmark.py',
-              'campaign.py'}
+              'campaign.py', 'campaign_scenarios.py', 'campaign_record.py'}
 #: the numerical core: no ROS at all
 NUMERIC = {'kernel.py', 'core.py', 'signals.py', 'params.py', 'thresholds.py', 'isolation.py',
            'recording.py', 'comm.py', 'identify.py', 'compare.py'}
