@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     from joint_sim.params import load_params
     from joint_sim.simulate import simulate
 
-    from joint_fdi.calibrate import VARIANTS, run_core
+    from joint_fdi.calibrate import VARIANTS
     from joint_fdi.core import FdiCore
     from joint_fdi.evaluation import recording_from_sim
     from joint_fdi.params import load_fdi_params
@@ -137,13 +137,13 @@ def main(argv: list[str] | None = None) -> int:
     for variant, inputs in VARIANTS.items():
         rec = _tile(recording_from_sim(res, inputs=inputs), n)
         core = FdiCore(fp, th, rec.groups)
-        run_core(core, rec.slice(0, 200))                          # load the compiled kernel
+        core.run_recording(rec.slice(0, 200))                      # load the compiled kernel
         if variant == 'full':
             print(f'import + simulation + kernel load: {time.perf_counter() - t0:.2f} s')
 
         def run(core=core, rec=rec):
             core.reset()
-            return run_core(core, rec)
+            return core.run_recording(rec)
         wall = _best(run, args.repeat)
         trace = getattr(rec, 'trace', None)
 

@@ -57,20 +57,12 @@ def infinite_thresholds() -> Thresholds:
     return Thresholds(values=np.full(N_RES, np.inf))
 
 
-def run_core(core: FdiCore, rec: Recording):
-    """:meth:`FdiCore.run` on a recording, with its PWM duty trace when it carries one."""
-    trace = getattr(rec, 'trace', None)
-    if trace is None:
-        return core.run(rec.t, rec.u, rec.valid)
-    return core.run(rec.t, rec.u, rec.valid, trace=trace)
-
-
 def recording_residuals(rec: Recording, fdi_params: FdiParams | None = None
                         ) -> NDArray[np.float64]:
     """Residuals (n, N_RES) of one recording, NaN where not evaluated (nothing flags)."""
     fp = load_fdi_params() if fdi_params is None else fdi_params
     core = FdiCore(fp, infinite_thresholds(), rec.groups)
-    return run_core(core, rec).residuals
+    return core.run_recording(rec).residuals
 
 
 def _check_choice(values: Iterable[str], known: Sequence[str], what: str) -> tuple:

@@ -6,8 +6,8 @@ once every expected group has delivered for it; or when each group still missing
 (delivered slot k + 2 or later: its message for k was dropped -- one sample of reordering is
 tolerated); or once a message ``window`` newer has arrived (a silent stream, a stalled
 delivery); or at :meth:`Aligner.flush`.  So a dropped message delays its sample by two samples,
-a silent stream (cable break) every sample by the window.  Slots are released in order; an empty slot in
-between is released too (all groups missing).
+a silent stream (cable break) every sample by the window.  Slots are released in order; an
+empty slot in between is released too (all groups missing).
 
 Checked and counted per group (never fed to the model residuals -- a group that is not valid in
 a sample is held by the core and the residuals using it are not evaluated):
@@ -167,3 +167,29 @@ class Aligner:
     def summary(self) -> dict:
         """Event counts of the groups that were expected."""
         return {GROUP_NAMES[g]: dict(self.counts[GROUP_NAMES[g]]) for g in sorted(self.expected)}
+
+
+def stack_samples(samples: list[Sample]) -> dict:
+    """Released samples as arrays: ``k``, ``t``, ``u``, ``valid``, ``code`` and ``trace``.
+
+    ``trace`` is (n, width) with the widest trace the samples carried (a
+    sample without one, or with another width, is NaN), or None if none had a trace.
+    """
+    n = len(samples)
+    out = {'k': np.fromiter((x.k for x in samples), np.int64, n),
+           't': np.fromiter((x.t for x in samples), np.float64, n),
+           'u': np.stack([x.u for x in samples]) if n else np.zeros((0, N_IN)),
+           'valid': (np.stack([x.valid for x in samples]) if n
+                     else np.zeros((0, N_GROUPS), np.uint8)),
+           'code': (np.stack([x.code for x in samples]) if n
+                    else np.zeros((0, N_GROUPS), np.int8)),
+           'trace': None}
+    widths = {x.trace.shape[0] for x in samples if x.trace is not None}
+    if widths:
+        width = max(widths)
+        trace = np.full((n, width), np.nan)
+        for i, x in enumerate(samples):
+            if x.trace is not None and x.trace.shape[0] == width:
+                trace[i] = x.trace
+        out['trace'] = trace
+    return out

@@ -59,7 +59,7 @@ def recording_from_sim(result, inputs=None, source: str = 'simulation',
 def _through_aligner(result, rec: Recording, signals: dict, trace, window_s: float,
                      source: str, extra: dict) -> Recording:
     """Replay the delivered sensor messages and the drive/command streams through the aligner."""
-    from joint_fdi.comm import Aligner
+    from joint_fdi.comm import Aligner, stack_samples
     from joint_fdi.signals import G_CMD, G_IQ, G_SW, GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES
     period = float(result.t[1] - result.t[0]) if result.t.size > 1 else 1e-3
     ns = int(round(period * 1e9))
@@ -85,18 +85,17 @@ def _through_aligner(result, rec: Recording, signals: dict, trace, window_s: flo
                 vals = vals + tuple(trace[k].tolist())
             out += al.push(gi, k * ns, vals)
     out += al.flush()
-    out = [s for s in out if 0 <= s.k < n]
-    idx = np.array([s.k for s in out], dtype=np.int64)
+    a = stack_samples([s for s in out if 0 <= s.k < n])
+    idx = a['k']
     u = rec.u.copy()
     valid = np.zeros_like(rec.valid)
     code = np.full_like(rec.comm_code, COMM_MISSING)
-    tr = None if trace is None else np.full_like(trace, np.nan)
-    for j, smp in zip(idx, out):
-        u[j] = smp.u
-        valid[j] = smp.valid
-        code[j] = smp.code
-        if tr is not None and smp.trace is not None and smp.trace.shape == tr[j].shape:
-            tr[j] = smp.trace
+    u[idx], valid[idx], code[idx] = a['u'], a['valid'], a['code']
+    tr = None
+    if trace is not None:
+        tr = np.full_like(trace, np.nan)
+        if a['trace'] is not None and a['trace'].shape[1] == trace.shape[1]:
+            tr[idx] = a['trace']
     comm = al.summary()
     return Recording(t=rec.t, u=u, valid=valid, groups=rec.groups, source=source,
                      comm={g: comm.get(g, rec.comm[g]) for g in rec.groups}, comm_code=code,

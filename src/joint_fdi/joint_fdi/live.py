@@ -89,6 +89,37 @@ def _fmt(x: float) -> str:
     return f'{x:.6g}' if math.isfinite(x) else ('nan' if math.isnan(x) else str(x))
 
 
+def residual_status(method: str, res, r: float, flagged: bool, threshold: float,
+                    since_flag_s: float, missing: dict) -> tuple:
+    """The diagnostic status of one residual (the node's and the replay's level rules).
+
+    ERROR while flagged; WARN if flagged within the last RECENT_S, not available on these
+    signals, or not evaluated now; else OK.  Key/values: residual, threshold, margin, flagged.
+    """
+    if flagged:
+        level, text = ERROR, 'flagged'
+    elif since_flag_s <= RECENT_S:
+        level, text = WARN, f'flagged within the last {RECENT_S:g} s'
+    elif res.name in missing:
+        level, text = WARN, f'not available: {missing[res.name]}'
+    elif math.isnan(r):
+        level, text = WARN, 'not evaluated (warm-up or a signal missing)'
+    else:
+        level, text = OK, 'ok'
+    margin = math.nan if math.isnan(r) else (math.inf if r == 0.0 else threshold / abs(r))
+    return (f'joint_fdi/{method}/{res.name}', level, text, {
+        f'residual ({res.unit})': _fmt(r), f'threshold ({res.unit})': _fmt(threshold),
+        'margin (-)': _fmt(margin), 'flagged (-)': 'true' if flagged else 'false'})
+
+
+def summary_status(group: str, statuses: list) -> tuple:
+    """The summary status of a diagnostic group: the worst level of its statuses."""
+    level = max((s[1] for s in statuses), default=OK)
+    n = [sum(1 for s in statuses if s[1] == lv) for lv in (OK, WARN, ERROR)]
+    return (f'joint_fdi/{group}', level, f'{n[2]} error, {n[1]} warn, {n[0]} ok',
+            {'error (-)': n[2], 'warn (-)': n[1], 'ok (-)': n[0]})
+
+
 class LiveFdi:
     """Decode, align and evaluate graph messages one at a time.
 
@@ -250,25 +281,10 @@ class LiveFdi:
         for method, idx in zip(METHODS, self._method_idx):
             statuses = []
             for i in idx:
-                res = RESIDUALS[i]
                 thr = float(last.thresholds[i] if last is not None else self.thresholds[i])
-                ri = float(r[i])
-                if f[i]:
-                    level, text = ERROR, 'flagged'
-                elif t - self._last_flag[i] <= RECENT_S:
-                    level, text = WARN, f'flagged within the last {RECENT_S:g} s'
-                elif res.name in missing:
-                    level, text = WARN, f'not available: {missing[res.name]}'
-                elif math.isnan(ri):
-                    level, text = WARN, 'not evaluated (warm-up or a signal missing)'
-                else:
-                    level, text = OK, 'ok'
-                margin = math.nan if math.isnan(ri) else (
-                    math.inf if ri == 0.0 else thr / abs(ri))
-                statuses.append((f'joint_fdi/{method}/{res.name}', level, text, {
-                    f'residual ({res.unit})': _fmt(ri), f'threshold ({res.unit})': _fmt(thr),
-                    'margin (-)': _fmt(margin), 'flagged (-)': 'true' if f[i] else 'false'}))
-            out[method] = [self._summary(method, statuses)] + statuses
+                statuses.append(residual_status(method, RESIDUALS[i], float(r[i]), bool(f[i]),
+                                                thr, t - self._last_flag[i], missing))
+            out[method] = [summary_status(method, statuses)] + statuses
         statuses = []
         counts = self.comm_counts()
         code = last.code if last is not None else None
@@ -289,12 +305,5 @@ class LiveFdi:
                 level, text = OK, 'ok'
             statuses.append((f'joint_fdi/communication/{g}', level, text, {
                 f'{e} (-)': c[e] for e in COMM_EVENTS + ('malformed',)}))
-        out['communication'] = [self._summary('communication', statuses)] + statuses
+        out['communication'] = [summary_status('communication', statuses)] + statuses
         return out
-
-    @staticmethod
-    def _summary(group: str, statuses: list) -> tuple:
-        level = max((s[1] for s in statuses), default=OK)
-        n = [sum(1 for s in statuses if s[1] == lv) for lv in (OK, WARN, ERROR)]
-        return (f'joint_fdi/{group}', level, f'{n[2]} error, {n[1]} warn, {n[0]} ok',
-                {'error (-)': n[2], 'warn (-)': n[1], 'ok (-)': n[0]})

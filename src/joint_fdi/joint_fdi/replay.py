@@ -37,7 +37,8 @@ import yaml
 from numpy.typing import NDArray
 
 from joint_fdi.core import FdiCore, FdiError, FdiOutput
-from joint_fdi.live import DIAG_PERIOD_S, ERROR, FLAG_NAMES, OK, RECENT_S, WARN
+from joint_fdi.live import (DIAG_PERIOD_S, ERROR, FLAG_NAMES, OK, RECENT_S, WARN,
+                            residual_status, summary_status)
 from joint_fdi.params import FdiParameterError, FdiParams, load_fdi_params
 from joint_fdi.recording import COMM_NONFINITE, COMM_OK, Recording
 from joint_fdi.signals import (
@@ -145,10 +146,6 @@ def _last_true_time(t: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[
 
 
 # ----------------------------------------------------------------------------- output bag
-def _fmt(x: float) -> str:
-    return f'{x:.6g}' if math.isfinite(x) else ('nan' if math.isnan(x) else str(x))
-
-
 class _Diagnostics:
     """The live node's diagnostic statuses (joint_fdi.live rules) at chosen samples."""
 
@@ -178,24 +175,11 @@ class _Diagnostics:
         for method in METHODS:
             sts = []
             for i, res in enumerate(RESIDUALS):
-                if res.method != method:
-                    continue
-                if f[i]:
-                    level, text = ERROR, 'flagged'
-                elif t - self.last_flag[j, i] <= RECENT_S:
-                    level, text = WARN, f'flagged within the last {RECENT_S:g} s'
-                elif res.name in self.missing:
-                    level, text = WARN, f'not available: {self.missing[res.name]}'
-                elif math.isnan(r[i]):
-                    level, text = WARN, 'not evaluated (warm-up or a signal missing)'
-                else:
-                    level, text = OK, 'ok'
-                sts.append((f'joint_fdi/{method}/{res.name}', level, text, {
-                    f'residual ({res.unit})': _fmt(r[i]),
-                    f'threshold ({res.unit})': _fmt(thr[i]),
-                    'margin (-)': _fmt(math.inf if r[i] == 0.0 else thr[i] / abs(r[i])),
-                    'flagged (-)': 'true' if f[i] else 'false'}))
-            out += [_summary(method, sts)] + sts
+                if res.method == method:
+                    sts.append(residual_status(method, res, float(r[i]), bool(f[i]),
+                                               float(thr[i]), t - self.last_flag[j, i],
+                                               self.missing))
+            out += [summary_status(method, sts)] + sts
         sts = []
         for g in self.rec.groups:
             gi = GROUP_NAMES.index(g)
@@ -207,14 +191,7 @@ class _Diagnostics:
                 level, text = OK, 'ok'
             sts.append((f'joint_fdi/communication/{g}', level, text,
                         {'invalid samples so far (-)': int(self.cum[g][j])}))
-        return out + [_summary('communication', sts)] + sts
-
-
-def _summary(group: str, statuses: list) -> tuple:
-    level = max((s[1] for s in statuses), default=OK)
-    n = [sum(1 for s in statuses if s[1] == lv) for lv in (OK, WARN, ERROR)]
-    return (f'joint_fdi/{group}', level, f'{n[2]} error, {n[1]} warn, {n[0]} ok',
-            {'error (-)': n[2], 'warn (-)': n[1], 'ok (-)': n[0]})
+        return out + [summary_status('communication', sts)] + sts
 
 
 def _input_messages(rec: Recording, j: int, t_ns: int) -> list:

@@ -44,11 +44,11 @@ from typing import Any
 import numpy as np
 
 from joint_fdi.bagread import BagMessage, BagReader, SourceError
-from joint_fdi.comm import Aligner, AlignError
+from joint_fdi.comm import Aligner, AlignError, stack_samples
 from joint_fdi.mapping import ForeignDecoder, InputMap, SourceMapping, load_mapping
 from joint_fdi.params import FdiParams, load_fdi_params
 from joint_fdi.recording import COMM_OK, Recording
-from joint_fdi.signals import GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES, N_GROUPS, N_IN
+from joint_fdi.signals import GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES, N_GROUPS
 from joint_fdi import topics as fdi_topics
 from joint_msgs_py import interface as itf
 
@@ -116,25 +116,11 @@ class _Collector:
 
     def recording(self, source: str) -> Recording:
         self.samples.extend(self.aligner.flush())
-        s = self.samples
-        n = len(s)
-        t = np.fromiter((x.t for x in s), np.float64, n)
-        u = np.stack([x.u for x in s]) if n else np.zeros((0, N_IN))
-        valid = np.stack([x.valid for x in s]) if n else np.zeros((0, N_GROUPS), np.uint8)
-        code = np.stack([x.code for x in s]) if n else np.zeros((0, N_GROUPS), np.int8)
-        period_ns = self.aligner.period_ns
-        k = np.fromiter((x.k for x in s), np.int64, n)
-        widths = {x.trace.shape[0] for x in s if x.trace is not None}
-        trace = None
-        if widths:
-            width = max(widths)                  # samples with another width: no trace (NaN)
-            trace = np.full((n, width), np.nan)
-            for i, x in enumerate(s):
-                if x.trace is not None and x.trace.shape[0] == width:
-                    trace[i] = x.trace
-        return Recording(t=t, u=u, valid=valid, groups=self.groups, source=source,
-                         comm=self.aligner.summary(), comm_code=code,
-                         extra={'stamp_ns': k * period_ns}, trace=trace)
+        a = stack_samples(self.samples)
+        return Recording(t=a['t'], u=a['u'], valid=a['valid'], groups=self.groups,
+                         source=source, comm=self.aligner.summary(), comm_code=a['code'],
+                         extra={'stamp_ns': a['k'] * self.aligner.period_ns},
+                         trace=a['trace'])
 
 
 def _restrict(groups: Iterable[str], inputs: Iterable[str] | None) -> tuple:

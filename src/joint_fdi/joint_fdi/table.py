@@ -286,7 +286,6 @@ def run_case(case: Case, seed: int = 0, trajectory: str = 'thesis',
     from joint_sim.params import load_params
     from joint_sim.simulate import simulate
 
-    from joint_fdi.calibrate import run_core
     from joint_fdi.core import FdiCore
     from joint_fdi.evaluation import recording_from_sim
     from joint_fdi.params import load_fdi_params
@@ -307,7 +306,7 @@ def run_case(case: Case, seed: int = 0, trajectory: str = 'thesis',
             raise TableError('the i_q manipulation needs the i_q input')
         _iq_manipulation(rec, case, onset_s)
     core = FdiCore(load_fdi_params(), Thresholds.load(thresholds_path), rec.groups)
-    out = run_core(core, rec)
+    out = core.run_recording(rec)
     enabled = set(core.availability.enabled)
     marks = {}
     for name in RESIDUAL_NAMES:

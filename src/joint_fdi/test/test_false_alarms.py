@@ -11,7 +11,7 @@ import re
 
 import numpy as np
 import pytest
-from joint_fdi.calibrate import VARIANTS, run_core
+from joint_fdi.calibrate import VARIANTS
 from joint_fdi.core import FdiCore
 from joint_fdi.evaluation import recording_from_sim
 from joint_fdi.params import load_fdi_params
@@ -51,7 +51,7 @@ def test_no_false_alarm_on_held_out_runs(shipped, trajectory, seed, load_nm) -> 
     for variant, inputs in VARIANTS.items():
         rec = recording_from_sim(res, inputs=inputs)
         core = FdiCore(fp, shipped, rec.groups)
-        out = run_core(core, rec)
+        out = core.run_recording(rec)
         enabled = [RESIDUAL_INDEX[n] for n in core.availability.enabled]
         # the residuals really were evaluated after the warm-up (a test that can fail); the
         # direct quotients est_k / est_n are NaN where the deflection is exactly zero
