@@ -31,11 +31,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from joint_fdi.core import FdiCore, FdiError
+from joint_fdi.core import FdiCore, FdiError, FdiOutput
 from joint_fdi.params import FdiParameterError, FdiParams, load_fdi_params
 from joint_fdi.recording import Recording, RecordingError
 from joint_fdi.signals import N_RES, RESIDUAL_NAMES, RESIDUAL_UNITS
-from joint_fdi.thresholds import DEFAULT_MARGIN, ThresholdError, Thresholds, calibrate
+from joint_fdi.thresholds import (
+    DEFAULT_MARGIN, ThresholdError, Thresholds, calibrate, calibrate_dynamic,
+)
 
 #: the FDI inputs of each variant (None: every signal the graph carries)
 VARIANTS = {'full': None, 'prototype': ('q', 'theta_m', 'tau_j', 'i_q'),
@@ -60,9 +62,13 @@ def infinite_thresholds() -> Thresholds:
 def recording_residuals(rec: Recording, fdi_params: FdiParams | None = None
                         ) -> NDArray[np.float64]:
     """Residuals (n, N_RES) of one recording, NaN where not evaluated (nothing flags)."""
+    return recording_output(rec, fdi_params).residuals
+
+
+def recording_output(rec: Recording, fdi_params: FdiParams | None = None) -> FdiOutput:
+    """The FDI output of one recording with thresholds that never flag (for calibration)."""
     fp = load_fdi_params() if fdi_params is None else fdi_params
-    core = FdiCore(fp, infinite_thresholds(), rec.groups)
-    return core.run_recording(rec).residuals
+    return FdiCore(fp, infinite_thresholds(), rec.groups).run_recording(rec)
 
 
 def _check_choice(values: Iterable[str], known: Sequence[str], what: str) -> tuple:
@@ -127,8 +133,19 @@ def fault_free_residuals(seeds: Iterable[int] = DEFAULT_SEEDS,
         One ``(label, residuals)`` per run; residuals (n, N_RES), NaN where not evaluated.
         One simulation serves every variant of the same seed, trajectory, duration and load.
     """
+    return [(label, out.residuals) for label, out in fault_free_outputs(
+        seeds, trajectories, durations_s, loads_nm, variants, fdi_params)]
+
+
+def fault_free_outputs(seeds: Iterable[int] = DEFAULT_SEEDS,
+                       trajectories: Iterable[str] = TRAJECTORIES,
+                       durations_s: Iterable[float] = DEFAULT_DURATIONS_S,
+                       loads_nm: Iterable[float] = DEFAULT_LOADS_NM,
+                       variants: Iterable[str] = tuple(VARIANTS),
+                       fdi_params: FdiParams | None = None) -> list[tuple[str, FdiOutput]]:
+    """As :func:`fault_free_residuals`, the whole :class:`FdiOutput` (with operating points)."""
     fp = load_fdi_params() if fdi_params is None else fdi_params
-    return [(label, recording_residuals(rec, fp)) for label, rec in fault_free_recordings(
+    return [(label, recording_output(rec, fp)) for label, rec in fault_free_recordings(
         seeds, trajectories, durations_s, loads_nm, variants)]
 
 
@@ -157,22 +174,32 @@ def fault_free_recordings(seeds: Iterable[int] = DEFAULT_SEEDS,
         yield f'sim:{traj}:seed={seed}:load={load:g}Nm:{dur:g}s:{variant}', rec
 
 
-def calibrate_from_runs(runs: Sequence[tuple[str, NDArray]], margin: float = DEFAULT_MARGIN,
-                        extra_sources: Iterable[str] = ()) -> Thresholds:
-    """Thresholds from labelled residual runs (``margin`` x fault-free max per residual).
+def calibrate_from_runs(runs: Sequence[tuple[str, NDArray | FdiOutput]],
+                        margin: float = DEFAULT_MARGIN, extra_sources: Iterable[str] = (),
+                        fdi_params: FdiParams | None = None, dynamic: bool = True
+                        ) -> Thresholds:
+    """Thresholds from labelled runs (``margin`` x fault-free max per residual).
 
-    ``extra_sources`` are put before the run labels in ``calibrated_from`` (e.g. the command).
-    Raises :class:`~joint_fdi.thresholds.ThresholdError` on empty input or bad shapes.
+    Runs given as :class:`FdiOutput` (:func:`recording_output`) also get the dynamic and the
+    change-test thresholds (unless ``dynamic`` is False); plain residual arrays (n, N_RES) the
+    fixed ones only.  ``extra_sources`` are put before the run labels in ``calibrated_from``
+    (e.g. the command).  Raises :class:`~joint_fdi.thresholds.ThresholdError` on empty input
+    or bad shapes.
     """
     runs = list(runs)
     if not runs:
         raise ThresholdError('calibration needs at least one fault-free run')
+    sources = tuple(extra_sources) + tuple(label for label, _ in runs)
+    if dynamic and all(isinstance(r, FdiOutput) for _, r in runs):
+        fp = load_fdi_params() if fdi_params is None else fdi_params
+        return calibrate_dynamic([(r.residuals, r.op, r.used_trace) for _, r in runs], fp,
+                                 margin=margin, sources=sources)
+    runs = [(label, r.residuals if isinstance(r, FdiOutput) else r) for label, r in runs]
     with_trace = [r for label, r in runs if not label.endswith(':full_no_trace')]
     no_trace = [r for label, r in runs if label.endswith(':full_no_trace')]
     if not with_trace:
         raise ThresholdError('calibration needs at least one run besides full_no_trace')
-    return calibrate(with_trace, margin=margin, no_trace_runs=no_trace,
-                     sources=tuple(extra_sources) + tuple(label for label, _ in runs))
+    return calibrate(with_trace, margin=margin, no_trace_runs=no_trace, sources=sources)
 
 
 def format_summary(th: Thresholds) -> str:
@@ -247,6 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help='validate instead of calibrate: run the given runs against a '
                          "thresholds file ('' or none: the shipped one), print the largest "
                          '|r|/threshold per residual and the false alarms; exit 1 if any')
+    ap.add_argument('--fixed', action='store_true',
+                    help='fixed thresholds only (the thesis rule): no operating-point envelope, '
+                         'no change tests')
     ap.add_argument('--margin', type=float, default=DEFAULT_MARGIN,
                     help='threshold = margin x fault-free max (>= 1)')
     ap.add_argument('--fdi-params', help='FDI parameter file (default: the shipped one)')
@@ -267,9 +297,8 @@ def false_alarms(recordings, thresholds: Thresholds, fdi_params: FdiParams
     verdicts = runs = 0
     for _, rec in recordings:
         out = FdiCore(fdi_params, thresholds, rec.groups).run_recording(rec)
-        thr = np.where(out.used_trace[:, None], thresholds.values, thresholds.values_no_trace)
         with np.errstate(invalid='ignore', divide='ignore'):
-            ratio = np.abs(out.residuals) / thr
+            ratio = np.abs(out.residuals) / out.applied
         worst = np.fmax(worst, np.nanmax(ratio, axis=0, initial=0.0))
         flagged += out.flags.sum(axis=0)
         verdicts += sum(1 for v in out.verdict if v)
@@ -333,14 +362,15 @@ def main(argv: list[str] | None = None) -> int:
                     rec = load_recording(bag, mapping=args.mapping, params=fp)
                 except (ValueError, RuntimeError, OSError) as err:
                     raise CalibrationError(f'cannot read bag {bag}: {err}') from err
-                runs.append((f'bag:{bag}', recording_residuals(rec, fp)))
+                runs.append((f'bag:{bag}', recording_output(rec, fp)))
         if args.simulate:
-            runs.extend(fault_free_residuals(
+            runs.extend(fault_free_outputs(
                 parse_seeds(args.seeds), _names(args.trajectories),
                 _floats(args.duration_s, '--duration-s'), _floats(args.loads, '--loads'),
                 _names(args.variants), fp))
         th = calibrate_from_runs(runs, margin=args.margin,
-                                 extra_sources=(f'command: {_command_line(argv)}',))
+                                 extra_sources=(f'command: {_command_line(argv)}',),
+                                 fdi_params=fp, dynamic=not args.fixed)
     except (CalibrationError, ThresholdError, FdiParameterError, RecordingError,
             FdiError) as err:
         print(f'fdi_calibrate: error: {err}', file=sys.stderr)

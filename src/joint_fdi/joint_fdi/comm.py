@@ -96,7 +96,9 @@ class Aligner:
             self.counts[name]['late'] += 1
             return []
         if k < self._last_k[group]:
+            # used, but the sample says its message came late (as ``delayed``)
             self.counts[name]['out_of_order'] += 1
+            self._delayed.setdefault(k, set()).add(group)
         self._last_k[group] = max(self._last_k[group], k)
         slot = self._slots.setdefault(k, {})
         if group in slot:

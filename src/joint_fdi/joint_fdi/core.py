@@ -12,13 +12,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from joint_fdi import kernel as kn
+from joint_fdi.change import ChangeDetector
 from joint_fdi.isolation import Isolator
 from joint_fdi.params import FdiParams
 from joint_fdi.signals import (
-    GROUP_NAMES, N_GROUPS, N_IN, N_RES, RESIDUAL_INDEX, RESIDUALS, Availability, availability,
-    residual_groups,
+    GROUP_NAMES, N_CHANGE, N_GROUPS, N_IN, N_RES, R_CUSUM0, RESIDUAL_INDEX, RESIDUALS,
+    Availability, availability, residual_groups,
 )
 from joint_fdi.thresholds import Thresholds
+
+
+from joint_fdi.thresholds import N_OP as _N_OP_THRESHOLDS
+
+assert kn.N_OP == _N_OP_THRESHOLDS, 'kernel and thresholds disagree on the operating point'
 
 
 class FdiError(RuntimeError):
@@ -36,6 +42,10 @@ class FdiOutput:
     availability: Availability | None = None
     #: per sample: the line-current observer ran on a duty trace (its thresholds apply)
     used_trace: NDArray[np.bool_] | None = None
+    #: (n, N_OP) operating point of each sample (kernel.OP_NAMES)
+    op: NDArray[np.float64] | None = None
+    #: (n, N_RES) the threshold applied to each residual and sample
+    applied: NDArray[np.float64] | None = None
 
 
 class FdiCore:
@@ -60,7 +70,11 @@ class FdiCore:
         self.state = kn.new_state()
         kn.fdi_init(self.state, self.avail)
         self.isolator = Isolator(av)
+        self.change = ChangeDetector(
+            params, thresholds.values[R_CUSUM0:R_CUSUM0 + N_CHANGE])
         self._r = np.empty(N_RES)
+        #: the thresholds applied in the last :meth:`step`
+        self.last_thresholds = thresholds.applied(True)
         self.n_trace = 3 * params.processing.pwm_steps_per_sample
         self.last_used_trace = False
         # load (or compile) the kernel now, on a scratch state: not on the first live sample,
@@ -70,11 +84,14 @@ class FdiCore:
         self._no_trace = np.zeros(max(self.n_trace, 1))
         kn.fdi_step(scratch, self.pv, self.table, self.dep, np.zeros(N_IN),
                     np.zeros(N_GROUPS, dtype=np.uint8), self._no_trace, 0, self._r)
+        self.change.step(self._r, self.last_thresholds)
+        self.change.reset()
 
     def reset(self) -> None:
         """Start over (new recording)."""
         kn.fdi_init(self.state, self.avail)
         self.isolator.reset()
+        self.change.reset()
 
     def _trace(self, trace) -> tuple:
         if trace is None or self.n_trace == 0:
@@ -84,30 +101,46 @@ class FdiCore:
             return self._no_trace, 0          # another PWM count: use the mean duties
         return tr, 1
 
+    @staticmethod
+    def _comm_ok(valid, code):
+        """Per group: delivered in time and in order (the isolation's communication check)."""
+        if code is None:
+            return valid
+        return (np.asarray(valid) != 0) & (np.asarray(code) == 0)
+
     def step(self, t: float, u: NDArray[np.float64], valid: NDArray[np.uint8],
-             trace: NDArray[np.float64] | None = None):
+             trace: NDArray[np.float64] | None = None, code: NDArray[np.int8] | None = None):
         """One aligned sample: returns ``(residuals, flags, verdict)`` (copies).
 
-        ``trace``: the sample's per-PWM duties, leg-major (``3 * pwm_steps_per_sample``).
+        ``trace``: the sample's per-PWM duties, leg-major (``3 * pwm_steps_per_sample``);
+        ``code``: the aligner's communication code per group (a delayed or reordered message
+        is used, but the isolation names its stream).
         """
         tr, has = self._trace(trace)
         used = kn.fdi_step(self.state, self.pv, self.table, self.dep, np.asarray(u, np.float64),
                            np.asarray(valid, np.uint8), tr, has, self._r)
-        r = self._r.copy()
         #: whether the line-current observer ran on a duty trace in the last step
         self.last_used_trace = bool(used)
-        f = self.thresholds.flags(r, bool(used))
-        return r, f, self.isolator.step(t, f, valid)
+        op = self.state[kn.S_OP:kn.S_OP + kn.N_OP]
+        thr = self.thresholds.applied(bool(used), op)
+        self.last_thresholds = thr
+        self.change.step(self._r, thr)
+        r = self._r.copy()
+        with np.errstate(invalid='ignore'):
+            f = np.abs(r) > thr
+        return r, f, self.isolator.step(t, f, self._comm_ok(valid, code))
 
     def run_recording(self, rec) -> FdiOutput:
         """A whole :class:`joint_fdi.recording.Recording` (with its duty trace, if any)."""
-        return self.run(rec.t, rec.u, rec.valid, rec.trace)
+        return self.run(rec.t, rec.u, rec.valid, rec.trace, rec.comm_code)
 
     def run(self, t: NDArray[np.float64], u: NDArray[np.float64],
-            valid: NDArray[np.uint8], trace: NDArray[np.float64] | None = None) -> FdiOutput:
+            valid: NDArray[np.uint8], trace: NDArray[np.float64] | None = None,
+            code: NDArray[np.int8] | None = None) -> FdiOutput:
         """A whole recording at once (same kernel, compiled loop).
 
-        ``trace`` (n, 3 * pwm_steps_per_sample), rows with NaN = no trace for that sample.
+        ``trace`` (n, 3 * pwm_steps_per_sample), rows with NaN = no trace for that sample;
+        ``code`` (n, N_GROUPS) the communication codes (see :meth:`step`).
         """
         u = np.ascontiguousarray(u, dtype=np.float64)
         valid = np.ascontiguousarray(valid, dtype=np.uint8)
@@ -123,9 +156,14 @@ class FdiCore:
             tr = np.ascontiguousarray(trace, dtype=np.float64)
             has = np.all(np.isfinite(tr), axis=1).astype(np.uint8)
         used = np.zeros(n, dtype=np.uint8)
-        kn.fdi_run(self.state, self.pv, self.table, self.dep, u, valid, tr, has, r, used)
-        flags = self.thresholds.flags(r, used.astype(bool))
-        verdict = self.isolator.run(np.asarray(t, np.float64), flags, valid)
+        op = np.zeros((n, kn.N_OP))
+        kn.fdi_run(self.state, self.pv, self.table, self.dep, u, valid, tr, has, r, used, op)
+        thr = self.thresholds.applied(used.astype(bool), op)
+        self.change.run(r, thr)
+        with np.errstate(invalid='ignore'):
+            flags = np.abs(r) > thr
+        verdict = self.isolator.run(np.asarray(t, np.float64), flags,
+                                    self._comm_ok(valid, code))
         return FdiOutput(t=np.asarray(t, np.float64), residuals=r, flags=flags,
                          verdict=verdict, availability=self.availability,
-                         used_trace=used.astype(bool))
+                         used_trace=used.astype(bool), op=op, applied=thr)

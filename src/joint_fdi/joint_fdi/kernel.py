@@ -53,7 +53,7 @@ from joint_fdi.signals import (
     IN_Q, IN_TAU_J, IN_TAU_M_DES, IN_THETA_M, IN_UDC, N_GROUPS, N_IN, N_RES, R_EST_K,
     R_EST_K_RLS, R_EST_N, R_EST_N_RLS, R_LIM_DQ, R_LIM_DTHM, R_LIM_I1, R_LIM_IQ, R_LIM_ISUM,
     R_LIM_TJ, R_OBS_I1, R_OBS_Q, R_OBS_TCMD, R_OBS_TD, R_OBS_TEXT, R_OBS_TF, R_OBS_TM, R_PAR_I1,
-    R_PAR_NONE, R_PAR_Q, R_PAR_THM, R_PAR_TJ,
+    R_PAR_NONE, R_PAR_Q, R_PAR_THM, R_PAR_TJ, R_LIM_UDC, R_OBS_MOM,
 )
 
 TWO_PI = 2.0 * math.pi
@@ -65,8 +65,8 @@ ZETA = 1.0 / math.sqrt(2.0)      # Butterworth damping of the low-pass different
  P_GOFF, P_T, P_LF, P_LAMBDA, P_RLS_MIN, P_WARMUP_N, P_RECOVERY_N, P_CURRENT_MODE,
  P_OBS_A, P_OBS_B, P_NSUB, P_OBS_AS, P_OBS_BS,
  P_VF_A00, P_VF_A01, P_VF_A10, P_VF_A11, P_VF_B0, P_VF_B1, P_VF_W,
- P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W) = range(41)
-P_LEN = 41
+ P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W, P_KO, P_VREST) = range(43)
+P_LEN = 43
 TRACE_MAX = 256                  # PWM periods per sample the state can hold
 CURRENT_LINE = 1.0
 CURRENT_IQ = 2.0
@@ -98,7 +98,15 @@ S_REC = S_PREV_HAS_TRACE + 1     # recovery countdown per group
 S_HOLD = S_REC + N_GROUPS        # last valid value per input
 S_AVAIL = S_HOLD + N_IN          # 1 per available group (set by fdi_init)
 S_SEEN = S_AVAIL + N_GROUPS      # 1 once the group has delivered a valid sample
-S_LEN = S_SEEN + N_GROUPS
+S_MOM = S_SEEN + N_GROUPS        # momentum observer: integral, initial momentum, residual
+S_OP = S_MOM + 3                 # operating point of the sample (OP_* slots)
+S_LEN = S_OP + 5
+#: operating point (dynamic thresholds): |dq^|, |ddq^|, |tau_J| (filtered), |dtheta_m / N| and
+#: the nearness to rest exp(-(dtheta_m / (N v_rest))^2), 1 at a velocity reversal, where the
+#: friction's presliding regime makes the model residuals largest
+OP_NAMES = ('abs_dq', 'abs_ddq', 'abs_tau_j', 'abs_dtheta', 'near_rest')
+OP_UNITS = ('rad/s', 'rad/s^2', 'N m', 'rad/s', '-')
+N_OP = 5
 
 RLS_K_P0 = (1e8, 100.0)          # initial covariance of (K, bias): (1e4 N m/rad)^2, (10 N m)^2
 RLS_N_P0 = (100.0, 1.0)          # (N, offset): 10^2, (1 rad)^2
@@ -157,6 +165,8 @@ def parameter_vector(params: FdiParams, current_mode: float) -> NDArray[np.float
         pv[P_OBS_BS] = (1.0 - a_s) / m.resistance_ohm
     pv[P_VF_A00:P_VF_W + 1] = svf_coefficients(pr.velocity_filter_hz, t)
     pv[P_MF_A00:P_MF_W + 1] = svf_coefficients(pr.model_filter_hz, t)
+    pv[P_KO] = pr.momentum_gain_per_s
+    pv[P_VREST] = pr.rest_speed_rad_s
     return pv
 
 
@@ -361,6 +371,8 @@ def _start(st, pv, x) -> None:
     _rls_init(st, S_RLS_K, k, 0.0, RLS_K_P0[0], RLS_K_P0[1])
     _rls_init(st, S_RLS_N, n, 0.0, RLS_N_P0[0], RLS_N_P0[1])
     st[S_PREV_HAS_TRACE] = 0.0
+    for j in range(3):
+        st[S_MOM + j] = 0.0
     st[S_STARTED] = 1.0
     st[S_N] = 0.0
 
@@ -484,6 +496,21 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
     r[R_OBS_TEXT] = tj_f + td - ml * ddq_h - pv[P_MGL] * math.sin(q_f + pv[P_GOFF])
     r[R_OBS_TCMD] = tm - cmd_f
     r[R_OBS_Q] = q_h - q
+    # generalized momentum of the link (beyond the thesis, outlook 7.2): p = M dq^ needs the
+    # first derivative only; r = K_O (p - p(0) - int(tau_J + tau_D^ - tau_g(q) + r) dt)
+    # follows the external torque as a first-order lag of bandwidth K_O
+    p_mom = ml * dq_h
+    if st[S_N] == 0.0:
+        st[S_MOM + 1] = p_mom
+    st[S_MOM] += t * (tj_f + td - pv[P_MGL] * math.sin(q_f + pv[P_GOFF]) + st[S_MOM + 2])
+    r_mom = pv[P_KO] * (p_mom - st[S_MOM + 1] - st[S_MOM])
+    st[S_MOM + 2] = r_mom
+    r[R_OBS_MOM] = r_mom
+    st[S_OP] = abs(dq_h)
+    st[S_OP + 1] = abs(ddq_h)
+    st[S_OP + 2] = abs(tj_f)
+    st[S_OP + 3] = abs(w_f / n)
+    st[S_OP + 4] = math.exp(-(w_f / (n * pv[P_VREST])) ** 2)
 
     # ---- parity equations with friction observers (5.37-5.56)
     for v in range(N_VAR):
@@ -533,6 +560,9 @@ def fdi_step(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np
     th_mid = poles * 0.5 * (thm + thm_p)
     ke = pv[P_KE]
     udc = st[S_PREV_UDC]
+    # the bus-voltage limit check on the value the observer uses for the period that ended
+    # now, so that a wrong value and the observer's error show in the same sample
+    r[R_LIM_UDC] = abs(udc - pv[P_UDC_NOM])
     va = st[S_PREV_DUTY] * udc
     vb = st[S_PREV_DUTY + 1] * udc
     vc = st[S_PREV_DUTY + 2] * udc
@@ -636,15 +666,19 @@ def _group_of(i: int) -> int:
 def fdi_run(st: NDArray[np.float64], pv: NDArray[np.float64], table: NDArray[np.float64],
             dep: NDArray[np.uint8], u: NDArray[np.float64], valid: NDArray[np.uint8],
             trace: NDArray[np.float64], has_trace: NDArray[np.uint8],
-            r: NDArray[np.float64], used_trace: NDArray[np.uint8]) -> None:
+            r: NDArray[np.float64], used_trace: NDArray[np.uint8],
+            op: NDArray[np.float64]) -> None:
     """:func:`fdi_step` over every row of ``u`` (n, N_IN) / ``valid`` (n, N_GROUPS) into ``r``.
 
     ``trace`` (n, 3 P_NSUB) and ``has_trace`` (n,) are the duty traces per sample;
-    ``used_trace`` (n,) receives fdi_step's return value.
+    ``used_trace`` (n,) receives fdi_step's return value, ``op`` (n, N_OP) the operating
+    point of each sample.
     """
     for j in range(u.shape[0]):
         used_trace[j] = fdi_step(st, pv, table, dep, u[j], valid[j], trace[j], has_trace[j],
                                  r[j])
+        for i in range(N_OP):
+            op[j, i] = st[S_OP + i]
 
 
 def new_state() -> NDArray[np.float64]:

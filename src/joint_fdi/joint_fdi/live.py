@@ -196,7 +196,7 @@ class LiveFdi:
         return [self._step(s, None) for s in self.aligner.flush()]
 
     def _step(self, s: Sample, recv_wall_s: float | None) -> LiveOutput:
-        r, f, verdict = self.core.step(s.t, s.u, s.valid, trace=s.trace)
+        r, f, verdict = self.core.step(s.t, s.u, s.valid, trace=s.trace, code=s.code)
         t = s.t
         self._last_flag[f] = t
         ce = s.code[self._expected]
@@ -217,7 +217,7 @@ class LiveFdi:
                          verdict_changed=verdict != self._verdict, levels=levels,
                          levels_changed=levels_changed, diag_due=due, code=s.code,
                          recv_wall_s=recv_wall_s,
-                         thresholds=self.core.thresholds.threshold(self.core.last_used_trace))
+                         thresholds=self.core.last_thresholds)
         self._verdict = verdict
         self._levels = levels
         self.last = out

@@ -97,6 +97,23 @@ class ProcessingParams(Validated):
     align_window_s: float = _f('s', 0.0, 10.0,
                                doc='a sample is evaluated once every signal arrived or a '
                                    'message this much newer did; later ones count as late')
+    momentum_gain_per_s: float = _f(
+        '1/s', 0.0, 1e5, lo_open=True, default=50.0,
+        doc='K_O, gain of the link-side momentum observer (its residual follows tau_ext with '
+            'this bandwidth)')
+    rest_speed_rad_s: float = _f(
+        'rad/s', 0.0, 100.0, lo_open=True, default=0.01,
+        doc='link speed below which the joint counts as near rest (velocity reversal) for the '
+            'dynamic thresholds')
+    cusum_drift: float = _f(
+        '-', 0.0, 10.0, default=0.25,
+        doc='drift nu of the CUSUM tests, in units of the residual threshold')
+    change_clip: float = _f(
+        '-', 0.0, 1e3, lo_open=True, default=3.0,
+        doc='the change tests clip the normalized residual to +- this many thresholds')
+    glr_window_s: float = _f(
+        's', 0.0, 10.0, lo_open=True, default=0.512,
+        doc='longest window of the GLR test (windows of 4 samples, doubling up to this)')
 
     def __post_init__(self) -> None:
         super().__post_init__()

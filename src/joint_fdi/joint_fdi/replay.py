@@ -105,7 +105,10 @@ class ReplayResult:
 def detection_events(t: NDArray[np.float64], residuals: NDArray[np.float64],
                      flags: NDArray[np.bool_], thresholds: NDArray[np.float64],
                      period_s: float) -> list[DetectionEvent]:
-    """Every detection event of every residual, in residual order then time."""
+    """Every detection event of every residual, in residual order then time.
+
+    ``thresholds``: one per residual (N_RES,) or the applied ones per sample (n, N_RES).
+    """
     out = []
     gap = max(1, int(round(MERGE_GAP_S / period_s)))
     steady = max(1, int(round(STEADY_S / period_s)))
@@ -120,9 +123,10 @@ def detection_events(t: NDArray[np.float64], residuals: NDArray[np.float64],
             sel = idx[a:b + 1]
             runs = np.split(sel, np.flatnonzero(np.diff(sel) > 1) + 1)
             longest = max(len(r) for r in runs)
-            with np.errstate(invalid='ignore'):
-                peak = float(np.nanmax(np.abs(residuals[sel[0]:sel[-1] + 1, i]))
-                             / thresholds[i])
+            span = slice(sel[0], sel[-1] + 1)
+            thr = thresholds[span, i] if thresholds.ndim == 2 else thresholds[i]
+            with np.errstate(invalid='ignore', divide='ignore'):
+                peak = float(np.nanmax(np.abs(residuals[span, i]) / thr))
             out.append(DetectionEvent(res.name, res.method, float(t[sel[0]] - t[0]),
                                       float(t[sel[-1]] - t[0]), float(sel.size * period_s),
                                       peak, 'steady' if longest >= steady else 'peak'))
@@ -163,6 +167,8 @@ class _Diagnostics:
 
     def threshold(self, j: int) -> NDArray[np.float64]:
         """The thresholds applied to sample ``j`` (with or without the duty trace)."""
+        if self.out.applied is not None:
+            return self.out.applied[j]
         used = self.out.used_trace
         if used is None or used[j]:
             return self.thr
@@ -376,12 +382,14 @@ def plot_residuals(out_dir: Path, rec: Recording, out: FdiOutput,
         fig, axes = plt.subplots(len(idx), 1, figsize=(8, 1.6 * len(idx) + 0.6), sharex=True,
                                  squeeze=False)
         for ax, i in zip(axes[:, 0], idx):
-            res, thr = RESIDUALS[i], float(thresholds.values[i])
+            res = RESIDUALS[i]
             ax.plot(t[::step], out.residuals[::step, i], lw=0.7, color='C0')
-            if math.isfinite(thr):
-                ax.axhspan(-thr, thr, color='C2', alpha=0.15, lw=0)
-                ax.axhline(thr, color='C2', lw=0.6)
-                ax.axhline(-thr, color='C2', lw=0.6)
+            thr = out.applied[::step, i] if out.applied is not None \
+                else np.full(t[::step].size, float(thresholds.values[i]))
+            if np.isfinite(thr).any():
+                ax.fill_between(t[::step], -thr, thr, color='C2', alpha=0.15, lw=0)
+                ax.plot(t[::step], thr, color='C2', lw=0.6)
+                ax.plot(t[::step], -thr, color='C2', lw=0.6)
             for a, b in _flag_spans(out.flags[:, i])[:MAX_SPANS]:
                 ax.axvspan(t[a], t[b], color='C3', alpha=0.25, lw=0)
             ax.set_ylabel(f'{res.name}\n({res.unit})', fontsize=7)
@@ -451,14 +459,15 @@ def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None
     for line in result.report.splitlines():
         echo(line)
     t0 = time.perf_counter()
-    out = core.run(rec.t, rec.u, rec.valid, rec.trace)
+    out = core.run_recording(rec)
     dt = max(time.perf_counter() - t0, 1e-9)
     result.output = out
     period = params.processing.sample_period_s
     result.samples_per_s = rec.n / dt
     result.realtime_factor = rec.n * period / dt
     result.events = detection_events(rec.t, out.residuals, out.flags,
-                                     np.asarray(thresholds.values), period)
+                                     out.applied if out.applied is not None
+                                     else np.asarray(thresholds.values), period)
     result.verdicts = verdict_timeline(rec.t, out.verdict)
     if out_dir is not None:
         od = Path(out_dir)

@@ -34,7 +34,7 @@ INPUT_GROUP = tuple(next(g for g, ins in GROUP_INPUTS.items() if i in ins) for i
 #: pseudo-group "torque current": line currents or the DSP's i_q (processing.current_source)
 CURRENT = 'current'
 
-METHODS = ('limits', 'estimation', 'observers', 'parity')
+METHODS = ('limits', 'estimation', 'observers', 'parity', 'change')
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class Residual:
     line_only: bool = False   # needs the three line currents (not the prototype's i_q)
 
 
-_LIM, _EST, _OBS, _PAR = METHODS
+_LIM, _EST, _OBS, _PAR, _CHG = METHODS
 _R = Residual
 RESIDUALS: tuple[Residual, ...] = (
     _R('lim_i1', 'A', _LIM, ('line_currents',), '5.3', '|i1|', True),
@@ -99,7 +99,23 @@ RESIDUALS: tuple[Residual, ...] = (
        'theta_m replaced by N (q + tau_J/K)'),
     _R('par_iso_tau_j', 'N m', _PAR, (CURRENT, 'motor_encoder', 'link_encoder'), '5.54-5.56',
        'tau_J replaced by K (theta_m/N - q)'),
+    # ---- beyond the thesis
+    _R('lim_u_dc', 'V', _LIM, ('bus_voltage',), 'beyond: ch. 4 power source',
+       '|U_dc - U_dc,nominal|'),
+    _R('obs_momentum', 'N m', _OBS, ('link_encoder', 'motor_encoder', 'joint_torque'),
+       'beyond: 7.2 (generalized momentum)',
+       'link-side momentum observer: K_O (M dq^ - int(tau_J + tau_D^ - tau_g(q) + r) dt)'),
 )
+#: residuals the change detection (CUSUM and GLR on the residual normalized by its threshold,
+#: thesis outlook 7.2) watches: the model residuals whose faults are small and persistent
+CHANGE_BASES = ('obs_q', 'obs_tau_ext', 'obs_momentum', 'obs_tau_cmd', 'obs_i1', 'obs_i2',
+                'obs_i3', 'par_none', 'par_iso_q', 'par_iso_theta_m', 'par_iso_tau_j',
+                'lim_i_sum', 'lim_u_dc', 'est_n_rls')
+_BASE = {r.name: r for r in RESIDUALS}
+RESIDUALS = RESIDUALS + tuple(
+    _R(f'{kind}_{b}', '-', _CHG, _BASE[b].needs, f'beyond: 7.2 ({kind.upper()})',
+       f'{kind.upper()} statistic of {b} / threshold', _BASE[b].line_only)
+    for kind in ('cusum', 'glr') for b in CHANGE_BASES)
 RESIDUAL_NAMES = tuple(r.name for r in RESIDUALS)
 RESIDUAL_UNITS = tuple(r.unit for r in RESIDUALS)
 RESIDUAL_INDEX = {r.name: i for i, r in enumerate(RESIDUALS)}
@@ -107,7 +123,14 @@ N_RES = len(RESIDUALS)
 (R_LIM_I1, R_LIM_I2, R_LIM_I3, R_LIM_IQ, R_LIM_TJ, R_LIM_DQ, R_LIM_DTHM, R_LIM_ISUM,
  R_EST_K, R_EST_N, R_EST_K_RLS, R_EST_N_RLS,
  R_OBS_TD, R_OBS_TM, R_OBS_TF, R_OBS_TEXT, R_OBS_TCMD, R_OBS_Q, R_OBS_I1, R_OBS_I2, R_OBS_I3,
- R_PAR_NONE, R_PAR_I1, R_PAR_I2, R_PAR_I3, R_PAR_Q, R_PAR_THM, R_PAR_TJ) = range(N_RES)
+ R_PAR_NONE, R_PAR_I1, R_PAR_I2, R_PAR_I3, R_PAR_Q, R_PAR_THM, R_PAR_TJ,
+ R_LIM_UDC, R_OBS_MOM) = range(RESIDUAL_INDEX['obs_momentum'] + 1)
+#: the residuals the compiled kernel computes (the change statistics follow them)
+N_KERNEL = R_OBS_MOM + 1
+N_CHANGE = len(CHANGE_BASES)
+CHANGE_BASE_INDEX = tuple(RESIDUAL_INDEX[b] for b in CHANGE_BASES)
+R_CUSUM0 = RESIDUAL_INDEX[f'cusum_{CHANGE_BASES[0]}']
+R_GLR0 = RESIDUAL_INDEX[f'glr_{CHANGE_BASES[0]}']
 
 #: the residuals of the prototype variant (chapter 6: q, theta_m, tau_J and i_q only)
 PROTOTYPE_RESIDUALS = tuple(r.name for r in RESIDUALS if not r.line_only)

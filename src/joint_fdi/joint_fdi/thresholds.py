@@ -10,6 +10,17 @@ trace); on the period-mean duties alone (CSV logs, foreign bags) its residuals a
 coarser.  Those residuals (:data:`TRACE_RESIDUALS`) therefore carry a second threshold,
 ``threshold_no_trace``, calibrated on fault-free runs without the trace and used for every sample
 the observer ran without one.
+
+Dynamic thresholds (thesis outlook 7.2): the model errors of observers, parity equations and
+estimators grow with the motion, so a fixed threshold set by the fastest moment of the
+calibration is blind at rest.  For those residuals the calibration also fits the smallest
+operating-point envelope ``a + b . op`` (``op`` = |dq^|, |ddq^|, |tau_J|, |dtheta_m/N| of the
+sample and its nearness to a velocity reversal, :data:`joint_fdi.kernel.OP_NAMES`; a, b >= 0) that lies above every fault-free |r|, by
+linear programming (scipy HiGHS) on the block maxima of the runs, and multiplies it by the
+margin.  The threshold applied to a sample is ``min(fixed, margin (a + b . op))``: never above the
+fixed one, and, like it, above every fault-free residual of the calibration.  The change
+statistics (``cusum_*``, ``glr_*``) are calibrated on the residuals normalized by these applied
+thresholds.  :meth:`Thresholds.fixed` gives the thesis's fixed thresholds (change tests off).
 """
 from __future__ import annotations
 
@@ -17,18 +28,36 @@ import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from joint_fdi.signals import RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUAL_UNITS, N_RES
+from joint_fdi.signals import (
+    N_KERNEL, N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUAL_UNITS, RESIDUALS,
+)
+
+N_OP = 5          # = kernel.N_OP (the kernel imports this module's users, not the reverse)
+#: residuals that get an operating-point envelope: model residuals of the kernel
+#: (not the direct quotients est_k, est_n: they are singular where the deflection or the link
+#: position crosses zero, which no operating point describes)
+DYNAMIC = tuple(i for i, r in enumerate(RESIDUALS[:N_KERNEL])
+                if r.method in ('estimation', 'observers', 'parity')
+                and r.name not in ('est_k', 'est_n'))
+BLOCK = 10        # samples per block maximum in the envelope fit
+#: smallest change-test threshold (in thresholds): a CUSUM must have gathered two thresholds
+#: above the drift, a GLR a mean shift of one threshold over two samples
+CHANGE_FLOOR = np.array([2.0 if r.name.startswith('cusum_') else 1.0 for r in RESIDUALS])
 
 DEFAULT_MARGIN = 1.5
 #: residuals whose accuracy depends on the drive's duty trace
 TRACE_RESIDUALS = ('obs_i1', 'obs_i2', 'obs_i3')
 _TRACE_IDX = np.array([RESIDUAL_INDEX[n] for n in TRACE_RESIDUALS])
+_TRACE_MASK = np.zeros(N_RES, dtype=bool)
+_TRACE_MASK[_TRACE_IDX] = True
+OP_LABELS = ('|dq^| (rad/s)', '|ddq^| (rad/s^2)', '|tau_J| (N m)', '|dtheta_m/N| (rad/s)',
+             'near rest (-)')
 
 
 class ThresholdError(ValueError):
@@ -46,8 +75,24 @@ class Thresholds:
     sources: tuple = ()
     #: thresholds for samples without a duty trace (differ for TRACE_RESIDUALS only); None: same
     values_no_trace: NDArray[np.float64] | None = None
+    #: operating-point envelope (already times the margin): base (N_RES,), slopes (N_RES, N_OP);
+    #: None = fixed thresholds only
+    dyn_base: NDArray[np.float64] | None = None
+    dyn_slopes: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
+        if (self.dyn_base is None) != (self.dyn_slopes is None):
+            raise ThresholdError('dynamic thresholds need both base and slopes')
+        if self.dyn_base is not None:
+            b = np.asarray(self.dyn_base, np.float64)
+            sl = np.asarray(self.dyn_slopes, np.float64)
+            if b.shape != (N_RES,) or sl.shape != (N_RES, N_OP):
+                raise ThresholdError(f'dynamic thresholds must be ({N_RES},) and ({N_RES}, '
+                                     f'{N_OP}), got {b.shape} and {sl.shape}')
+            if not (np.all(b > 0.0) and np.all(sl >= 0.0)):
+                raise ThresholdError('dynamic threshold bases must be > 0 and slopes >= 0')
+            object.__setattr__(self, 'dyn_base', b)
+            object.__setattr__(self, 'dyn_slopes', sl)
         if self.values_no_trace is None:
             object.__setattr__(self, 'values_no_trace', np.asarray(self.values, np.float64))
         nt = np.asarray(self.values_no_trace, dtype=np.float64)
@@ -63,15 +108,50 @@ class Thresholds:
         if not (math.isfinite(self.margin) and self.margin >= 1.0):
             raise ThresholdError(f'margin must be >= 1, got {self.margin!r}')
 
-    def flags(self, r: NDArray[np.float64], used_trace=True) -> NDArray[np.bool_]:
-        """Fault flags ``|r| > threshold`` of one residual vector or an (n, N_RES) array.
+    @property
+    def dynamic(self) -> bool:
+        """Whether operating-point thresholds apply."""
+        return self.dyn_base is not None
 
-        ``used_trace``: per sample (bool or (n,) bools), whether the line-current observer ran
-        on a duty trace; where not, :attr:`values_no_trace` apply.
+    def fixed(self) -> 'Thresholds':
+        """The fixed thresholds alone (the thesis's rule; the change tests never flag)."""
+        v = np.asarray(self.values, np.float64).copy()
+        nt = np.asarray(self.values_no_trace, np.float64).copy()
+        v[N_KERNEL:] = np.inf
+        nt[N_KERNEL:] = np.inf
+        return Thresholds(values=v, margin=self.margin, fault_free_max=self.fault_free_max,
+                          sources=self.sources, values_no_trace=nt)
+
+    def applied(self, used_trace=True, op: NDArray[np.float64] | None = None
+                ) -> NDArray[np.float64]:
+        """The thresholds of one sample (``op`` (N_OP,)) or of (n,) samples (``op`` (n, N_OP)).
+
+        ``used_trace``: per sample, whether the line-current observer ran on a duty trace;
+        where not, :attr:`values_no_trace` apply (and no envelope for those residuals).
         """
         used = np.asarray(used_trace, dtype=bool)
-        thr = np.where(used[..., None], self.values, self.values_no_trace) if r.ndim == 2 \
-            else (self.values if bool(used) else self.values_no_trace)
+        thr = np.where(used[..., None], self.values, self.values_no_trace)
+        if self.dyn_base is not None and op is not None:
+            op = np.asarray(op, np.float64)
+            env = self.dyn_base + op[..., 0, None] * self.dyn_slopes[:, 0]
+            for k in range(1, N_OP):       # a fixed order: one sample and a batch agree exactly
+                env = env + op[..., k, None] * self.dyn_slopes[:, k]
+            env = np.where(used[..., None] | ~_TRACE_MASK, env, np.inf)
+            thr = np.minimum(thr, env)
+        return thr
+
+    def flags(self, r: NDArray[np.float64], used_trace=True,
+              op: NDArray[np.float64] | None = None) -> NDArray[np.bool_]:
+        """Fault flags ``|r| > threshold`` of one residual vector or an (n, N_RES) array.
+
+        ``used_trace``: per sample (bool or (n,) bools), see :meth:`applied`; ``op`` the
+        operating point(s) for the dynamic thresholds (None: fixed thresholds).
+        """
+        if r.ndim == 2:
+            used = np.broadcast_to(np.asarray(used_trace, dtype=bool), (r.shape[0],))
+        else:
+            used = np.asarray(used_trace, dtype=bool)
+        thr = self.applied(used, op)
         with np.errstate(invalid='ignore'):
             return np.abs(r) > thr
 
@@ -88,9 +168,12 @@ class Thresholds:
                 ent['fault_free_max'] = _num(self.fault_free_max[i])
             if self.values_no_trace[i] != self.values[i]:
                 ent['threshold_no_trace'] = _num(self.values_no_trace[i])
+            if self.dyn_base is not None and math.isfinite(self.dyn_base[i]):
+                ent['dynamic'] = {'base': _num(self.dyn_base[i]),
+                                  'slopes': [_num(x) for x in self.dyn_slopes[i]]}
             res[name] = ent
         doc = {'fdi_thresholds': {'margin': self.margin, 'calibrated_from': list(self.sources),
-                                  'residuals': res}}
+                                  'operating_point': list(OP_LABELS), 'residuals': res}}
         return yaml.safe_dump(doc, sort_keys=False)
 
     def save(self, path: str | Path) -> None:
@@ -119,6 +202,9 @@ class Thresholds:
         vals = np.full(N_RES, np.nan)
         ffm = np.full(N_RES, np.nan)
         no_trace = np.full(N_RES, np.nan)
+        dyn_b = np.full(N_RES, np.inf)
+        dyn_s = np.zeros((N_RES, N_OP))
+        any_dyn = False
         for name in RESIDUAL_NAMES:
             ent = res.get(name)
             if not isinstance(ent, Mapping) or 'threshold' not in ent:
@@ -130,13 +216,25 @@ class Thresholds:
             if 'fault_free_max' in ent:
                 ffm[RESIDUAL_INDEX[name]] = _parse(ent['fault_free_max'],
                                                    f'{source}: {name}.fault_free_max')
+            dyn = ent.get('dynamic')
+            if dyn is not None:
+                i = RESIDUAL_INDEX[name]
+                if not isinstance(dyn, Mapping) or not isinstance(dyn.get('slopes'), list) \
+                        or len(dyn['slopes']) != N_OP:
+                    raise ThresholdError(f'{source}: {name}.dynamic needs base and {N_OP} '
+                                         'slopes')
+                dyn_b[i] = _parse(dyn.get('base'), f'{source}: {name}.dynamic.base')
+                dyn_s[i] = [_parse(x, f'{source}: {name}.dynamic.slopes') for x in dyn['slopes']]
+                any_dyn = True
         margin = _parse(body.get('margin', DEFAULT_MARGIN), f'{source}: margin')
         src = body.get('calibrated_from') or []
         if not isinstance(src, list):
             raise ThresholdError(f'{source}: calibrated_from must be a list')
         try:
             return cls(values=vals, margin=margin, fault_free_max=ffm,
-                       sources=tuple(str(s) for s in src), values_no_trace=no_trace)
+                       sources=tuple(str(s) for s in src), values_no_trace=no_trace,
+                       dyn_base=dyn_b if any_dyn else None,
+                       dyn_slopes=dyn_s if any_dyn else None)
         except ThresholdError as err:
             raise ThresholdError(f'{source}: {err}') from err
 
@@ -209,3 +307,105 @@ def _calibrate(residual_runs, margin, floor):
     vals = np.where(seen, np.maximum(margin * np.where(seen, peak, 0.0), floor), np.inf)
     vals = np.where(vals > 0.0, vals, np.where(seen, np.maximum(floor, 1e-12), np.inf))
     return vals, ffm
+
+
+def block_maxima(r: NDArray[np.float64], op: NDArray[np.float64], block: int = BLOCK
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per block of ``block`` samples the largest finite |r| and the operating point there."""
+    n = (r.shape[0] // block) * block
+    if n == 0:
+        return np.empty(0), np.empty((0, N_OP))
+    a = np.abs(r[:n]).reshape(-1, block)
+    ok = np.isfinite(a).any(axis=1)
+    a = np.where(np.isfinite(a), a, -1.0)[ok]
+    j = np.argmax(a, axis=1)
+    rows = np.flatnonzero(ok) * block + j
+    return a[np.arange(a.shape[0]), j], np.asarray(op[:n], np.float64)[rows]
+
+
+def fit_envelope(peaks: NDArray[np.float64], op: NDArray[np.float64]
+                 ) -> tuple[float, NDArray[np.float64]]:
+    """The smallest mean ``a + b . op`` with ``a + b . op_s >= peak_s`` for all s (a, b >= 0).
+
+    A linear programme (scipy HiGHS); ``op`` columns are scaled to [0, 1] for conditioning.
+    """
+    from scipy.optimize import linprog
+    peaks = np.asarray(peaks, np.float64)
+    op = np.asarray(op, np.float64)
+    if peaks.size == 0 or not np.all(np.isfinite(op)):
+        raise ThresholdError('envelope fit needs finite operating points and peaks')
+    scale = np.max(op, axis=0)
+    scale = np.where(scale > 0.0, scale, 1.0)
+    x = op / scale
+    c = np.concatenate(([1.0], x.mean(axis=0)))
+    a_ub = -np.hstack([np.ones((x.shape[0], 1)), x])
+    res = linprog(c, A_ub=a_ub, b_ub=-peaks, bounds=[(0.0, None)] * (1 + N_OP),
+                  method='highs')
+    if res.status != 0:
+        raise ThresholdError(f'envelope fit failed: {res.message}')
+    base = float(res.x[0])
+    slopes = res.x[1:] / scale
+    # numerical slack of the solver: lift the envelope onto the highest point it misses
+    short = peaks - (base + op @ slopes)
+    base += max(0.0, float(short.max()))
+    return max(base, 1e-12), np.maximum(slopes, 0.0)
+
+
+def calibrate_dynamic(runs: Sequence, params, margin: float = DEFAULT_MARGIN,
+                      floor: NDArray[np.float64] | None = None, sources: Iterable[str] = (),
+                      ) -> Thresholds:
+    """Fixed, dynamic and change-test thresholds from fault-free runs.
+
+    ``runs``: ``(residuals (n, N_RES), op (n, N_OP), used_trace (n,))`` per run, as
+    :class:`joint_fdi.core.FdiOutput` gives them with infinite thresholds.  Runs without a duty
+    trace (``used_trace`` all False while the line-current observer ran) set
+    ``threshold_no_trace`` of :data:`TRACE_RESIDUALS`.
+    """
+    from joint_fdi.change import ChangeDetector
+    runs = [(np.asarray(r, np.float64), np.asarray(op, np.float64), np.asarray(u, bool))
+            for r, op, u in runs]
+    if not runs:
+        raise ThresholdError('calibration needs at least one fault-free run')
+    obs = _TRACE_IDX[0]
+    no_trace = [k for k, (r, _, u) in enumerate(runs)
+                if not u.any() and np.isfinite(r[:, obs]).any()]
+    with_trace = [k for k in range(len(runs)) if k not in no_trace]
+    if not with_trace:
+        raise ThresholdError('calibration needs at least one run with the duty trace')
+    fixed = calibrate([runs[k][0] for k in with_trace], margin=margin, floor=floor,
+                      no_trace_runs=[runs[k][0] for k in no_trace], sources=sources)
+    base = np.full(N_RES, np.inf)
+    slopes = np.zeros((N_RES, N_OP))
+    for i in DYNAMIC:
+        pk, ops = [], []
+        for k in with_trace:
+            r, op, u = runs[k]
+            col = r[:, i] if i not in _TRACE_IDX else np.where(u, r[:, i], np.nan)
+            p, o = block_maxima(col, op)
+            pk.append(p)
+            ops.append(o)
+        p, o = np.concatenate(pk), np.concatenate(ops)
+        if p.size == 0:
+            continue
+        a, b = fit_envelope(p, o)
+        base[i], slopes[i] = margin * a, margin * b
+    values = fixed.values.copy()
+    nt = fixed.values_no_trace.copy()
+    ffm = fixed.fault_free_max.copy()
+    interim = Thresholds(values=values, margin=margin, values_no_trace=nt, dyn_base=base,
+                         dyn_slopes=slopes)
+    peak = np.full(N_RES, -np.inf)
+    for r, op, u in runs:
+        rc = r.copy()
+        det = ChangeDetector(params)
+        det.run(rc, interim.applied(u, op))
+        with np.errstate(invalid='ignore'):
+            peak = np.fmax(peak, np.nanmax(np.abs(rc), axis=0, initial=-np.inf))
+    change = slice(N_KERNEL, N_RES)
+    seen = np.isfinite(peak[change]) & (peak[change] >= 0.0)
+    values[change] = np.where(seen, np.maximum(margin * np.maximum(peak[change], 0.0),
+                                               CHANGE_FLOOR[change]), np.inf)
+    nt[change] = values[change]
+    ffm[change] = np.where(seen, peak[change], np.nan)
+    return Thresholds(values=values, margin=margin, fault_free_max=ffm, sources=fixed.sources,
+                      values_no_trace=nt, dyn_base=base, dyn_slopes=slopes)

@@ -8,6 +8,7 @@ import pytest
 from joint_fdi.calibrate import (
     CalibrationError,
     calibrate_from_runs,
+    fault_free_outputs,
     fault_free_residuals,
     main,
     parse_seeds,
@@ -110,9 +111,11 @@ def test_cli_writes_a_file_thresholds_load_reads(tmp_path, capsys) -> None:
             '--loads', '0', '--variants', 'full,prototype', '--margin', '2', '--out', str(out)]
     assert main(argv) == 0
     th = Thresholds.load(out)
-    ref = calibrate_from_runs(fault_free_residuals((0,), ('thesis',), (0.6,), (0.0,),
-                                                   ('full', 'prototype')), margin=2.0)
+    ref = calibrate_from_runs(fault_free_outputs((0,), ('thesis',), (0.6,), (0.0,),
+                                                 ('full', 'prototype')), margin=2.0)
     np.testing.assert_array_equal(th.values, ref.values)
+    np.testing.assert_array_equal(th.dyn_base, ref.dyn_base)
+    np.testing.assert_array_equal(th.dyn_slopes, ref.dyn_slopes)
     assert th.margin == 2.0
     assert th.sources[0] == 'command: fdi_calibrate ' + ' '.join(argv)
     assert th.sources[1:] == ref.sources

@@ -19,10 +19,12 @@ from joint_fdi.thresholds import ThresholdError, Thresholds, calibrate
 PKG = Path(__file__).resolve().parents[1] / 'joint_fdi'
 #: modules that may look at a simulation (evaluation only) or that are ROS nodes
 EVALUATION = {'evaluation.py', 'table.py', 'calibrate.py', 'benchmark.py', 'node_benchmark.py',
-              'campaign.py', 'campaign_scenarios.py', 'campaign_record.py'}
+              'campaign.py', 'campaign_scenarios.py', 'campaign_record.py',
+              # the closed loop simulation with the fault reaction (scores against the plant)
+              'closed_loop.py'}
 #: the numerical core: no ROS at all
 NUMERIC = {'kernel.py', 'core.py', 'signals.py', 'params.py', 'thresholds.py', 'isolation.py',
-           'recording.py', 'comm.py', 'identify.py', 'compare.py'}
+           'recording.py', 'comm.py', 'identify.py', 'compare.py', 'change.py'}
 
 
 def test_core_never_sees_the_plant():
@@ -52,7 +54,12 @@ def test_full_signal_set_runs_every_residual():
 def test_prototype_variant_runs_on_iq_and_says_what_cannot_run():
     av = availability(('link_encoder', 'motor_encoder', 'joint_torque', 'i_q'))
     assert av.current == 'iq'
-    assert set(av.enabled) == set(PROTOTYPE_RESIDUALS) - {'obs_tau_cmd'}
+    # everything but the line-current, bus-voltage and command residuals (and their tests)
+    lacking = {'line_currents', 'switching', 'bus_voltage', 'command'}
+    expect = {r.name for r in RESIDUALS if r.name in PROTOTYPE_RESIDUALS
+              and not lacking & set(r.needs)}
+    assert set(av.enabled) == expect and 'obs_tau_cmd' not in expect
+    assert {'obs_momentum', 'cusum_obs_q', 'glr_par_iso_tau_j'} <= expect
     assert av.missing['obs_i1'] == 'needs line_currents, switching'
     assert av.missing['par_iso_i2'] == 'needs line_currents'
     assert 'obs_tau_cmd' in av.missing and 'command' in av.missing['obs_tau_cmd']
@@ -64,7 +71,7 @@ def test_encoders_only():
     av = availability(('link_encoder', 'motor_encoder'))
     assert set(av.enabled) == {'lim_dq', 'lim_dtheta_m', 'obs_tau_d'}
     with pytest.raises(FdiError, match='no residual can run'):
-        FdiCore(load_fdi_params(), Thresholds(values=np.ones(N_RES)), ('bus_voltage',))
+        FdiCore(load_fdi_params(), Thresholds(values=np.ones(N_RES)), ('switching',))
     with pytest.raises(ValueError, match='unknown signal group'):
         availability(('gyro',))
 
@@ -134,11 +141,22 @@ def _flags(*names):
     (('obs_q',), 'position_torque_sensors'),
     (('lim_dq',), 'mechanics'),
     (('obs_i1', 'obs_i3'), 'inverter_motor'),
-    (('obs_tau_cmd',), 'inverter_motor'),
+    (('obs_tau_cmd',), 'command'),       # currents consistent with the switching: the command
+    (('obs_tau_cmd', 'obs_i2'), 'inverter_motor'),
     (('obs_tau_ext', 'lim_tau_j'), 'mechanics'),
+    (('obs_momentum',), 'mechanics'),
+    (('lim_u_dc',), 'power_source'),
+    (('lim_u_dc', 'obs_i1', 'obs_i2', 'obs_i3'), 'bus_voltage_sensor'),
+    (('cusum_obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m'), 'torque_sensor'),
+    (('glr_lim_i_sum', 'cusum_obs_i2'), 'current_sensor_2'),
 ])
 def test_isolation_rules(names, expected):
     assert suspect(_flags(*names)) == expected
+
+
+def test_isolation_without_line_observer_names_the_drive():
+    # the prototype variant: no line-current observer, a drive missing its command is the drive
+    assert suspect(_flags('obs_tau_cmd'), line_observer=False) == 'inverter_motor'
 
 
 def test_verdict_is_held_then_cleared():

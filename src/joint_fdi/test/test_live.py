@@ -9,7 +9,9 @@ from numpy.testing import assert_array_equal
 
 from joint_fdi.comm import Aligner
 from joint_fdi.core import FdiCore
-from joint_fdi.live import ERROR, OK, WARN, FLAG_NAMES, LiveError, LiveFdi, MalformedMessage
+from joint_fdi.live import (
+    DIAGNOSTIC_GROUPS, ERROR, FLAG_NAMES, OK, WARN, LiveError, LiveFdi, MalformedMessage,
+)
 from joint_fdi.params import load_fdi_params
 from joint_fdi.recording import COMM_EVENTS
 from joint_fdi.signals import N_RES, RESIDUAL_INDEX
@@ -173,14 +175,15 @@ def test_diagnostic_levels(sim):
         assert o.levels[0] == want, o.k
         seen.add(want)
         if o.t >= 0.5:          # after warm-up every other method is evaluated, never flags
-            assert o.levels[1:4] == (OK, OK, OK) or o.k in range(drop_k, drop_k + 200), o.k
+            assert o.levels[1:5] == (OK, OK, OK, OK) or o.k in range(drop_k, drop_k + 200), o.k
     assert seen == {OK, WARN, ERROR}
-    comm = [o.levels[4] for o in outs]
+    comm = [o.levels[DIAGNOSTIC_GROUPS.index('communication')] for o in outs]
     assert comm[drop_k] == ERROR and comm[drop_k + 500] == WARN and comm[drop_k + 1050] == OK
     assert comm[drop_k - 1] == OK
     # the diagnostics of the newest sample: one summary plus one status per residual / group
     diag = live.diagnostics()
-    assert set(diag) == {'limits', 'estimation', 'observers', 'parity', 'communication'}
+    assert set(diag) == {'limits', 'estimation', 'observers', 'parity', 'change',
+                         'communication'}
     st = {s[0]: s for g in diag.values() for s in g}
     tj = st['joint_fdi/limits/lim_tau_j']
     assert set(tj[3]) == {'residual (N m)', 'threshold (N m)', 'margin (-)', 'flagged (-)'}

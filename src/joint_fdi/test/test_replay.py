@@ -56,7 +56,7 @@ def test_graph_bag_replay_equals_the_core_on_the_simulation(run, graph_bag, tmp_
     result = replay(graph_bag, thresholds=ts.inf_thresholds(), out_dir=out, echo=lines.append)
     assert result.exit_code == 0 and not result.partial and result.kind == 'graph'
     assert_array_equal(result.output.residuals, r_ref)         # bit for bit, NaN-aware
-    assert any(line.startswith('residuals evaluated (28)') for line in lines)
+    assert any(line.startswith(f'residuals evaluated ({N_RES})') for line in lines)
     assert any('samples/s' in line and 'x real time' in line for line in lines)
     assert result.realtime_factor > 1.0
     # the output bag: inputs unchanged, one residual and one flag vector per sample
@@ -71,7 +71,7 @@ def test_graph_bag_replay_equals_the_core_on_the_simulation(run, graph_bag, tmp_
     assert list(first.name) == [labelled_name(r) for r in RESIDUALS]
     assert np.all(np.isinf(first.velocity)) and not np.any(first.effort)
     assert list(topics[itf.TOPIC_FDI_FLAGS][0][1].name) == [
-        'limits', 'estimation', 'observers', 'parity', 'communication']
+        'limits', 'estimation', 'observers', 'parity', 'change', 'communication']
     assert len(topics[itf.TOPIC_FDI_VERDICT]) == 1                # '' from the start, no change
     assert len(topics[itf.TOPIC_DIAGNOSTICS]) == 20               # 10 Hz over 2 s
     names = [s.name for s in topics[itf.TOPIC_DIAGNOSTICS][-1][1].status]

@@ -70,8 +70,14 @@ TOPIC_FDI_FLAGS = '/joint/fdi/flags'           # named vector: a flag per method
 TOPIC_FDI_VERDICT = '/joint/fdi/verdict'       # std_msgs/String YAML: stamp_ns, suspect, flagged
 TOPIC_FDI_DIAGNOSTICS = '/joint/fdi/diagnostics'  # prefix: /joint/fdi/diagnostics/<method>
 TOPIC_DIAGNOSTICS = '/diagnostics'             # diagnostic_msgs/DiagnosticArray (ROS standard)
-FDI_DIAGNOSTIC_GROUPS = ('limits', 'estimation', 'observers', 'parity', 'communication')
+FDI_DIAGNOSTIC_GROUPS = ('limits', 'estimation', 'observers', 'parity', 'change',
+                         'communication')
 FDI_DIAGNOSTIC_TOPICS = tuple(f'{TOPIC_FDI_DIAGNOSTICS}/{g}' for g in FDI_DIAGNOSTIC_GROUPS)
+# fault management (joint_fdi supervisor): the reaction to the verdict, which the controller
+# carries out; std_msgs/String YAML: stamp_ns, action, verdict, since_ns, safe-stop values
+TOPIC_FDI_ACTION = '/joint/fdi/action'
+#: the actions, in order of severity (joint_fdi.management; joint_sim.controller.ACTION_MODES)
+FDI_ACTIONS = ('none', 'warn', 'tolerate_motor_encoder', 'safe_stop')
 
 SENSOR_TOPICS = (TOPIC_MOTOR_ENCODER, TOPIC_LINK_ENCODER, TOPIC_JOINT_TORQUE,
                  TOPIC_LINE_CURRENTS, TOPIC_BUS_VOLTAGE)
@@ -97,6 +103,7 @@ TOPIC_TYPES = {
     TOPIC_FDI_VERDICT: 'std_msgs/msg/String',
     TOPIC_DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     **{t: 'diagnostic_msgs/msg/DiagnosticArray' for t in FDI_DIAGNOSTIC_TOPICS},
+    TOPIC_FDI_ACTION: 'std_msgs/msg/String',
 }
 #: short name of each sensor topic (the fault catalogue's comm targets)
 SENSOR_TOPIC_NAMES = {t: t.rsplit('/', 1)[1] for t in SENSOR_TOPICS}
@@ -142,6 +149,9 @@ TOPIC_QOS = {t: QOS_STREAM for t in TOPIC_TYPES}
 TOPIC_QOS.update({TOPIC_CLOCK: QOS_CLOCK, TOPIC_RUN_PARAMETERS: QOS_LATCHED,
                   TOPIC_READY: QOS_LATCHED, TOPIC_FAULTS: QOS_FAULTS,
                   TOPIC_COMMAND: QOS_COMMAND})
+#: the fault-management action: latched with its history (every change reaches a late joiner)
+QOS_FDI_ACTION = _reliable(100, DurabilityPolicy.TRANSIENT_LOCAL)
+TOPIC_QOS[TOPIC_FDI_ACTION] = QOS_FDI_ACTION
 
 
 def recorder_qos(topic: str) -> QoSProfile:
@@ -475,6 +485,65 @@ def diagnostics_msg(t_ns: int, statuses) -> DiagnosticArray:
     return arr
 
 
+# ----------------------------------------------------------------------------- fault management
+#: optional third joint of a command: position 1.0 = drive enabled, 0.0 = inverter off (all
+#: switches open; sent by the controller at the end of a safe stop)
+JOINT_DRIVE = 'drive'
+
+
+def command_off_msg(t_ns: int, q_d: float = math.nan, dq_d: float = math.nan,
+                    ddq_d: float = math.nan) -> JointState:
+    """A command that disables the drive: zero torque and joint ``drive`` at 0.0."""
+    msg = command_msg(t_ns, 0.0, q_d, dq_d, ddq_d)
+    msg.name = [JOINT_MOTOR, JOINT_LINK, JOINT_DRIVE]
+    msg.position = [math.nan, float(q_d), 0.0]
+    msg.velocity = [math.nan, float(dq_d), math.nan]
+    msg.effort = [0.0, float(ddq_d), math.nan]
+    return msg
+
+
+def command_drive_enabled(msg: JointState) -> bool:
+    """False when a command asks for the drive off (joint ``drive`` at position 0.0)."""
+    if JOINT_DRIVE not in msg.name:
+        return True
+    pos, _, _ = joint_state_fields(msg, JOINT_DRIVE)
+    if pos is None or not math.isfinite(pos):
+        raise InterfaceError(f'command joint {JOINT_DRIVE!r} needs a finite position, got {pos!r}')
+    return pos != 0.0
+
+
+def fdi_action_msg(t_ns: int, action: str, verdict: str, since_ns: int,
+                   safe_stop: dict | None = None) -> String:
+    """The fault-management action from plant time ``t_ns`` on.
+
+    ``verdict`` is the FDI verdict it answers (confirmed since ``since_ns``); ``safe_stop`` the
+    braking values the controller uses for ``safe_stop`` (``brake_s``, ``ramp_s`` in s,
+    ``brake_torque_nm`` in N m).
+    """
+    import yaml
+    if action not in FDI_ACTIONS:
+        raise InterfaceError(f'unknown action {action!r} (known: {", ".join(FDI_ACTIONS)})')
+    d = {'stamp_ns': int(t_ns), 'action': action, 'verdict': verdict,
+         'since_ns': int(since_ns)}
+    d.update({k: float(v) for k, v in (safe_stop or {}).items()})
+    return String(data=yaml.safe_dump(d, sort_keys=False))
+
+
+def fdi_action_values(msg: String) -> tuple[int, str, str, int, dict]:
+    """``(stamp_ns, action, verdict, since_ns, safe_stop values)`` of an action message."""
+    import yaml
+    try:
+        d = yaml.safe_load(msg.data)
+        action = str(d['action'])
+        out = (int(d['stamp_ns']), action, str(d.get('verdict') or ''), int(d['since_ns']),
+               {k: float(d[k]) for k in ('brake_s', 'ramp_s', 'brake_torque_nm') if k in d})
+    except (yaml.YAMLError, KeyError, TypeError, ValueError) as err:
+        raise InterfaceError(f'not a fault-management action: {msg.data[:80]!r}') from err
+    if action not in FDI_ACTIONS:
+        raise InterfaceError(f'unknown action {action!r} (known: {", ".join(FDI_ACTIONS)})')
+    return out
+
+
 def parameters_msg(yaml_text: str) -> String:
     """The run's parameter file (YAML text), published latched."""
     return String(data=yaml_text)
@@ -484,4 +553,5 @@ __all__ = [n for n in dir() if n.isupper() or n.endswith('_msg') or n.endswith('
            or n in ('InterfaceError', 'msg_class', 'restamp', 'fill_joint_state',
                     'command_reference', 'stamp_ns', 'recorder_qos', 'joint_state_fields',
                     'command_value', 'sensor_msgs_of', 'fdi_residuals_values',
-                    'fdi_verdict_values', 'set_duty_trace', 'duty_trace_values')]
+                    'fdi_verdict_values', 'set_duty_trace', 'duty_trace_values',
+                    'command_drive_enabled')]
