@@ -18,8 +18,8 @@ from rosbags.highlevel import AnyReader
 from joint_fdi.live import LiveFdi, MalformedMessage
 from joint_fdi.params import load_fdi_params
 from joint_fdi.recording import COMM_EVENTS
-from joint_fdi.signals import RESIDUALS, labelled_name
-from joint_fdi.thresholds import Thresholds
+from joint_fdi.signals import RESIDUAL_INDEX, RESIDUALS, labelled_name
+from joint_fdi.thresholds import TRACE_RESIDUALS, Thresholds
 from joint_fdi.topics import FDI_INPUT_TOPICS
 from joint_msgs_py import interface as itf
 from joint_sim.launcher import run_graph
@@ -57,8 +57,16 @@ def test_graph_with_fdi_records_every_sample(graph_run):
     assert list(res[0].name) == [labelled_name(r) for r in RESIDUALS]
     # the thresholds applied: the line-current observer runs on the drive's duty trace from the
     # second sample on (the first one has no previous period)
-    assert_array_equal(res[-1].velocity, Thresholds.load().values)
-    assert_array_equal(res[0].velocity, Thresholds.load().values_no_trace)
+    th = Thresholds.load()
+    trace = [RESIDUAL_INDEX[n] for n in TRACE_RESIDUALS]
+    first = np.asarray(res[0].velocity)
+    assert_array_equal(first[trace], th.values_no_trace[trace])
+    assert np.all(first <= th.values_no_trace)
+    # then the applied ones: the fixed threshold, or the operating-point envelope below it
+    last = np.asarray(res[-1].velocity)
+    assert np.all(last <= th.values)
+    assert np.any(last < th.values) == th.dynamic
+    np.testing.assert_array_equal(last[th.dyn_base == np.inf], th.values[th.dyn_base == np.inf])
     topics = {t for t, _ in msgs}
     assert itf.TOPIC_FDI_VERDICT in topics and set(itf.FDI_DIAGNOSTIC_TOPICS) <= topics
     diag = [m for t, m in msgs if t == itf.TOPIC_DIAGNOSTICS]
@@ -113,6 +121,8 @@ def test_replay_command_equals_online(graph_run, tmp_path):
     assert res.output.residuals.shape == (len(recorded), len(RESIDUALS))
     assert_array_equal(res.output.residuals, np.stack([r[1] for r in recorded]))
     assert_array_equal(res.output.flags, np.stack([r[3] for r in recorded]))
+    # the thresholds published per sample are the ones replay applies
+    assert_array_equal(res.output.applied, np.stack([r[2] for r in recorded]))
 
 
 INPUTS = (itf.TOPIC_LINK_ENCODER, itf.TOPIC_MOTOR_ENCODER, itf.TOPIC_JOINT_TORQUE,

@@ -61,6 +61,8 @@ CONSEQUENCE = {s: SENSORS for s in ('mechanics', 'inverter_motor', 'command',
                                     'position_torque_sensors')}
 
 _I = RESIDUAL_INDEX
+_BASES = np.array(CHANGE_BASE_INDEX)
+_NB = len(CHANGE_BASE_INDEX)
 
 
 def _any(f: tuple, *names: str) -> bool:
@@ -69,11 +71,10 @@ def _any(f: tuple, *names: str) -> bool:
 
 def effective(flags) -> tuple:
     """Per kernel residual: flagged itself or through its CUSUM / GLR statistic."""
-    f = [bool(x) for x in flags[:N_KERNEL]]
-    for b, i in enumerate(CHANGE_BASE_INDEX):
-        if flags[R_CUSUM0 + b] or flags[R_GLR0 + b]:
-            f[i] = True
-    return tuple(f)
+    fl = np.asarray(flags, dtype=bool)
+    f = fl[:N_KERNEL].copy()
+    f[_BASES] |= fl[R_CUSUM0:R_CUSUM0 + _NB] | fl[R_GLR0:R_GLR0 + _NB]
+    return tuple(f.tolist())
 
 
 def suspect(flags, line_observer: bool = True) -> str:

@@ -30,6 +30,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
+import numba
 import numpy as np
 import yaml
 from numpy.typing import NDArray
@@ -130,15 +131,16 @@ class Thresholds:
         where not, :attr:`values_no_trace` apply (and no envelope for those residuals).
         """
         used = np.asarray(used_trace, dtype=bool)
-        thr = np.where(used[..., None], self.values, self.values_no_trace)
-        if self.dyn_base is not None and op is not None:
-            op = np.asarray(op, np.float64)
-            env = self.dyn_base + op[..., 0, None] * self.dyn_slopes[:, 0]
-            for k in range(1, N_OP):       # a fixed order: one sample and a batch agree exactly
-                env = env + op[..., k, None] * self.dyn_slopes[:, k]
-            env = np.where(used[..., None] | ~_TRACE_MASK, env, np.inf)
-            thr = np.minimum(thr, env)
-        return thr
+        if self.dyn_base is None or op is None:
+            return np.where(used[..., None], self.values, self.values_no_trace)
+        op = np.asarray(op, np.float64)
+        one = op.ndim == 1
+        op2 = op.reshape(1, N_OP) if one else op
+        u2 = np.broadcast_to(used, (op2.shape[0],)).astype(np.uint8)
+        out = np.empty((op2.shape[0], N_RES))
+        _applied(self.values, self.values_no_trace, self.dyn_base, self.dyn_slopes, _TRACE_MASK,
+                 u2, op2, out)
+        return out[0] if one else out
 
     def flags(self, r: NDArray[np.float64], used_trace=True,
               op: NDArray[np.float64] | None = None) -> NDArray[np.bool_]:
@@ -247,6 +249,21 @@ class Thresholds:
         except OSError as err:
             raise ThresholdError(f'cannot read thresholds file {p}: {err}') from err
         return cls.from_yaml(text, str(p))
+
+
+@numba.njit(cache=True, error_model='numpy')
+def _applied(values, no_trace, base, slopes, trace_mask, used, op, out) -> None:
+    """min(fixed, envelope) per sample (one compiled loop: a sample and a batch agree)."""
+    for j in range(op.shape[0]):
+        for i in range(values.shape[0]):
+            fixed = values[i] if used[j] else no_trace[i]
+            if not (used[j] or not trace_mask[i]):
+                out[j, i] = fixed
+                continue
+            env = base[i]
+            for k in range(op.shape[1]):
+                env += op[j, k] * slopes[i, k]
+            out[j, i] = fixed if fixed < env else env
 
 
 def _num(x: float):
