@@ -23,7 +23,8 @@ EXECUTABLES = {
                   'run_graph', 'graph_benchmark'},
     'joint_faults': {'fault_manager', 'faults'},
     'joint_fdi': {'fdi', 'play', 'replay', 'identify', 'compare', 'fdi_calibrate', 'fdi_table',
-                  'fdi_benchmark', 'fdi_node_benchmark', 'campaign', 'campaign_report'},
+                  'fdi_benchmark', 'fdi_node_benchmark', 'campaign', 'campaign_report',
+                  'supervisor', 'fdi_reaction_benchmark'},
 }
 BUILD_TIMEOUT_S = 240.0
 TEST_TIMEOUT_S = 120.0

@@ -37,6 +37,8 @@ setup(
             'fdi_node_benchmark = joint_fdi.node_benchmark:main',
             'campaign = joint_fdi.campaign:main',
             'campaign_report = joint_fdi.report:main',
+            'supervisor = joint_fdi.nodes.supervisor_node:main',
+            'fdi_reaction_benchmark = joint_fdi.closed_loop:main',
         ],
     },
 )

@@ -112,7 +112,7 @@ class ProcessingParams(Validated):
         '-', 0.0, 1e3, lo_open=True, default=3.0,
         doc='the change tests clip the normalized residual to +- this many thresholds')
     glr_window_s: float = _f(
-        's', 0.0, 10.0, lo_open=True, default=0.512,
+        's', 0.0, 10.0, lo_open=True, default=0.128,
         doc='longest window of the GLR test (windows of 4 samples, doubling up to this)')
 
     def __post_init__(self) -> None:

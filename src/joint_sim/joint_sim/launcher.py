@@ -6,7 +6,8 @@ install, for machines without ``ros2 launch``: it starts the recorder, the FDI n
 in its own process group, on a private ROS_DOMAIN_ID), waits for the plant to finish the
 scenario, stops the other processes with SIGINT (SIGKILL only after a bounded wait), checks that
 the recorder got every published message, prints a summary and writes the plots from the
-recorded bag.
+recorded bag.  With ``--reaction on`` it also starts joint_fdi's ``supervisor`` (fault
+management: the FDI verdict -> an action) and the controller follows that action.
 """
 from __future__ import annotations
 
@@ -125,7 +126,8 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
               bag: str | Path | None = None, domain_id: int | None = None,
               timeout_s: float | None = None, log_dir: Path | None = None,
               clock_every: int = 1, faults: bool = True,
-              scenario: str | Path | None = None, fdi: bool = True) -> RunSummary:
+              scenario: str | Path | None = None, fdi: bool = True,
+              reaction: bool = False, reactions_file: str | Path | None = None) -> RunSummary:
     """Run the graph once; ``bag=None`` runs without the recorder.
 
     ``faults`` starts the fault-injection service (``fault_manager``) with the optional
@@ -133,7 +135,18 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
     ``fdi`` starts the FDI node (``joint_fdi``, shipped parameters and thresholds); the plant
     waits for it too, and at the end it is stopped after the plant and the controller and
     before the recorder, so that it evaluates and publishes every sample.
+    ``reaction`` starts the fault-management ``supervisor`` (policy ``reactions_file``, default
+    the shipped one) after the FDI and runs the controller with ``reaction:=true`` (it follows
+    the supervisor's action); the plant waits for the supervisor too; it is stopped after the
+    FDI.
     """
+    if reaction and not fdi:
+        raise LaunchError('the reaction needs the FDI (fdi=True)')
+    if reactions_file is not None and not reaction:
+        raise LaunchError('a reactions file needs reaction=True')
+    if reactions_file is not None:
+        if not Path(reactions_file).is_file():
+            raise LaunchError(f'reactions file {reactions_file} does not exist')
     if scenario is not None and not faults:
         raise LaunchError('a scenario needs the fault service (faults=True)')
     if scenario is not None:
@@ -173,6 +186,11 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
             # its times come from the message stamps (no /clock); its own parameter files
             procs.append(_start('fdi', _script('fdi') + [
                 '--ros-args', '-p', f'observers:={observers}'], env, log_dir))
+        if reaction:
+            procs.append(_start('supervisor', _script('supervisor') + [
+                '--ros-args', '-p', f'observers:={observers}'] + (
+                ['-p', f'reactions_file:={Path(reactions_file).resolve()}']
+                if reactions_file is not None else []), env, log_dir))
         # sensors and controller take every time from the message stamps: no use_sim_time, so
         # they need no /clock subscription (each one costs a message per period)
         wait = ['-p', 'wait_faults:=true'] if faults else []
@@ -182,9 +200,10 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
                 ['-p', f'scenario_file:={Path(scenario).resolve()}'] if scenario else []),
                 env, log_dir))
         procs.append(_start('sensors', _script('sensors') + common + wait, env, log_dir))
-        procs.append(_start('controller', _script('controller') + common, env, log_dir))
+        procs.append(_start('controller', _script('controller') + common + (
+            ['-p', 'reaction:=true'] if reaction else []), env, log_dir))
         wait_for = ['joint_sensors', 'joint_controller'] + (['joint_faults'] if faults else []) \
-            + (['joint_fdi'] if fdi else [])
+            + (['joint_fdi'] if fdi else []) + (['joint_supervisor'] if reaction else [])
         plant = _start('plant', _script('plant') + common + wait + [
             '-p', f'mode:={mode}', '-p', f'duration_s:={float(duration_s)}',
             '-p', f'wait_for:=[{",".join(wait_for)}]',
@@ -212,7 +231,7 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
     finally:
         # stop the producers first, then the FDI (it takes what is queued, evaluates the last
         # samples and waits for their acks) and the recorder last, so that it drains everything
-        last = ('fdi', 'recorder')
+        last = ('fdi', 'supervisor', 'recorder')
         for p in [p for p in procs if p.name not in last]:
             stop(p)
         for name in last:
@@ -281,13 +300,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--no-faults', action='store_true',
                     help='run without the fault-injection service')
     ap.add_argument('--no-fdi', action='store_true', help='run without the FDI node')
+    ap.add_argument('--reaction', choices=('off', 'on'), default='off',
+                    help='fault management: the supervisor maps the FDI verdict to an action '
+                    '(warn, tolerate the motor encoder, safe stop) that the controller carries '
+                    'out (default off)')
+    ap.add_argument('--reactions', help='reaction policy YAML for --reaction on (default: '
+                    "joint_fdi's config/fdi_reactions.yaml)")
     args = ap.parse_args(argv)
     bag = None if args.no_record else (
         args.bag or f'bags/{time.strftime("%Y%m%d_%H%M%S")}_{args.mode}')
     try:
         summary = run_graph(args.duration, args.mode, args.params, bag, args.domain_id,
                             clock_every=args.clock_every, faults=not args.no_faults,
-                            scenario=args.scenario, fdi=not args.no_fdi)
+                            scenario=args.scenario, fdi=not args.no_fdi,
+                            reaction=args.reaction == 'on', reactions_file=args.reactions)
     except (LaunchError, ParameterError) as err:
         print(f'run_graph: {err}', file=sys.stderr)
         return 1

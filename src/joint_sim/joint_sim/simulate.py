@@ -19,8 +19,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from joint_sim.controller import (C_LEN, C_TAU_M_DES, COMMAND_NAMES, COMMAND_UNITS,
-                                  controller_kernel, controller_step)
+from joint_sim.controller import (C_LEN, C_TAU_M_DES, COMMAND_NAMES, COMMAND_UNITS, MS_MODE,
+                                  controller_kernel, controller_mode_step, controller_step,
+                                  new_mode_state)
 from joint_sim.params import JointParams, ParameterError, dump_params, load_params
 from joint_sim.plant.core import (N_DRIVE_NOISE, P_LEN, PERIOD_NAMES, PERIOD_UNITS, TR_I1,
                                   TR_I2, TR_I3, TR_LEN, TR_Q, TR_TAU_J, TR_THETA_M, TR_UDC,
@@ -56,6 +57,9 @@ class SimResult:
     #: runs with message faults: every sensor message as the receivers got it,
     #: ``(period k delivered, topic, stamp period, values)`` in delivery order
     messages: list = field(default_factory=list)
+    #: runs with a supervisor: the controller's mode in each period
+    #: (``joint_sim.controller.MODE_*``: normal, tolerant, brake, off); empty otherwise
+    mode: NDArray[np.int8] = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
 
     def save_npz(self, path: str | Path) -> None:
         """Write all signals to one .npz file (keys '<group>/<name>')."""
@@ -106,6 +110,21 @@ class FaultHooks(Protocol):
     def command(self, k: int, t: float, tau: float) -> float: ...
 
 
+class SupervisionHooks(Protocol):
+    """Fault management in the offline loop (``joint_fdi.closed_loop``), per period k.
+
+    ``before(k, t, ms)`` may request a controller mode for period k
+    (:func:`joint_sim.controller.request_action` on the mode state ``ms``), from what it
+    observed up to period k - 1; ``after(k, t, meas, cmd, per, trace)`` sees what the period
+    produced: the measured signals at t_k (after the sensor faults), the command, the drive's
+    period outputs and its per-PWM duties (the FDI's inputs of sample k).
+    """
+
+    def before(self, k: int, t: float, ms: NDArray) -> None: ...
+    def after(self, k: int, t: float, meas: NDArray, cmd: NDArray, per: NDArray,
+              trace: NDArray) -> None: ...
+
+
 @numba.njit(cache=True, error_model='numpy')
 def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health, enabled,
              pf, tau_in, true_out, meas_out, cmd_out, per_out, trace_out) -> int:
@@ -141,8 +160,16 @@ def run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, hea
 
 def _faulty_loop(faults: FaultHooks, x, dstate, sstate, pk0, sk, ck, dt_c, sensor_noise,
                  drive_noise, tau_in, true_out, meas_out, cmd_out, per_out, trace_out,
-                 delivered) -> int:
-    """The closed loop of :func:`run_loop`, period by period, with the fault layer's hooks."""
+                 delivered, supervisor: SupervisionHooks | None = None,
+                 mode_out=None) -> int:
+    """The closed loop of :func:`run_loop`, period by period, with the fault layer's hooks.
+
+    With a ``supervisor`` the controller runs in the mode it asks for
+    (:func:`joint_sim.controller.controller_mode_step`); ``mode_out[k]`` receives the mode of
+    period k.  In the off mode the plant gets no leg enabled (all switches open).
+    """
+    ms = new_mode_state() if supervisor is not None else None
+    off = np.zeros(3, dtype=np.bool_)
     tr = np.empty(TR_LEN)
     tv = np.empty(N_TRUE)
     meas = np.empty(N_MEAS)
@@ -160,14 +187,22 @@ def _faulty_loop(faults: FaultHooks, x, dstate, sstate, pk0, sk, ck, dt_c, senso
         flags = faults.controller_view(k, t, meas, view)
         for name, flag in flags.items():
             delivered.setdefault(name, np.zeros(true_out.shape[0], dtype=np.int8))[k] = flag
-        controller_step(ck, t, view, cmd)
+        if ms is None:
+            controller_step(ck, t, view, cmd)
+            drive_on = True
+        else:
+            supervisor.before(k, t, ms)
+            drive_on = controller_mode_step(ck, t, dt_c, view, ms, cmd)
+            mode_out[k] = int(ms[MS_MODE])
         tau = faults.command(k, t, cmd[C_TAU_M_DES])
-        advance_period(x, dstate, pk, tau, tau_in[k], drive_noise[k], health, enabled, pf, per,
-                       trace_out[k])
+        advance_period(x, dstate, pk, tau, tau_in[k], drive_noise[k], health,
+                       enabled if drive_on else off, pf, per, trace_out[k])
         true_out[k] = tr
         meas_out[k] = meas
         cmd_out[k] = cmd
         per_out[k] = per
+        if supervisor is not None:
+            supervisor.after(k, t, meas, cmd, per, trace_out[k])
         if not np.all(np.isfinite(x)):
             return k + 1
     return true_out.shape[0]
@@ -175,7 +210,9 @@ def _faulty_loop(faults: FaultHooks, x, dstate, sstate, pk0, sk, ck, dt_c, senso
 
 def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0.0,
              tau_ext_nm: NDArray[np.float64] | None = None,
-             faults: FaultHooks | None = None) -> SimResult:
+             faults: FaultHooks | None = None,
+             supervisor: SupervisionHooks | None = None,
+             allow_divergence: bool = False) -> SimResult:
     """Run the closed loop for ``duration_s`` (default: ``params.sim.duration_s``).
 
     Parameters
@@ -191,7 +228,17 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
     faults
         Optional fault layer (:class:`FaultHooks`, e.g. ``joint_faults.apply.Injector``);
         without it the loop runs fully compiled.
+    supervisor
+        Optional fault management (:class:`SupervisionHooks`, e.g.
+        ``joint_fdi.closed_loop``): the controller follows the modes it requests.  Needs
+        ``faults`` (an empty schedule reproduces the fault-free run).
+    allow_divergence
+        Return the periods completed so far (the result is shorter than asked) instead of
+        raising when the plant state becomes non-finite.
     """
+    if supervisor is not None and faults is None:
+        raise SimulationError('a supervisor needs a fault layer (faults=Injector(params, '
+                              'Schedule()) for a fault-free run)')
     dur = params.sim.duration_s if duration_s is None else float(duration_s)
     if not np.isfinite(dur) or dur <= 0:
         raise SimulationError(f'duration_s must be a positive number of seconds, got {dur!r}')
@@ -220,6 +267,7 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
     per_out = np.empty((n, P_LEN))
     trace_out = np.empty((n, pk.n_sub, 3))
     delivered: dict = {}
+    mode_out = np.zeros(n if supervisor is not None else 0, dtype=np.int8)
     if faults is None:
         done = run_loop(x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise, drive_noise, health,
                         enabled, no_plant_faults(), tau_in, true_out, meas_out, cmd_out,
@@ -227,9 +275,15 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
     else:
         done = _faulty_loop(faults, x, dstate, sstate, pk, sk, ck, dt_c, sensor_noise,
                             drive_noise, tau_in, true_out, meas_out, cmd_out, per_out,
-                            trace_out, delivered)
+                            trace_out, delivered, supervisor, mode_out)
     if done < n:
-        raise SimulationError(f'plant state became non-finite at t = {done * dt_c:.4f} s')
+        if not allow_divergence:
+            raise SimulationError(f'plant state became non-finite at t = {done * dt_c:.4f} s')
+        n = done
+        true_out, meas_out, cmd_out = true_out[:n], meas_out[:n], cmd_out[:n]
+        per_out, trace_out = per_out[:n], trace_out[:n]
+        mode_out = mode_out[:n]
+        delivered = {k: v[:n] for k, v in delivered.items()}
     units = {}
     for names, unit_list in ((TRUE_NAMES, TRUE_UNITS), (MEAS_NAMES, MEAS_UNITS),
                              (COMMAND_NAMES, COMMAND_UNITS), (PERIOD_NAMES, PERIOD_UNITS)):
@@ -241,7 +295,7 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
         command={nm: cmd_out[:, i].copy() for i, nm in enumerate(COMMAND_NAMES)},
         period={nm: per_out[:, i].copy() for i, nm in enumerate(PERIOD_NAMES)},
         units=units, params=params, delivered=delivered, duty_trace=trace_out,
-        messages=list(getattr(faults, 'message_log', ()) or ()))
+        messages=list(getattr(faults, 'message_log', ()) or ()), mode=mode_out)
 
 
 def tracking_summary(res: SimResult) -> dict:

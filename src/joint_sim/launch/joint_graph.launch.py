@@ -1,12 +1,15 @@
 """ROS 2 launch file of the joint graph (for users with a ROS 2 install and launch_ros).
 
     ros2 launch joint_sim joint_graph.launch.py mode:=lockstep duration_s:=3.0 bag:=bags/run1
+    ros2 launch joint_sim joint_graph.launch.py reaction:=true     # with fault management
 
 Starts the recorder (unless ``record:=false``), the FDI node (joint_fdi ``fdi``), the sensor
 publishers, the torque controller and the plant, all with the same parameter file; the plant
 ends the run after ``duration_s`` and the launch shuts the rest down (SIGINT). Without ``ros2
 launch`` use the ``run_graph`` console script, which does the same and also checks the recording
-and writes the plots.
+and writes the plots.  With ``reaction:=true`` the fault-management ``supervisor`` (joint_fdi)
+maps the FDI's verdict to an action that the controller carries out (the plant does not wait for
+the supervisor here; its action topic is latched, ``run_graph --reaction on`` waits for it).
 """
 import os
 
@@ -26,6 +29,7 @@ def generate_launch_description():
     params_file = LaunchConfiguration('params_file')
     record = LaunchConfiguration('record')
     observers = LaunchConfiguration('observers')
+    reaction = LaunchConfiguration('reaction')
     common = [params_file, {'observers': observers}]
     plant = Node(package='joint_sim', executable='plant', name='joint_plant', output='screen',
                  parameters=common + [{'mode': LaunchConfiguration('mode'),
@@ -44,6 +48,8 @@ def generate_launch_description():
         DeclareLaunchArgument('bag', default_value='bags/launch_run'),
         DeclareLaunchArgument('scenario_file', default_value='',
                               description='fault scenario YAML ("" = none)'),
+        DeclareLaunchArgument('reaction', default_value='false',
+                              description='fault management: supervisor + controller reaction'),
         Node(package='joint_faults', executable='fault_manager', name='joint_faults',
              output='screen', parameters=[{'observers': observers,
                                            'scenario_file': LaunchConfiguration(
@@ -58,8 +64,11 @@ def generate_launch_description():
         # sensors and controller take their times from the message stamps (no /clock needed)
         Node(package='joint_sim', executable='sensors', name='joint_sensors', output='screen',
              parameters=common + [{'wait_faults': True}]),
+        Node(package='joint_fdi', executable='supervisor', name='joint_supervisor',
+             output='screen', condition=IfCondition(reaction),
+             parameters=[{'observers': observers}]),
         Node(package='joint_sim', executable='controller', name='joint_controller',
-             output='screen', parameters=common),
+             output='screen', parameters=common + [{'reaction': reaction}]),
         plant,
         RegisterEventHandler(OnProcessExit(target_action=plant,
                                            on_exit=[EmitEvent(event=Shutdown())])),

@@ -39,4 +39,4 @@
       rest_speed_rad_s: 0.01             # near rest below this link speed (dynamic thresholds)
       cusum_drift: 0.25                  # CUSUM drift, in thresholds (change detection)
       change_clip: 3.0                   # change tests clip r/threshold to +- this
-      glr_window_s: 0.512                # longest GLR window (4 samples, doubling)
+      glr_window_s: 0.128                # longest GLR window (4 samples, doubling)

@@ -404,21 +404,21 @@ fdi_thresholds:
       unit: '-'
       fault_free_max: 93.87251208617467
     glr_obs_q:
-      threshold: 71.74268408879065
+      threshold: 19.870856577439817
       unit: '-'
-      fault_free_max: 47.82845605919377
+      fault_free_max: 13.24723771829321
     glr_obs_tau_ext:
-      threshold: 122.98623644869751
+      threshold: 33.10483169642299
       unit: '-'
-      fault_free_max: 81.99082429913167
+      fault_free_max: 22.069887797615326
     glr_obs_momentum:
-      threshold: 157.31304455289916
+      threshold: 40.580126416117594
       unit: '-'
-      fault_free_max: 104.8753630352661
+      fault_free_max: 27.053417610745065
     glr_obs_tau_cmd:
-      threshold: 10.145022491503225
+      threshold: 9.90887372171427
       unit: '-'
-      fault_free_max: 6.763348327668816
+      fault_free_max: 6.60591581447618
     glr_obs_i1:
       threshold: 1.0
       unit: '-'
@@ -448,14 +448,14 @@ fdi_thresholds:
       unit: '-'
       fault_free_max: 9.849285354053308
     glr_lim_i_sum:
-      threshold: 5.941320645905867
+      threshold: 1.9567834486736917
       unit: '-'
-      fault_free_max: 3.960880430603911
+      fault_free_max: 1.3045222991157945
     glr_lim_u_dc:
-      threshold: 7.60830438094537
+      threshold: 2.5249238258025195
       unit: '-'
-      fault_free_max: 5.072202920630247
+      fault_free_max: 1.683282550535013
     glr_est_n_rls:
-      threshold: 43.45254775661812
+      threshold: 16.286385785304223
       unit: '-'
-      fault_free_max: 28.968365171078744
+      fault_free_max: 10.857590523536148

@@ -7,6 +7,14 @@ period, stamped t_k.  The frame says how many motor-encoder messages it carried,
 controller waits for exactly those (lock-step determinism) and runs on stale values when the
 messages were dropped, delayed or the cable is broken, as a real controller's cycle would.  It
 never sees the plant's true state.
+
+Fault management (``reaction:=true``, started so by ``run_graph --reaction on``): the node also
+reads the link encoder and the torque sensor (the inputs of the motor-position estimate) and
+the supervisor's latched action (``/joint/fdi/action``) and runs the controller in the mode the
+action asks for (:func:`joint_sim.controller.controller_mode_step`), from its next cycle on:
+normal, tolerant (theta_m from q and tau_J), safe-stop braking, then off -- a command with the
+drive disabled (:func:`joint_msgs_py.interface.command_off_msg`).  Each mode change is logged and
+published as a ``joint_controller/mode`` status on ``/diagnostics``.
 """
 from __future__ import annotations
 
@@ -16,9 +24,11 @@ import numpy as np
 from rclpy.node import Node
 
 from joint_msgs_py import interface as itf
-from joint_sim.controller import C_DDQ_D, C_DQ_D, C_LEN, C_Q_D, C_TAU_M_DES, \
-    controller_kernel, controller_step
-from joint_sim.nodes.common import ReadyAnnouncer, declare_observers, run
+from joint_sim.controller import C_DDQ_D, C_DQ_D, C_LEN, C_Q_D, C_TAU_M_DES, MODE_NAMES, \
+    MS_MODE, ControllerModeError, controller_kernel, controller_mode_step, controller_step, \
+    new_mode_state, request_action
+from joint_sim.nodes.common import ReadyAnnouncer, declare, declare_observers, run
+from joint_sim.params import ParameterError
 from joint_sim.ros_params import declare_joint_params
 from joint_sim.sensors import (M_DQ, M_DTHETA_M, M_I1, M_I2, M_I3, M_Q, M_TAU_J, M_THETA_M,
                                M_UDC, N_MEAS)
@@ -34,7 +44,11 @@ _SLOTS = {
 
 #: the sensor topics the control law reads (motor position and velocity, eq. 4.15)
 CONTROL_INPUTS = (itf.TOPIC_MOTOR_ENCODER,)
-_SHORT = {t: itf.SENSOR_TOPIC_NAMES[t] for t in CONTROL_INPUTS}
+#: ... and with fault management: the inputs of the motor-position estimate too (eq. 5.49)
+REACTION_INPUTS = (itf.TOPIC_MOTOR_ENCODER, itf.TOPIC_LINK_ENCODER, itf.TOPIC_JOINT_TORQUE)
+_SHORT = {t: itf.SENSOR_TOPIC_NAMES[t] for t in REACTION_INPUTS}
+#: diagnostic level of each mode (OK, WARN, ERROR)
+_MODE_LEVEL = (0, 1, 2, 2)
 
 
 class ControllerNode(Node):
@@ -44,6 +58,11 @@ class ControllerNode(Node):
         super().__init__('joint_controller')
         self.jp = declare_joint_params(self)
         observers = declare_observers(self)
+        self.reaction = declare(self, 'reaction', False, 'follow the fault-management action '
+                                '(/joint/fdi/action); also reads q and tau_J')
+        if not isinstance(self.reaction, bool):
+            raise ParameterError(f'reaction must be true or false, got {self.reaction!r}')
+        self.inputs = REACTION_INPUTS if self.reaction else CONTROL_INPUTS
         p = self.jp.params
         self.jp.frozen = True
         self.ck = controller_kernel(p)
@@ -53,17 +72,31 @@ class ControllerNode(Node):
         self.cmd = np.empty(C_LEN)
         self.count = 0
         controller_step(self.ck, 0.0, np.zeros(N_MEAS), self.cmd)   # load the compiled kernel
+        self.ms = new_mode_state()
+        self.action: tuple | None = None                   # (action, safe-stop values) to apply
+        self.mode_log: list[tuple[int, str]] = []          # (t_ns, mode) at each change
         self.pub_cmd = self.create_publisher(itf.JointState, itf.TOPIC_COMMAND, itf.QOS_COMMAND)
         self.msg_cmd = itf.command_msg(0, 0.0, 0.0, 0.0, 0.0)
         subs = [self.create_subscription(itf.msg_class(itf.TOPIC_TYPES[topic]), topic,
                                          lambda msg, t=topic: self._on_sensor(t, msg),
-                                         itf.QOS_STREAM) for topic in CONTROL_INPUTS]
+                                         itf.QOS_STREAM) for topic in self.inputs]
         subs.append(self.create_subscription(itf.Header, itf.TOPIC_SENSOR_FRAME, self._on_frame,
                                              itf.QOS_STREAM))
-        self.received = {t: 0 for t in CONTROL_INPUTS}     # messages taken so far
-        self.needed = {t: 0 for t in CONTROL_INPUTS}       # messages the frames announced
+        pubs = [(self.pub_cmd, 1)]
+        self.counts = {itf.TOPIC_COMMAND: 0}
+        if self.reaction:
+            controller_mode_step(self.ck, 0.0, self.dt, np.zeros(N_MEAS), new_mode_state(),
+                                 self.cmd)
+            self.create_subscription(itf.String, itf.TOPIC_FDI_ACTION, self._on_action,
+                                     itf.QOS_FDI_ACTION)
+            self.pub_diag = self.create_publisher(itf.DiagnosticArray, itf.TOPIC_DIAGNOSTICS,
+                                                  itf.QOS_STREAM)
+            self.counts[itf.TOPIC_DIAGNOSTICS] = 0
+            pubs.append((self.pub_diag, 0))
+        self.received = {t: 0 for t in self.inputs}        # messages taken so far
+        self.needed = {t: 0 for t in self.inputs}          # messages the frames announced
         self.pending: int | None = None                    # stamp of a frame not yet run
-        self.ready = ReadyAnnouncer(self, [(self.pub_cmd, 1)], observers, subs)
+        self.ready = ReadyAnnouncer(self, pubs, observers, subs)
 
     def _on_frame(self, msg) -> None:
         if self.count == 0:
@@ -77,14 +110,14 @@ class ControllerNode(Node):
             self.get_logger().warning('frame without its messages: running on stale values',
                                       throttle_duration_sec=1.0)
             self._step(self.pending)
-        for topic in CONTROL_INPUTS:
+        for topic in self.inputs:
             self.needed[topic] += counts.get(_SHORT[topic], 0)
         self.pending = itf.stamp_ns(msg.stamp)
         self._try_step()
 
     def _try_step(self) -> None:
         if self.pending is not None and all(self.received[t] >= self.needed[t]
-                                            for t in CONTROL_INPUTS):
+                                            for t in self.inputs):
             t_ns, self.pending = self.pending, None
             self._step(t_ns)
 
@@ -99,18 +132,60 @@ class ControllerNode(Node):
                 self.meas[slot] = math.nan if v is None else v
         self._try_step()
 
+    def _on_action(self, msg) -> None:
+        try:
+            _, action, verdict, _, values = itf.fdi_action_values(msg)
+        except itf.InterfaceError as err:
+            self.get_logger().error(f'action refused: {err}')
+            return
+        self.get_logger().info(f'action {action} (verdict {verdict or "-"})')
+        self.action = (action, values)
+
     def _step(self, t_ns: int) -> None:
         k = round(t_ns / self.period_ns)
-        controller_step(self.ck, k * self.dt, self.meas, self.cmd)
         c = self.cmd
-        cmd = itf.fill_joint_state(self.msg_cmd, [math.nan, c[C_Q_D]], [math.nan, c[C_DQ_D]],
-                                   [c[C_TAU_M_DES], c[C_DDQ_D]])
+        if not self.reaction:
+            controller_step(self.ck, k * self.dt, self.meas, self.cmd)
+            drive_on = True
+        else:
+            if self.action is not None:
+                action, values = self.action
+                self.action = None
+                try:
+                    request_action(self.ms, action, **values)
+                except (ControllerModeError, TypeError) as err:
+                    self.get_logger().error(f'action {action} not carried out: {err}')
+            before = int(self.ms[MS_MODE])
+            drive_on = controller_mode_step(self.ck, k * self.dt, self.dt, self.meas, self.ms,
+                                            self.cmd)
+            if int(self.ms[MS_MODE]) != before or not self.mode_log:
+                self._mode_changed(t_ns, int(self.ms[MS_MODE]))
+        if drive_on:
+            cmd = itf.fill_joint_state(self.msg_cmd, [math.nan, c[C_Q_D]], [math.nan, c[C_DQ_D]],
+                                       [c[C_TAU_M_DES], c[C_DDQ_D]])
+        else:
+            cmd = itf.command_off_msg(t_ns, c[C_Q_D], c[C_DQ_D], c[C_DDQ_D])
         self.pub_cmd.publish(itf.restamp(cmd, t_ns))
         self.count += 1
 
+    def _mode_changed(self, t_ns: int, mode: int) -> None:
+        name = MODE_NAMES[mode]
+        self.mode_log.append((t_ns, name))
+        if len(self.mode_log) > 1:
+            self.get_logger().info(f'mode {name} from t = {t_ns * 1e-9:.3f} s')
+        self.pub_diag.publish(itf.status_msg(t_ns, 'joint_controller/mode', _MODE_LEVEL[mode],
+                                             name, {'mode (-)': name,
+                                                    'since (s)': f'{t_ns * 1e-9:.3f}'}))
+        self.counts[itf.TOPIC_DIAGNOSTICS] += 1
+
     def close(self) -> None:
-        """Print the published counts (read by the launcher)."""
-        print(f'published {itf.TOPIC_COMMAND} {self.count}', flush=True)
+        """Print the published counts and the mode changes (read by the launcher, tests)."""
+        self.counts[itf.TOPIC_COMMAND] = self.count
+        for topic, n in self.counts.items():
+            print(f'published {topic} {n}', flush=True)
+        if self.reaction:
+            print('controller: modes ' + ' '.join(f'{name}@{t_ns}' for t_ns, name in
+                                                 self.mode_log), flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -58,6 +58,9 @@ class PlantNode(Node):
                                    'start only after the fault schedule has arrived')
         if self.mode not in ('lockstep', 'realtime'):
             raise ParameterError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
+        # a safe stop ends with the inverter off (all six switches open), latched
+        self.drive_off = False
+        self._legs_off = np.zeros(3, dtype=np.bool_)
         if not duration >= 0:
             raise ParameterError(f'duration_s must be >= 0 s, got {duration!r}')
         if not self.timeout_s > 0:
@@ -189,7 +192,8 @@ class PlantNode(Node):
         noise = draw_drive_noise(self.rng, 1, self.pk.n_sub)[0]
         applied = self.command_faults.apply(k, k * self.params.dt_control_s, tau)
         pk, health, enabled, pf = self.fk
-        advance_period(self.x, self.dstate, pk, applied, 0.0, noise, health, enabled, pf,
+        legs = self._legs_off if self.drive_off else enabled
+        advance_period(self.x, self.dstate, pk, applied, 0.0, noise, health, legs, pf,
                        self.per, self.trace)
         if not np.all(np.isfinite(self.x)):
             self.get_logger().error(f'plant state non-finite at period {k}')
@@ -199,9 +203,13 @@ class PlantNode(Node):
     def _on_command(self, msg) -> None:
         try:
             tau = itf.command_value(msg)
+            off = not itf.command_drive_enabled(msg)
         except itf.InterfaceError as err:
             self.get_logger().warning(f'command refused: {err}', throttle_duration_sec=1.0)
             return
+        if off and not self.drive_off:
+            self.get_logger().warning('command: drive off (safe stop): all switches open')
+            self.drive_off = True
         t_ns = itf.stamp_ns(msg.header.stamp)
         if self.mode == 'realtime':
             self.commands[t_ns] = tau
