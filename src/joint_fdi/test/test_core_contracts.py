@@ -24,7 +24,8 @@ EVALUATION = {'evaluation.py', 'table.py', 'calibrate.py', 'benchmark.py', 'node
               'closed_loop.py'}
 #: the numerical core: no ROS at all
 NUMERIC = {'kernel.py', 'core.py', 'signals.py', 'params.py', 'thresholds.py', 'isolation.py',
-           'recording.py', 'comm.py', 'identify.py', 'compare.py', 'change.py'}
+           'recording.py', 'comm.py', 'identify.py', 'compare.py', 'change.py',
+           'identification.py'}
 
 
 def test_core_never_sees_the_plant():

@@ -1,0 +1,946 @@
+"""Fault identification: onset time, kind and size of the fault the FDI isolated.
+
+Thesis 2.2.2 asks the diagnosis for the "type, size, location and time" of a fault and the
+outlook 7.2 for more than fixed thresholds; here, once the isolation named a component,
+:func:`identify_fault` estimates when the fault began and how large it is from what the FDI
+itself sees -- the measured inputs ``u``, its residuals, flags and verdicts and its model
+(:class:`joint_fdi.params.FdiParams`), never the plant state or the injected faults.
+
+**Deviation signals** (~0 while healthy; one per hypothesis, in the suspect's unit):
+
+- position and torque sensors: the output observer 5.23/5.46, ``obs_q = theta_m/N - D(tau_J) -
+  q``, written for each sensor -- q: ``e = -obs_q`` (rad); theta_m: ``e = N obs_q`` (rad);
+  tau_J: ``e = tau_J - S(theta_m/N - q)`` (N m; the redundancy 5.54, S the FDI's spring, D its
+  inverse: exact for the nonlinear spring);
+- line-current sensor k: the signed sum ``e = i1 + i2 + i3`` (5.7, A);
+- friction: the friction observer ``tau_f^`` (5.21, motor) or ``tau_ext^`` (5.22, link) minus
+  its healthy model ``a tanh(v/v_s) + b v + c_acc a_v (+ c)`` (Coulomb a >= 0, viscous b >= 0,
+  an inertia term, a constant only with motion both ways) fitted before the onset, passed
+  through the residual's own filters (the kernel's 25 Hz low-pass, the observer's lag).
+
+**Fault models** after the change sample j, on a baseline over the whole window (a constant, and
+where it earns its parameter by BIC a slope on the healthy structure -- obs_q follows the joint
+torque through the gear's hysteresis): offset ``e = c``; gain ``e = (1 - 1/g) y`` (``y = g x``
+regressed on the measured signal, which carries no noise of the other sensors: no
+errors-in-variables bias); drift ``e = rate (t - t_j)``; friction factor ``e = (G - 1) h0``.
+For every model the residual sum of squares is profiled over every change sample from the window
+start up to the first verdict (closed form, reverse cumulative sums): the least-squares change
+time is the maximum-likelihood (GLR) change time for Gaussian noise and may precede the first
+flag.  The model is chosen by BIC (sample count corrected for the lag-1 autocorrelation of the
+fit residual, which also inflates the standard errors; the simplest of the models within 2 wins);
+the onset interval holds the change times within the 95 % likelihood-ratio bound.  A sensor
+output frozen while the relation breaks is a ``hold`` (``zero`` at 0); a motor or link that
+stops while it is driven is ``stuck`` (its friction factor is then only a lower bound).
+
+**Hypotheses** follow the verdict: a sensor -> its own; ``position_torque_sensors`` -> q,
+theta_m, tau_J; ``inverter_motor`` -> the three current sensors (the isolation may blame the
+inverter for a current sensor); ``mechanics`` (the position sensors agree) -> motor and link
+friction and the torque sensor, which the mechanics residuals read directly; ``unknown`` -> all.
+Hypotheses on one relation (obs_q; the current sum) compete by BIC of their fit residuals in the
+relation's common unit; those within 10 (no decisive difference: an offset on q shifts obs_q
+exactly like one on theta_m) are returned as ``alternatives``.  Across relations the largest
+change (in units of the residual's healthy spread) among the adequate models wins -- those that
+explain >= 80 % of the change and exceed the healthy spread; a torque-sensor fault must also
+appear in tau_ext^, which reads tau_J directly.  Without an adequate model the class is
+``unknown``, with the onset of a mean change of the first flagged residual.  A communication
+verdict gives the share of missing samples.
+
+Only the evaluation (:func:`joint_fdi.campaign_record.summarize_identification`) compares the
+estimate with the injected fault.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal as sps
+from scipy.optimize import lsq_linear
+
+from joint_fdi.isolation import COMPONENTS, GENERIC
+from joint_fdi.kernel import svf_coefficients
+from joint_fdi.params import FdiParams
+from joint_fdi.signals import (
+    GROUP_NAMES, IN_I1, IN_Q, IN_TAU_J, IN_TAU_M_DES, IN_THETA_M, N_GROUPS, N_IN, N_RES,
+    RESIDUAL_INDEX, RESIDUAL_NAMES,
+)
+
+CLASSES = ('offset', 'gain', 'drift', 'friction_factor', 'stuck', 'hold', 'zero',
+           'message_loss', 'unknown')
+#: sensor targets of the components, their signal unit and input column
+SENSOR_OF = {'link_encoder': 'q', 'motor_encoder': 'theta_m', 'torque_sensor': 'tau_j',
+             'current_sensor_1': 'i1', 'current_sensor_2': 'i2', 'current_sensor_3': 'i3'}
+COMPONENT_OF = {v: k for k, v in SENSOR_OF.items()}
+UNIT = {'q': 'rad', 'theta_m': 'rad', 'tau_j': 'N m', 'i1': 'A', 'i2': 'A', 'i3': 'A'}
+_COLUMN = {'q': IN_Q, 'theta_m': IN_THETA_M, 'tau_j': IN_TAU_J, 'i1': IN_I1, 'i2': IN_I1 + 1,
+           'i3': IN_I1 + 2}
+_POSITION = ('q', 'theta_m', 'tau_j')
+_CURRENTS = ('i1', 'i2', 'i3')
+_HYPOTHESES = {
+    'link_encoder': ('q',), 'motor_encoder': ('theta_m',), 'torque_sensor': ('tau_j',),
+    'current_sensor_1': ('i1',), 'current_sensor_2': ('i2',), 'current_sensor_3': ('i3',),
+    'position_torque_sensors': _POSITION, 'inverter_motor': _CURRENTS,
+    # the position sensors agree when the verdict is mechanics (obs_q quiet): friction, or the
+    # torque sensor, which the mechanics residuals read directly
+    'mechanics': ('motor', 'link', 'tau_j'),
+    'unknown': ('motor', 'link') + _POSITION + _CURRENTS,
+}
+#: BIC margin for "decisive" evidence (Kass & Raftery: > 10)
+DECISIVE = 10.0
+CHI2_1_95 = 3.841
+#: BIC difference "not worth more than a bare mention" (Kass & Raftery): a tie
+TIE = 2.0
+#: a model is adequate when it explains this share of the change (variance beyond the noise)
+ADEQUATE = 0.8
+#: ... and the change (rms after the onset) is at least the residual's healthy spread: smaller
+#: ones are side effects of the fault elsewhere (a friction fault shifts obs_q a little)
+MIN_EFFECT = 1.0
+MIN_PRE = 20          # samples before the earliest change time considered (baseline)
+MIN_POST = 10         # samples after the latest one
+MIN_HOLD = 20         # samples of a frozen output before it counts as a hold
+UNKNOWN_LOOKBACK_S = 0.25   # s before the first flag searched for the onset of an unknown fault
+
+
+class IdentificationError(ValueError):
+    """Bad input to the fault identification (shapes, times, verdict names)."""
+
+
+@dataclass(frozen=True)
+class FaultEstimate:
+    """What :func:`identify_fault` found out about the isolated fault.
+
+    ``size`` is in ``size_unit`` -- the sensor's unit for an offset, that unit per s for a
+    drift, the factor for a gain or friction factor, the held value for a hold, the share of
+    missing samples for a message loss; None where the class has no size.  ``bound`` is
+    ``'lower'`` when ``size`` is only a lower bound (a stuck motor: its friction is at least
+    that).  ``alternatives`` lists ``(component, target, fault_class, size, size_unit,
+    std_error)`` of hypotheses the data cannot tell from this one (no decisive BIC difference:
+    e.g. an offset on q or on theta_m, which shift obs_q alike).
+    """
+
+    component: str            # joint_fdi.isolation.COMPONENTS, or the verdict when ambiguous
+    target: str               # q, theta_m, tau_j, i1..i3, motor, link, a signal group, or ''
+    fault_class: str          # one of CLASSES
+    size: float | None
+    size_unit: str
+    std_error: float | None
+    onset_s: float
+    onset_interval_s: tuple
+    first_flag_s: float
+    residual: str             # the deviation signal the estimate rests on
+    explained: float | None   # share of the deviation's variance the model explains
+    verdict: str              # the FDI's verdict the identification started from
+    text: str
+    bound: str = ''
+    alternatives: tuple = ()
+
+    def to_dict(self) -> dict:
+        """Plain, JSON-serializable mapping (NaN as None)."""
+        d = asdict(self)
+        d['onset_interval_s'] = [_num(x) for x in self.onset_interval_s]
+        d['alternatives'] = [list(a) for a in self.alternatives]
+        for k in ('size', 'std_error', 'onset_s', 'first_flag_s', 'explained'):
+            d[k] = _num(d[k])
+        return d
+
+
+def _num(x) -> float | None:
+    return None if x is None or not math.isfinite(float(x)) else float(x)
+
+
+# ----------------------------------------------------------------------------- model pieces
+def spring(defl: NDArray[np.float64], params: FdiParams) -> NDArray[np.float64]:
+    """The FDI's spring torque (N m) of deflections (rad), vectorized ``kernel.spring``."""
+    m = params.model
+    k, a2, a3, dm = (m.stiffness_nm_per_rad, m.stiffness_a2_nm_per_rad3,
+                     m.stiffness_a3_nm_per_rad5, m.stiffness_valid_deflection_rad)
+    d2 = defl * defl
+    inside = defl * (k + d2 * (a2 + a3 * d2))
+    dm2 = dm * dm
+    edge = dm * (k + dm2 * (a2 + a3 * dm2))
+    slope = k + dm2 * (3.0 * a2 + 5.0 * a3 * dm2)
+    outside = np.copysign(edge + slope * (np.abs(defl) - dm), defl)
+    return np.where(np.abs(defl) <= dm, inside, outside)
+
+
+def spring_slope(defl: NDArray[np.float64], params: FdiParams) -> NDArray[np.float64]:
+    """d spring / d deflection (N m/rad), vectorized ``kernel.spring_slope``."""
+    m = params.model
+    ad = np.minimum(np.abs(defl), m.stiffness_valid_deflection_rad)
+    d2 = ad * ad
+    return m.stiffness_nm_per_rad + d2 * (3.0 * m.stiffness_a2_nm_per_rad3
+                                          + 5.0 * m.stiffness_a3_nm_per_rad5 * d2)
+
+
+def _svf(x: NDArray[np.float64], hz: float, period_s: float) -> tuple:
+    """The kernel's 2nd-order low-pass differentiator over ``x``: (mean, velocity, acceleration).
+
+    Started at rest on the first value (``kernel.svf_reset``); the outputs are the means over
+    each period as ``kernel.svf`` returns them, so they match the residuals' filtered terms.
+    """
+    a00, a01, a10, a11, b0, b1, _w = svf_coefficients(hz, period_s)
+    a = np.array([[a00, a01], [a10, a11]])
+    b = np.array([[b0], [b1]])
+    states = []
+    for row, start in (([1.0, 0.0], x[0]), ([0.0, 1.0], 0.0)):
+        # state after sample k: C (zI - A)^-1 B z u  (the kernel's update uses u_k)
+        num, den = sps.ss2tf(a, b, np.array([row]), np.zeros((1, 1)))
+        num = np.append(num[0][1:], 0.0)
+        zi = sps.lfilter_zi(num, den) * x[0]
+        k, _ = sps.lfilter(num, den, x, zi=zi)
+        states.append((np.concatenate(([start], k[:-1])), k))
+    (p0, p1), (v0, v1) = states
+    return 0.5 * (p0 + p1), (p1 - p0) / period_s, (v1 - v0) / period_s
+
+
+def _lag(x: NDArray[np.float64], gain_per_s: float, period_s: float) -> NDArray[np.float64]:
+    """The friction observer's first-order lag (its Euler step in the kernel), from rest."""
+    g = gain_per_s * period_s
+    y = sps.lfilter([g], [1.0, -(1.0 - g)], x, zi=np.array([0.0]))[0]
+    return y
+
+
+def _noise(x: NDArray[np.float64]) -> float:
+    """Standard deviation of the white noise on ``x`` from its first differences (median
+    absolute deviation: a step or a slow fault in ``x`` does not inflate it); 0 if unknown."""
+    if x.size < 3:
+        return 0.0
+    d = np.diff(x)
+    return float(np.median(np.abs(d - np.median(d)))) / (0.6745 * math.sqrt(2.0))
+
+
+def _revcumsum(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.cumsum(x[::-1])[::-1]
+
+
+def _ar1(r: NDArray[np.float64]) -> float:
+    """Lag-1 autocorrelation of a fit residual, clipped to [0, 0.98]."""
+    if r.size < 3:
+        return 0.0
+    rc = r - r.mean()
+    den = float(rc @ rc)
+    if den <= 0.0:
+        return 0.0
+    return float(min(max(float(rc[:-1] @ rc[1:]) / den, 0.0), 0.98))
+
+
+def _deflection(tau: NDArray[np.float64], params: FdiParams) -> NDArray[np.float64]:
+    """Inverse of :func:`spring` by Newton steps (vectorized ``kernel.deflection``)."""
+    m = params.model
+    x = tau / m.stiffness_nm_per_rad
+    if m.stiffness_a2_nm_per_rad3 == 0.0 and m.stiffness_a3_nm_per_rad5 == 0.0:
+        return x
+    for _ in range(30):
+        slope = spring_slope(x, params)
+        dx = np.where(slope > 0.0, (spring(x, params) - tau) / slope, 0.0)
+        x = x - dx
+        if np.all(np.abs(dx) <= 1e-15 + 1e-12 * np.abs(x)):
+            break
+    return x
+
+
+# ----------------------------------------------------------------------------- the fit
+@dataclass(frozen=True)
+class _Fit:
+    """One fault model fitted with its change time (indices into the window's samples)."""
+
+    cls: str
+    j: int                    # change sample
+    theta: float              # tail coefficient
+    se: float                 # its standard error (autocorrelation-inflated)
+    rss: float
+    n_eff: float
+    interval: tuple           # onset interval (s)
+    k: int                    # parameters: baseline, coefficient, change time
+    b1: float                 # healthy slope of the baseline on y
+    pre_sd: float             # spread of the fit residual before the change (healthy noise)
+    resid: NDArray[np.float64]
+
+
+def _profile(tt, e, w, z, drift: bool, j_lo: int, j_hi: int) -> NDArray[np.float64]:
+    """RSS of ``e = w beta + theta h_j`` for every change sample j in [j_lo, j_hi].
+
+    ``w`` (n, p) is the healthy baseline over the whole window, ``h_j = z 1[i >= j]`` (``z``
+    fixed) or, for a drift, ``(t_i - t_j) 1[i >= j]``.  Closed form by Frisch-Waugh-Lovell:
+    with ``e~`` the residual of e on w, ``RSS_j = e~'e~ - (h_j'e~)^2 / (h_j'h_j - g_j' M g_j)``,
+    ``g_j = w'h_j``, ``M = (w'w)^-1``; every tail sum is one reverse cumulative sum.
+    """
+    beta, *_ = np.linalg.lstsq(w, e, rcond=None)
+    er = e - w @ beta
+    see = float(er @ er)
+    m_inv = np.linalg.pinv(w.T @ w)
+    if drift:
+        s = tt - tt[0]
+        cnt = e.size - np.arange(e.size)
+
+        def tail(v):             # sum over i >= j of v_i (s_i - s_j)
+            return _revcumsum(v * s) - s * _revcumsum(v)
+        c = tail(er)
+        bb = _revcumsum(s * s) - 2.0 * s * _revcumsum(s) + s * s * cnt
+        g = np.column_stack([tail(w[:, k]) for k in range(w.shape[1])])
+    else:
+        c = _revcumsum(z * er)
+        bb = _revcumsum(z * z)
+        g = np.column_stack([_revcumsum(z * w[:, k]) for k in range(w.shape[1])])
+    sl = slice(j_lo, j_hi + 1)
+    c, bb, g = c[sl], bb[sl], g[sl]
+    den = bb - np.einsum('ij,jk,ik->i', g, m_inv, g)
+    ok = den > 1e-9 * np.maximum(bb, 1e-300)
+    rss = np.full(den.shape, see)
+    rss[ok] = see - c[ok] * c[ok] / den[ok]
+    return np.maximum(rss, 0.0)
+
+
+def _fit(cls: str, tt, e, z, j_lo: int, j_hi: int, nuis=None, own: bool = False
+         ) -> _Fit | None:
+    """Profile the change time over [j_lo, j_hi], then least squares at the best one.
+
+    The model is ``e = b0 + b1 nuis + theta h_j``: the healthy baseline (``nuis``: structure of
+    the healthy deviation, e.g. the torque for the gear's hysteresis; None: a constant) over the
+    whole window, the fault after the change.  ``own``: the nuisance is the sensor's own output,
+    whose fault then also scales ``b1`` (see :func:`_size`).  ``j_hi < j_lo`` (no samples
+    before the first flag): the fault is taken as present from the window's first sample and
+    fitted without a baseline.
+    """
+    drift = cls == 'drift'
+    n = e.size
+    baseline = j_hi >= j_lo
+    cols = [np.ones(n)] + ([nuis] if nuis is not None and np.ptp(nuis) > 0.0 else [])
+    w = np.column_stack(cols) if baseline else np.zeros((n, 0))
+    if baseline:
+        rss = _profile(tt, e, w, z, drift, j_lo, j_hi)
+        j = j_lo + int(np.argmin(rss))
+    else:
+        rss, j = None, 0
+    h = (tt - tt[j]) if drift else np.array(z, dtype=np.float64)
+    h[:j] = 0.0
+    if not np.any(h != 0.0):
+        return None
+    x = np.column_stack([w, h])
+    coef, *_ = np.linalg.lstsq(x, e, rcond=None)
+    r = e - x @ coef
+    rho = _ar1(r)
+    n_eff = max(n * (1.0 - rho) / (1.0 + rho), 4.0)
+    rss_best = float(r @ r)
+    s2 = rss_best / max(n - x.shape[1] - 1, 1)
+    cov = np.linalg.pinv(x.T @ x) * s2 * (1.0 + rho) / (1.0 - rho)
+    se = math.sqrt(max(float(cov[-1, -1]), 0.0))
+    if rss is not None:
+        lr = n_eff * np.log(np.maximum(rss, 1e-300) / max(rss_best, 1e-300))
+        inside = np.flatnonzero(lr <= CHI2_1_95)
+        interval = (float(tt[j_lo + inside[0]]), float(tt[j_lo + inside[-1]])) \
+            if inside.size else (float(tt[j]), float(tt[j]))
+    else:
+        interval = (float(tt[0]), float(tt[0]))
+    b1 = float(coef[1]) if own and w.shape[1] == 2 else 0.0
+    pre_sd = float(np.std(r[:j])) if j >= MIN_PRE else float(np.std(r))
+    return _Fit(cls, j, float(coef[-1]), se, rss_best, n_eff, interval, x.shape[1] + 1, b1,
+                pre_sd, r)
+
+
+def _bic(rss: float, scale: float, n_eff: float, k: int) -> float:
+    """BIC of a Gaussian fit with ``n_eff`` independent samples; ``scale`` = n sigma0^2."""
+    return n_eff * math.log(max(rss, 1e-300) / max(scale, 1e-300)) + k * math.log(n_eff)
+
+
+# ----------------------------------------------------------------------------- hypotheses
+@dataclass(frozen=True)
+class _Hypothesis:
+    """One suspected component with its deviation signal (NaN where not evaluated)."""
+
+    component: str
+    target: str
+    relation: str            # hypotheses on one relation compete by BIC
+    residual: str
+    unit: str
+    e: NDArray[np.float64]   # deviation from the healthy relation
+    y: NDArray[np.float64]   # gain regressor: the measured signal / the healthy friction
+    motion: NDArray[np.float64]   # sensors: redundant estimate of y; friction: the velocity
+    coulomb: float = 0.0     # friction: healthy Coulomb level (N m)
+    nuisance: NDArray[np.float64] | None = None   # healthy structure of e (its slope is fitted)
+    nuisance_is_y: bool = False    # the nuisance is the sensor's own output (sizes corrected)
+    common: NDArray[np.float64] | float = 1.0     # factor from e to the relation's common unit
+
+
+def _sensor_hypotheses(targets: Sequence[str], u, res, params: FdiParams) -> list[_Hypothesis]:
+    """The deviation of each suspected sensor from its analytical redundancy.
+
+    Hypotheses on one relation are made comparable by ``common``: obs_q for the position and
+    torque sensors (a tau_J deviation maps to obs_q through the spring's slope), the current
+    sum for the current sensors.  The healthy obs_q carries structure that follows the joint
+    torque (hysteresis of the gear against the FDI's spring): every obs_q hypothesis may fit a
+    slope on it, expressed in its own unit, so none of them is favoured.
+    """
+    out = []
+    n_gear = params.model.gear_ratio
+    obs_q = res[:, RESIDUAL_INDEX['obs_q']].astype(np.float64)
+    isum_ok = np.isfinite(res[:, RESIDUAL_INDEX['lim_i_sum']])
+    tau = u[:, IN_TAU_J]
+    defl_tau = _deflection(np.where(np.isfinite(tau), tau, 0.0), params)
+    slope = spring_slope(defl_tau, params)
+    for tg in targets:
+        y = u[:, _COLUMN[tg]]
+        own = False
+        if tg == 'q':
+            e, name, nuis, common = -obs_q, 'obs_q', defl_tau, -1.0
+        elif tg == 'theta_m':
+            e, name, nuis, common = n_gear * obs_q, 'obs_q', defl_tau, 1.0 / n_gear
+        elif tg == 'tau_j':
+            tau_hat = spring(u[:, IN_THETA_M] / n_gear - u[:, IN_Q], params)
+            e, name = np.where(np.isfinite(obs_q), y - tau_hat, np.nan), 'obs_q'
+            nuis, common, own = y, -1.0 / slope, True
+        else:
+            s = u[:, IN_I1] + u[:, IN_I1 + 1] + u[:, IN_I1 + 2]
+            e, name, nuis, common, own = np.where(isum_ok, s, np.nan), 'lim_i_sum', y, 1.0, True
+        rel = 'obs_q' if tg in _POSITION else 'i_sum'
+        out.append(_Hypothesis(COMPONENT_OF[tg], tg, rel, name, UNIT[tg], e, y, y - e,
+                               nuisance=nuis, nuisance_is_y=own,
+                               common=np.broadcast_to(np.asarray(common, np.float64),
+                                                      e.shape)))
+    return out
+
+
+def _friction_hypothesis(tg: str, t, u, res, params: FdiParams, lo: int, j_end: int,
+                         hi: int) -> _Hypothesis | None:
+    """Healthy friction model fitted on ``[lo, j_end)``; the deviation from it on [lo, hi]."""
+    pr, m = params.processing, params.model
+    period = float(np.median(np.diff(t)))
+    name = 'obs_tau_f' if tg == 'motor' else 'obs_tau_ext'
+    sl = slice(lo, hi + 1)
+    r = res[sl, RESIDUAL_INDEX[name]].astype(np.float64)
+    if tg == 'motor':
+        pos = u[sl, IN_THETA_M]
+    else:        # the link angle from theta_m and tau_J (5.46): 90 x finer than the link encoder
+        pos = u[sl, IN_THETA_M] / m.gear_ratio - _deflection(u[sl, IN_TAU_J], params)
+    ok = np.isfinite(r)
+    if not np.all(np.isfinite(pos)) or ok.sum() < 2 * MIN_PRE:
+        return None
+    _, v, acc = _svf(pos, pr.model_filter_hz, period)
+    pre = ok & (np.arange(r.size) < j_end - lo)
+    if pre.sum() < MIN_PRE:
+        return None
+    vmax = float(np.max(np.abs(v[pre])))
+    if not vmax > 0.0:
+        return None
+    v_s = 0.05 * vmax
+    fric = [np.tanh(v / v_s), v]                 # Coulomb and viscous: what the fault scales
+    other = [acc]                                # inertia error: not friction
+    # a constant (load, model error) is separable from Coulomb friction only with motion both ways
+    if min(np.sum(v[pre] > v_s), np.sum(v[pre] < -v_s)) >= MIN_PRE:
+        other.append(np.ones(r.size))
+    if tg == 'motor':            # tau_f^ follows the friction through the observer's lag
+        fric = [_lag(c, pr.friction_gain_per_s, period) for c in fric]
+        other = [_lag(c, pr.friction_gain_per_s, period) for c in other]
+    x = np.column_stack(fric + other)
+    # friction dissipates: Coulomb level and viscous coefficient are >= 0 (a short one-sided
+    # window otherwise trades them against the inertia term)
+    lo_b = np.r_[0.0, 0.0, np.full(len(other), -np.inf)]
+    coef = lsq_linear(x[pre], r[pre], bounds=(lo_b, np.inf), method='bvls').x
+    e = np.full(t.size, np.nan)
+    e[sl] = np.where(ok, r - x @ coef, np.nan)
+    y = np.zeros(t.size)
+    y[sl] = x[:, :2] @ coef[:2]
+    vel = np.zeros(t.size)
+    vel[sl] = v
+    return _Hypothesis('mechanics', tg, f'friction_{tg}', name, '-', e, y, vel,
+                       coulomb=float(abs(coef[0])))
+
+
+# ----------------------------------------------------------------------------- one hypothesis
+@dataclass(frozen=True)
+class _Result:
+    hyp: _Hypothesis
+    cls: str
+    size: float | None
+    se: float | None
+    onset_s: float
+    interval: tuple
+    evidence: float          # BIC of no change minus BIC of the model (decisive > 10)
+    explained: float         # share of the change (variance beyond the healthy noise) explained
+    cbic: float              # BIC of the fit residual in the relation's common unit
+    effect: float            # rms of the fitted change after the onset / healthy spread
+    bound: str = ''
+    definite: int = 0        # 2 hold/zero, 1 stuck: physical evidence, not a fit
+    also: tuple = ()         # (class, size, se) the same data cannot tell from this one
+    confirmed: bool = False  # a second relation shows the same fault (tau_J in tau_ext^)
+
+
+def _window(h: _Hypothesis, lo: int, i_first: int, hi: int):
+    idx = np.arange(lo, hi + 1)
+    keep = np.isfinite(h.e[idx]) & np.isfinite(h.y[idx])
+    idx = idx[keep]
+    j_hi = int(np.searchsorted(idx, i_first, side='right')) - 1
+    return idx, min(j_hi, idx.size - MIN_POST - 1)
+
+
+def _identify_one(h: _Hypothesis, t, u, lo: int, i_first: int, hi: int) -> _Result | None:
+    idx, j_hi = _window(h, lo, i_first, hi)
+    if idx.size < MIN_PRE + MIN_POST + 2:
+        return None
+    tt, e, y = t[idx], h.e[idx], h.y[idx]
+    j_lo = MIN_PRE
+    sigma0 = _noise(e[:max(j_hi + 1, MIN_PRE)]) or _noise(e) or 1.0
+    special = (_stuck(h, t, u, idx, j_hi, sigma0) if h.relation.startswith('friction')
+               else _hold(h, t, idx, j_hi, sigma0))
+    if special is not None:
+        return special
+    friction = h.relation.startswith('friction')
+    classes = ('friction_factor',) if friction else CLASSES[:3]
+    n = e.size
+    nuis = None if h.nuisance is None else h.nuisance[idx]
+    if nuis is not None and not np.ptp(nuis) > 0.0:
+        nuis = None
+    # every class with and without the healthy structure, simplest first
+    variants = (None,) if nuis is None else (None, nuis)
+    fits = []
+    for v in variants:
+        for cls in classes:
+            z = None if cls == 'drift' else (np.ones(n) if cls == 'offset' else y)
+            f = _fit(cls, tt, e, z, j_lo, j_hi, v, h.nuisance_is_y)
+            if f is not None and not (cls == 'friction_factor' and 1.0 + f.theta < 0.0):
+                fits.append(f)          # a negative friction factor is no friction fault
+    if not fits:
+        return None
+    n_eff = min(fits, key=lambda f: f.rss).n_eff      # one sample count for all models
+    bics = [_bic(f.rss, n, n_eff, f.k) for f in fits]
+    # the healthy structure only where it helps decisively (it may trade against the fault);
+    # then the simplest model (CLASSES order) among those as good as the best
+    plain = [b for f, b in zip(fits, bics) if f.k <= 3]
+    if plain and min(bics) > min(plain) - DECISIVE:
+        bics = [b if f.k <= 3 else math.inf for f, b in zip(fits, bics)]
+    low = min(bics)
+    best = fits[next(i for i, b in enumerate(bics) if b - low < TIE)]
+    also = ()
+    by_cls = {f.cls: f for f in fits if f.k == best.k}
+    if best.cls in ('offset', 'gain') and {'offset', 'gain'} <= set(by_cls):
+        # a signal that hardly varies after the onset makes a gain look like an offset
+        yp = y[best.j:]
+        if float(np.mean(yp)) ** 2 > 0.98 * float(np.mean(yp * yp)):
+            best = by_cls['offset']                 # the simpler of the two
+            also = (('gain',) + _size(by_cls['gain']),)
+    if j_hi >= j_lo:               # no change: the healthy baseline alone (as chosen)
+        w = np.column_stack([np.ones(n)] + ([nuis] if best.k == 4 else []))
+        beta, *_ = np.linalg.lstsq(w, e, rcond=None)
+        r0 = e - w @ beta
+        rss0, k0 = float(r0 @ r0), w.shape[1] + 1
+    else:
+        rss0, k0 = float(e @ e), 0
+    bic0 = _bic(rss0, n, n_eff, k0)
+    bic_best = _bic(best.rss, n, n_eff, best.k)
+    noise = best.pre_sd if best.pre_sd > 0.0 else sigma0
+    scale = n * noise * noise
+    # the share of the change (the variance beyond the healthy noise) the model explains
+    excess = rss0 - scale
+    explained = 1.0 - max(best.rss - scale, 0.0) / excess if excess > 0.0 else 0.0
+    # the fitted change itself (rms after the onset) in units of the healthy spread
+    hb = (tt[best.j:] - tt[best.j]) if best.cls == 'drift' else (
+        np.ones(n - best.j) if best.cls == 'offset' else y[best.j:])
+    effect = abs(best.theta) * math.sqrt(float(np.mean(hb * hb))) / noise
+    rc = best.resid * np.broadcast_to(np.asarray(h.common, np.float64), h.e.shape)[idx]
+    rho = _ar1(rc)
+    n_eff_c = max(n * (1.0 - rho) / (1.0 + rho), 4.0)
+    size, se = _size(best)
+    return _Result(h, best.cls, size, se, float(tt[best.j]), best.interval, bic0 - bic_best,
+                   min(max(explained, 0.0), 1.0), _bic(float(rc @ rc), n, n_eff_c, best.k),
+                   effect, also=also)
+
+
+def _size(f: _Fit) -> tuple[float, float]:
+    """Fault size and its standard error from the fitted change ``theta``.
+
+    With the healthy relation ``e = b0 + b1 y``: an offset c gives ``theta = c (1 - b1)``, a
+    drift likewise, a gain g ``theta = (1 - b1)(1 - 1/g)``, a friction factor G
+    ``theta = (G - 1)(1 + b1)``.
+    """
+    th, se, a = f.theta, f.se, 1.0 - f.b1
+    if f.cls == 'gain':
+        den = a - th
+        if den == 0.0:
+            return math.inf, math.inf
+        return a / den, se * abs(a) / (den * den)
+    if f.cls == 'friction_factor':
+        return 1.0 + th / (1.0 + f.b1), se / abs(1.0 + f.b1)
+    return th / a, se / abs(a)
+
+
+def _hold(h: _Hypothesis, t, idx, j_hi: int, sigma0: float) -> _Result | None:
+    """A sensor output frozen from before the first flag to the end while the relation breaks."""
+    y, e = h.y[idx], h.e[idx]
+    start = max(j_hi, 0)
+    tail = y[start:]
+    if tail.size < MIN_HOLD or np.ptp(tail) != 0.0:
+        return None
+    j0 = start
+    while j0 > 0 and y[j0 - 1] == y[start]:
+        j0 -= 1
+    run = slice(j0, None)
+    base = float(np.mean(e[:j0])) if j0 >= MIN_PRE else 0.0
+    if not np.max(np.abs(e[run] - base)) > 6.0 * sigma0:
+        return None          # the redundant estimate does not move either: no evidence
+    zero = y[start] == 0.0
+    # a held output repeats the last healthy sample: the fault begins one sample later
+    j = j0 if zero or j0 == 0 else j0 + 1
+    j = min(j, y.size - 1)
+    return _Result(h, 'zero' if zero else 'hold', float(y[start]), 0.0, float(t[idx[j]]),
+                   (float(t[idx[j0]]), float(t[idx[min(j0 + 1, y.size - 1)]])), math.inf, 1.0,
+                   -math.inf, math.inf, definite=2)
+
+
+def _stuck(h: _Hypothesis, t, u, idx, j_hi: int, sigma0: float) -> _Result | None:
+    """Motor (link) at rest after the flag although it moved before and is driven now."""
+    if j_hi < MIN_PRE:
+        return None
+    v = h.motion[idx]
+    vmax = float(np.max(np.abs(v[:j_hi + 1])))
+    post = slice(j_hi, None)
+    v_stop = 0.02 * vmax
+    if not vmax > 0.0 or np.mean(np.abs(v[post]) < v_stop) < 0.9:
+        return None
+    r = (h.e + h.y)[idx]                       # the observed friction (minus the constant)
+    drive = float(np.median(np.abs(r[post])))
+    if h.target == 'motor':
+        cmd = u[idx[post], IN_TAU_M_DES]
+        if np.all(np.isfinite(cmd)):
+            drive = min(drive, float(np.median(np.abs(cmd))))
+    if not (h.coulomb > 0.0 and drive > 3.0 * h.coulomb):
+        return None
+    moving = np.flatnonzero(np.abs(v[:j_hi + 1]) >= v_stop)
+    j = int(moving[-1]) + 1 if moving.size else 0
+    # it stopped after its last motion and before the first flag
+    j_end = max(min(j_hi, idx.size - 1), j)
+    return _Result(h, 'stuck', drive / h.coulomb, None, float(t[idx[j]]),
+                   (float(t[idx[j]]), float(t[idx[j_end]])), math.inf, 1.0,
+                   -math.inf, math.inf, bound='lower', definite=1)
+
+
+# ----------------------------------------------------------------------------- the episode
+def _check(t, u, valid, residuals, flags, verdict, params):
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 1 or t.size < 2:
+        raise IdentificationError(f't must be 1-D with at least 2 samples, got shape {t.shape}')
+    if not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0.0):
+        raise IdentificationError('t must be finite and strictly increasing')
+    n = t.size
+    shapes = {'u': (u, (n, N_IN)), 'valid': (valid, (n, N_GROUPS)),
+              'residuals': (residuals, (n, N_RES)), 'flags': (flags, (n, N_RES))}
+    arrays = {}
+    for name, (a, shape) in shapes.items():
+        a = np.asarray(a)
+        if a.shape != shape:
+            raise IdentificationError(f'{name} must have shape {shape} (samples x '
+                                      f'{"inputs" if name == "u" else "groups" if name == "valid" else "residuals"}), '
+                                      f'got {a.shape}')
+        arrays[name] = a
+    if len(verdict) != n:
+        raise IdentificationError(f'verdict must have one entry per sample ({n}), got '
+                                  f'{len(verdict)}')
+    known = set(COMPONENTS) | {''}
+    bad = next((v for v in verdict if v not in known), None)
+    if bad is not None:
+        raise IdentificationError(f'unknown verdict {bad!r} (known: isolation.COMPONENTS or '
+                                  "'' for none)")
+    if not isinstance(params, FdiParams):
+        raise IdentificationError(f'params must be FdiParams, got {type(params).__name__}')
+    return (t, arrays['u'].astype(np.float64), arrays['valid'],
+            arrays['residuals'].astype(np.float64), arrays['flags'].astype(bool),
+            tuple(verdict))
+
+
+def _compatible(a: str, b: str) -> bool:
+    """Whether two verdicts may name the same fault (a class and its member, shared suspects)."""
+    return (a == b or a in GENERIC.get(b, ()) or b in GENERIC.get(a, ())
+            or bool(set(_HYPOTHESES.get(a, ())) & set(_HYPOTHESES.get(b, ()))))
+
+
+def _episode(t, verdict, lookback_s: float):
+    """The isolated component, the first flag of its episode, and the window [lo, hi].
+
+    The component is the most frequent verdict (a class such as ``position_torque_sensors``
+    gives way to the most frequent specific member seen).  Its episode reaches back from the
+    component's first verdict over every verdict without a gap (the isolation may name other
+    suspects first: a theta_m drift upsets the commutation and looks like a current sensor),
+    and over gaps to earlier runs of verdicts that may name the same fault (a current sensor
+    flagged, quiet, then called the inverter); the onset is searched up to the episode's first
+    verdict, the window starts after the run before it (at most ``lookback_s`` earlier) and
+    ends with the component's last verdict.
+    """
+    seen = [v for v in verdict if v]
+    if not seen:
+        return None
+    count = Counter(seen)
+    comp = max(count, key=lambda v: (count[v], -seen.index(v)))
+    if comp in GENERIC:
+        members = {v: c for v, c in count.items() if v in GENERIC[comp] and v != comp}
+        if members:
+            comp = max(members, key=lambda v: (members[v], -seen.index(v)))
+    same = {comp} | {g for g, members in GENERIC.items() if comp in members}
+    inside = np.array([v in same for v in verdict])
+    hi = int(np.flatnonzero(inside)[-1])
+    # runs of consecutive verdicts; the episode is the run of the component's first verdict and
+    # the earlier runs, back to the first that holds no verdict compatible with the component
+    busy = np.array([bool(v) for v in verdict], dtype=np.int8)
+    edges = np.flatnonzero(np.diff(np.r_[0, busy, 0]))
+    runs = list(zip(edges[::2], edges[1::2]))          # [start, end)
+    k = next(i for i, (a, b) in enumerate(runs) if inside[a:b].any())
+    while k > 0 and any(_compatible(v, comp) for v in verdict[runs[k - 1][0]:runs[k - 1][1]]
+                        if v):
+        k -= 1
+    i_first = int(runs[k][0])
+    lo = int(runs[k - 1][1]) if k > 0 else 0
+    lo = max(lo, int(np.searchsorted(t, t[i_first] - lookback_s)))
+    return comp, i_first, lo, hi
+
+
+# ----------------------------------------------------------------------------- the API
+def identify_fault(t: NDArray[np.float64], u: NDArray[np.float64], valid: NDArray[np.uint8],
+                   residuals: NDArray[np.float64], flags: NDArray[np.bool_],
+                   verdict: Sequence[str], params: FdiParams,
+                   lookback_s: float = 3.0) -> FaultEstimate | None:
+    """Onset, kind and size of the fault the FDI isolated; None if it isolated none.
+
+    Parameters
+    ----------
+    t
+        Sample times in s, shape (n,), strictly increasing.
+    u
+        FDI inputs, shape (n, N_IN), :data:`joint_fdi.signals.INPUT_NAMES` order and units.
+    valid
+        Validity per signal group, shape (n, N_GROUPS).
+    residuals, flags
+        The FDI's residuals (NaN: not evaluated) and flags, shape (n, N_RES).
+    verdict
+        The FDI's verdict per sample (:data:`joint_fdi.isolation.COMPONENTS`, '' = none).
+    params
+        The FDI's model.
+    lookback_s
+        How far before the first verdict (s) the analysis window (and the onset search) reaches.
+
+    Returns
+    -------
+    FaultEstimate or None
+        None when no sample has a verdict.
+
+    Raises
+    ------
+    IdentificationError
+        On inputs of the wrong shape, times that do not increase, unknown verdicts.
+    """
+    t, u, valid, res, flags, verdict = _check(t, u, valid, residuals, flags, verdict, params)
+    if not (isinstance(lookback_s, (int, float)) and lookback_s > 0.0):
+        raise IdentificationError(f'lookback_s must be > 0 s, got {lookback_s!r}')
+    ep = _episode(t, verdict, float(lookback_s))
+    if ep is None:
+        return None
+    comp, i_first, lo, hi = ep
+    if comp.startswith('comm:'):
+        return _message_loss(comp, t, valid, lo, i_first, hi)
+    results = []
+    targets = _HYPOTHESES.get(comp, ())
+    for h in _sensor_hypotheses([tg for tg in targets if tg in UNIT], u, res, params):
+        r = _identify_one(h, t, u, lo, i_first, hi)
+        if r is not None and h.target == 'tau_j':
+            seen = _seen_by_link(r, t, u, res, params, lo, hi)
+            if seen is False:
+                continue              # tau_ext^ contradicts it
+            r = replace(r, confirmed=bool(seen))
+        if r is not None:
+            results.append(r)
+    for tg in (tg for tg in targets if tg in ('motor', 'link')):
+        j_end, r = i_first, None
+        for _ in range(2):        # healthy model before the first flag, then before the onset
+            h = _friction_hypothesis(tg, t, u, res, params, lo, j_end, hi)
+            r_new = _identify_one(h, t, u, lo, i_first, hi) if h is not None else None
+            if r_new is None:
+                break
+            r = r_new
+            j_end = int(np.searchsorted(t, r.interval[0]))     # the earliest plausible onset
+        if r is not None:
+            results.append(r)
+    return _choose(comp, results, t, res, flags, lo, i_first, hi)
+
+
+def _adequate(r: _Result) -> bool:
+    """The model explains the change, and the change exceeds the residual's healthy spread."""
+    return r.explained >= ADEQUATE and r.effect >= MIN_EFFECT
+
+
+def _seen_by_link(r: _Result, t, u, res, params: FdiParams, lo: int,
+                  hi: int) -> bool | None:
+    """Whether a torque-sensor fault found in obs_q shows in tau_ext^ (5.22) as well.
+
+    tau_ext^ reads tau_J directly: a sensor fault adds its error one to one, on top of the link
+    friction (modelled from before the onset, as for a friction fault).  The least-squares
+    factor of the deviation on the predicted error must lie within [0.5, 2].  None: nothing to
+    check against (no healthy link model: no motion before the onset).
+    """
+    if r.cls not in ('offset', 'gain', 'drift') or r.size is None or not math.isfinite(r.size):
+        return None
+    j0 = int(np.searchsorted(t, r.onset_s))
+    link = _friction_hypothesis('link', t, u, res, params, lo, j0, hi)
+    if link is None:
+        return None
+    sl = slice(j0, hi + 1)
+    tau = u[lo:hi + 1, IN_TAU_J]
+    if r.cls == 'offset':
+        err = np.full(tau.size, r.size)
+    elif r.cls == 'drift':
+        err = r.size * np.maximum(t[lo:hi + 1] - r.onset_s, 0.0)
+    else:
+        err = (1.0 - 1.0 / r.size) * tau if r.size != 0.0 else np.zeros(tau.size)
+    err[:j0 - lo] = 0.0
+    err = _svf(err, params.processing.model_filter_hz, float(np.median(np.diff(t))))[0]
+    f, e = err[j0 - lo:], link.e[sl]
+    ok = np.isfinite(e)
+    den = float(f[ok] @ f[ok])
+    if ok.sum() < MIN_POST or not den > 0.0:
+        return None
+    return 0.5 <= float(f[ok] @ e[ok]) / den <= 2.0
+
+
+def _choose(comp, results, t, res, flags, lo, i_first, hi) -> FaultEstimate:
+    first_s = float(t[i_first])
+    good = [r for r in results if r.definite or r.evidence >= DECISIVE]
+    if not good:
+        return _unknown(comp, t, res, flags, lo, i_first, hi)
+    by_rel: dict[str, list[_Result]] = {}
+    for r in good:
+        by_rel.setdefault(r.hyp.relation, []).append(r)
+    leaders = []
+    for rs in by_rel.values():
+        lead = min(rs, key=lambda r: (-r.definite, r.cbic))
+        ties = [r for r in rs if r is not lead and not r.definite
+                and r.cbic - lead.cbic < DECISIVE]
+        leaders.append((lead, ties))
+    # across relations: physical evidence first, then among the models that explain the change
+    # one that a second relation confirms (a tau_J fault seen in obs_q and in tau_ext^: a
+    # friction observer absorbs it too, as a friction change), then the largest change in units
+    # of its residual's healthy spread (a side effect, such as the obs_q shift of a friction
+    # fault, is smaller); a model that explains only part of a change is no match
+    lead, ties = max(leaders, key=lambda lt: (lt[0].definite, _adequate(lt[0]),
+                                              _adequate(lt[0]) and lt[0].confirmed,
+                                              lt[0].effect if _adequate(lt[0])
+                                              else lt[0].explained))
+    if not lead.definite and not _adequate(lead):
+        return _unknown(comp, t, res, flags, lo, i_first, hi, partial=lead)
+    alts = tuple((r.hyp.component, r.hyp.target, r.cls, _num(r.size), _unit(r), _num(r.se))
+                 for r in ties)
+    alts += tuple((lead.hyp.component, lead.hyp.target, cls, _num(size),
+                   _unit(replace(lead, cls=cls)), _num(se)) for cls, size, se in lead.also)
+    component = lead.hyp.component
+    if ties:          # the data cannot tell these apart: name the class they belong to
+        comps = {lead.hyp.component} | {r.hyp.component for r in ties}
+        if comps <= GENERIC['position_torque_sensors']:
+            component = 'position_torque_sensors'
+        elif all(c.startswith('current_sensor_') for c in comps):
+            component = 'current_sensors'
+        else:
+            component = comp
+    unit = _unit(lead)
+    text = _text(component, lead, unit, first_s, alts)
+    return FaultEstimate(
+        component=component, target=lead.hyp.target,
+        fault_class=lead.cls, size=lead.size, size_unit=unit, std_error=lead.se,
+        onset_s=lead.onset_s, onset_interval_s=lead.interval, first_flag_s=first_s,
+        residual=lead.hyp.residual, explained=lead.explained, verdict=comp, text=text,
+        bound=lead.bound, alternatives=alts)
+
+
+def _unit(r: _Result) -> str:
+    if r.cls in ('offset', 'hold', 'zero'):
+        return r.hyp.unit
+    if r.cls == 'drift':
+        return f'{r.hyp.unit}/s'
+    return '-'
+
+
+def _fmt(x: float | None) -> str:
+    return '-' if x is None or not math.isfinite(x) else f'{x:.4g}'
+
+
+def _text(component: str, r: _Result, unit: str, first_s: float, alts: tuple) -> str:
+    h = r.hyp
+    where = f'{h.target} friction' if h.relation.startswith('friction') else h.target
+    u = '' if unit == '-' else f' {unit}'
+    if r.cls == 'hold':
+        what = f'output held at {_fmt(r.size)}{u}'
+    elif r.cls == 'zero':
+        what = 'output zero'
+    elif r.cls == 'stuck':
+        what = (f'{h.target} stuck although driven: friction factor >= {_fmt(r.size)} '
+                '(or blocked)')
+    else:
+        what = f'{r.cls.replace("_", " ")} {_fmt(r.size)}{u} +- {_fmt(r.se)}'
+    line = (f'{component} ({where}): {what} from {r.onset_s:.3f} s [{r.interval[0]:.3f}, '
+            f'{r.interval[1]:.3f}] (first flag {first_s:.3f} s; residual {h.residual}')
+    if r.cls not in ('hold', 'zero', 'stuck'):
+        line += f', explains {100.0 * r.explained:.1f} %'
+    line += ')'
+    if alts:
+        line += '; as well explained by: ' + ', '.join(
+            f'{a[1]} {a[2]} {_fmt(a[3])}{"" if a[4] == "-" else " " + a[4]}' for a in alts)
+    return line
+
+
+def _unknown(comp, t, res, flags, lo, i_first, hi, partial: _Result | None = None
+             ) -> FaultEstimate:
+    """No model explains the change: the onset from a mean change of the first flagged residual.
+
+    The change is searched at most ``UNKNOWN_LOOKBACK_S`` before the first flag (a residual that
+    follows the motion has other "changes" further back) and must be decisive (BIC), else the
+    onset is the first flag.  ``partial``: the best model, which explains too little.
+    """
+    names = [RESIDUAL_NAMES[i] for i in np.flatnonzero(flags[i_first])]
+    later = np.flatnonzero(flags[i_first:hi + 1].any(axis=0))
+    if not names and later.size:
+        names = [RESIDUAL_NAMES[later[0]]]
+    onset, interval, used = float(t[i_first]), (float(t[i_first]), float(t[i_first])), ''
+    start = max(lo, int(np.searchsorted(t, t[i_first] - UNKNOWN_LOOKBACK_S)))
+    for name in names:
+        x = res[:, RESIDUAL_INDEX[name]]
+        idx = np.arange(start, hi + 1)
+        idx = idx[np.isfinite(x[idx])]
+        j_hi = min(int(np.searchsorted(idx, i_first, side='right')) - 1,
+                   idx.size - MIN_POST - 1)
+        if j_hi < MIN_PRE:
+            continue
+        xs = x[idx].astype(np.float64)
+        f = _fit('offset', t[idx], xs, np.ones(idx.size), MIN_PRE, j_hi)
+        if f is None:
+            continue
+        xc = xs - xs.mean()
+        if _bic(float(xc @ xc), idx.size, f.n_eff, 2) - _bic(f.rss, idx.size, f.n_eff, 3) \
+                >= DECISIVE:
+            onset, interval, used = float(t[idx[f.j]]), f.interval, name
+            break
+    text = (f'{comp}: no offset, gain, drift or friction model explains the change; onset '
+            f'{onset:.3f} s [{interval[0]:.3f}, {interval[1]:.3f}]'
+            + (f' from a mean change of {used}' if used else ' = first verdict')
+            + f' (first flag {t[i_first]:.3f} s)')
+    if partial is not None:
+        h = partial.hyp
+        text += (f'; best partial model: {h.target} {partial.cls.replace("_", " ")} '
+                 f'{_fmt(partial.size)} on {h.residual}, explains '
+                 f'{100.0 * partial.explained:.0f} % of the change')
+    return FaultEstimate(component=comp, target='', fault_class='unknown', size=None,
+                         size_unit='', std_error=None, onset_s=onset, onset_interval_s=interval,
+                         first_flag_s=float(t[i_first]), residual=used, explained=None,
+                         verdict=comp, text=text)
+
+
+def _message_loss(comp, t, valid, lo, i_first, hi) -> FaultEstimate:
+    group = comp.split(':', 1)[1]
+    gap = valid[lo:hi + 1, GROUP_NAMES.index(group)] == 0
+    j0 = int(np.argmax(gap)) if gap.any() else i_first - lo
+    share = float(np.mean(gap[j0:]))
+    m = gap.size - j0
+    se = math.sqrt(share * (1.0 - share) / m) if m > 0 else None
+    onset = float(t[lo + j0])
+    text = (f'{comp}: {100.0 * share:.1f} % of the samples missing from {onset:.3f} s '
+            f'(first verdict {t[i_first]:.3f} s)')
+    return FaultEstimate(component=comp, target=group, fault_class='message_loss', size=share,
+                         size_unit='-', std_error=se, onset_s=onset,
+                         onset_interval_s=(onset, onset), first_flag_s=float(t[i_first]),
+                         residual=f'valid[{group}]', explained=None, verdict=comp, text=text)
