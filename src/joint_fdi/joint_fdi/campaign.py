@@ -10,16 +10,27 @@ deviation from the kind's healthy value ``h``: ``m = h + f (m_table - h)`` (a ga
 level 2 is 2.0); for ``side_current``, whose healthy value is an open circuit, the leak
 resistance is divided by ``f``.  The result is clipped into the kind's catalogue range (a
 clipped level that equals another one is run once).  Kinds without a size run once per onset.
+:func:`preset_grid` ``('prototype')`` (``campaign --preset prototype``) runs instead the faults
+of thesis Table 6.2 on the prototype's inputs (q, theta_m, tau_J, i_q) and trajectory:
+shutdown / amplification / offset as software manipulations of the recorded signal
+(:data:`joint_fdi.table.SOFTWARE_KINDS`, never fed back to the controller, as on the
+prototype), the unplugged sensors and the friction gain.
 
 :func:`run_scenario` runs the same cores as the graph (the closed-loop simulation, the message
 faults replayed through the aligner, :class:`joint_fdi.core.FdiCore` with the shipped
 thresholds), writes ``<out>/<id>.npz`` (inputs, validity, communication codes, residuals, packed
 flags, verdicts, the scenario and fault schedule as YAML; :func:`load_record` reopens it) and
 returns a summary: per residual the first flag after the onset, the flagged time and the mark of
-:func:`joint_fdi.table.classify`; the false flags before the onset; the verdicts.
+:func:`joint_fdi.table.classify`; the false flags before the onset; the verdicts; per residual
+the largest |r|/threshold after and before the onset (:func:`peak_ratios`); and, for a fault,
+its **observability**: the same run without the fault (:func:`fault_free_twin`, same seed,
+trajectory, load and duration, cached per worker process) against the faulty one, per measured
+signal the largest deviation after the onset in noise levels
+(:func:`joint_fdi.observability.deviations`, levels from the plant's sensor parameters).
 :func:`run_campaign` runs scenarios in worker processes or on a Dask cluster, appends each
-summary to ``<out>/summaries.jsonl`` after its record is written, and skips scenarios that have
-both, so an interrupted campaign resumes where it stopped.
+summary to ``<out>/summaries.jsonl`` after its record is written, skips scenarios that have
+both, so an interrupted campaign resumes where it stopped, and records each run (wall time,
+jobs, counts) in ``<out>/campaign.json``.
 
 Like :mod:`joint_fdi.table` this is an evaluation tool that runs simulations; it is never part
 of the FDI core.
@@ -35,12 +46,20 @@ import time
 import traceback
 from collections import Counter
 from collections.abc import Iterable, Iterator, Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from joint_fdi.observability import (  # noqa: F401 -- the campaign's public names
+    applied_thresholds,
+    deviations,
+    fixed_thresholds,
+    peak_ratios,
+    signal_levels)
 from joint_fdi.signals import RESIDUAL_NAMES
+from joint_fdi.table import apply_software_fault
 
 
 from joint_fdi.campaign_scenarios import (  # noqa: F401 -- the campaign's public names
@@ -53,6 +72,7 @@ from joint_fdi.campaign_scenarios import (  # noqa: F401 -- the campaign's publi
     LOADS_NM,
     MAX_CHANGES,
     ONSETS_S,
+    PRESETS,
     SEEDS,
     SUMMARIES,
     Scenario,
@@ -65,6 +85,7 @@ from joint_fdi.campaign_scenarios import (  # noqa: F401 -- the campaign's publi
     _num,
     _us,
     campaign_grid,
+    preset_grid,
     scaled_magnitude)
 from joint_fdi.campaign_record import (  # noqa: F401
     Record,
@@ -80,8 +101,13 @@ def run_scenario(scenario: Scenario, out_dir: str | os.PathLike) -> dict:
     scenario never stops a campaign; a successful run has ``status: 'ok'``.
     """
     t0 = time.perf_counter()
+    c0 = time.process_time()
     try:
-        return _run(scenario, Path(out_dir), t0)
+        summary = _run(scenario, Path(out_dir), t0)
+        # CPU time of this process: on a shared machine the wall time says how busy it was,
+        # the CPU time what the scenario costs
+        summary['cpu_s'] = time.process_time() - c0
+        return summary
     except Exception as err:  # noqa: BLE001 -- recorded as this scenario's error entry
         return error_entry(scenario, err, time.perf_counter() - t0)
 
@@ -93,24 +119,121 @@ def error_entry(scenario: Scenario, err: BaseException, wall_s: float = 0.0) -> 
             'traceback': ''.join(tb[-3:]), 'scenario': scenario.to_dict(), 'wall_s': wall_s}
 
 
+#: fault-free twins kept per worker process (one per trajectory, seed, load and duration)
+TWIN_CACHE = 16
+CAMPAIGN_JSON = 'campaign.json'
+
+
+@lru_cache(maxsize=TWIN_CACHE)
+def _sim_params(trajectory: str, seed: int, load_nm: float):
+    """The plant's parameters of an operating point (frozen; parsed once per process)."""
+    from joint_sim.params import load_params
+    return load_params(overrides={'trajectory.kind': trajectory, 'sim.seed': seed,
+                                  'mechanics.load_torque_nm': load_nm})
+
+
+@lru_cache(maxsize=TWIN_CACHE)
+def fault_free_twin(trajectory: str, seed: int, load_nm: float, duration_s: float):
+    """The fault-free run of an operating point as the FDI sees it (every input), cached.
+
+    Same seed, trajectory, load and duration as a fault scenario: the same noise sample for
+    sample, so ``faulty - twin`` is exactly what the fault changed.  Returns the
+    :class:`joint_fdi.recording.Recording` (read-only arrays: shared by the scenarios of a
+    worker process).
+    """
+    from joint_sim.simulate import simulate
+
+    from joint_fdi.evaluation import recording_from_sim
+    rec = recording_from_sim(simulate(_sim_params(trajectory, seed, load_nm), duration_s))
+    for a in (rec.u, rec.valid, rec.comm_code):
+        a.setflags(write=False)
+    return rec
+
+
+@lru_cache(maxsize=1)
+def _fdi_setup():
+    """The shipped FDI parameters and thresholds (frozen; parsed once per process)."""
+    from joint_fdi.params import load_fdi_params
+    from joint_fdi.thresholds import Thresholds
+    return load_fdi_params(), Thresholds.load()
+
+
+@lru_cache(maxsize=1)
+def sensor_levels() -> dict[str, float]:
+    """Noise / resolution level of each measured input, from the plant's sensor parameters
+    (:func:`joint_fdi.observability.signal_levels` of the reference parameter file)."""
+    from joint_sim.params import load_params
+    return signal_levels(load_params().sensors)
+
+
+def _select_groups(rec, groups: Sequence[str]):
+    """``rec``'s validity and codes with only ``groups`` kept (the others invalid, as in a
+    recording of just those inputs)."""
+    from joint_fdi.signals import GROUP_NAMES
+    keep = np.array([g in groups for g in GROUP_NAMES])
+    return rec.u, np.where(keep, rec.valid, 0), np.where(keep, rec.comm_code, 0)
+
+
+def _as_sensor_fault(sc: Scenario) -> Scenario:
+    """A software manipulation scored as the sensor fault it imitates (``software_gain`` ->
+    ``sensor_gain``, ...): the identification knows the catalogue's kinds only."""
+    if not sc.software:
+        return sc
+    fault = dict(sc.fault, kind='sensor_' + sc.fault['kind'].removeprefix('software_'))
+    return Scenario(fault, sc.onset_s, sc.trajectory, sc.seed, sc.load_nm, sc.duration_s,
+                    sc.variant)
+
+
+def _identification(**available: Any) -> dict | None:
+    """``campaign_record.summarize_identification`` when that module provides it (fault
+    identification: estimated size and onset), called with the arguments it names out of
+    ``available``; its failure is recorded (``{'error': ...}``), never the scenario's; None
+    when there is nothing to report."""
+    from joint_fdi import campaign_record
+    fn = getattr(campaign_record, 'summarize_identification', None)
+    if fn is None:
+        return None
+    import inspect
+    try:
+        params = inspect.signature(fn).parameters
+        aliases = {'scenario': 'sc', 'recording': 'rec', 'output': 'out', 'fdi': 'out',
+                   'fdi_output': 'out', 'result': 'out'}
+        kwargs = {}
+        for name, prm in params.items():
+            key = name if name in available else aliases.get(name)
+            if key in available:
+                kwargs[name] = available[key]
+            elif prm.default is inspect.Parameter.empty and prm.kind not in (
+                    prm.VAR_KEYWORD, prm.VAR_POSITIONAL):
+                return {'error': f'summarize_identification needs {name!r}, which the '
+                                 'campaign does not have'}
+        if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+            kwargs = dict(available, **kwargs)
+        return fn(**kwargs)
+    except Exception as err:  # noqa: BLE001 -- identification is extra; the run stands
+        return {'error': f'{type(err).__name__}: {err}'}
+
+
 def _run(sc: Scenario, out_dir: Path, t0: float) -> dict:
     from joint_faults.schedule import Schedule
     from joint_sim.faults import Injector
-    from joint_sim.params import load_params
     from joint_sim.simulate import simulate
 
     from joint_fdi.core import FdiCore
     from joint_fdi.evaluation import recording_from_sim
-    from joint_fdi.params import load_fdi_params
-    from joint_fdi.thresholds import Thresholds
 
-    p = load_params(overrides={'trajectory.kind': sc.trajectory, 'sim.seed': sc.seed,
-                               'mechanics.load_torque_nm': sc.load_nm})
+    p = _sim_params(sc.trajectory, sc.seed, sc.load_nm)
     sched = Schedule.from_dict(sc.schedule_dict())
-    res = simulate(p, sc.duration_s, faults=Injector(p, sched) if sc.fault else None)
+    plant_fault = sc.fault is not None and not sc.software
+    res = simulate(p, sc.duration_s, faults=Injector(p, sched) if plant_fault else None)
     t_sim = time.perf_counter()
     rec = recording_from_sim(res, inputs=VARIANTS[sc.variant])
-    core = FdiCore(load_fdi_params(), Thresholds.load(), rec.groups)
+    if sc.software:
+        f = sc.fault
+        apply_software_fault(rec.t, rec.u, f['kind'], f['target'], f.get('magnitude'),
+                             sc.onset_s)
+    fdi_params, thresholds = _fdi_setup()
+    core = FdiCore(fdi_params, thresholds, rec.groups)
     out = core.run_recording(rec)
     enabled = tuple(core.availability.enabled)
     code = {v: i for i, v in enumerate(VERDICTS)}
@@ -135,6 +258,23 @@ def _run(sc: Scenario, out_dir: Path, t0: float) -> dict:
         np.savez_compressed(fh, **arrays)
     os.replace(tmp, final)        # a record is either complete or absent
     summary = summarize(sc, out.t, out.flags, out.verdict, rec.comm_code, rec.groups, enabled)
+    n = out.t.size
+    summary['peak_ratio'] = peak_ratios(out.t, out.residuals,
+                                        applied_thresholds(thresholds, out, n), sc.onset_s,
+                                        enabled, fixed_thresholds(thresholds, out, n))
+    if sc.fault is not None:
+        twin = fault_free_twin(sc.trajectory, sc.seed, sc.load_nm, sc.duration_s)
+        tu, tv, tc = _select_groups(twin, rec.groups)
+        summary['observability'] = deviations(out.t, sc.onset_s, rec.groups, rec.u, rec.valid,
+                                              rec.comm_code, tu, tv, tc, sensor_levels())
+    ident = _identification(sc=_as_sensor_fault(sc), t=out.t, rec=rec, out=out, u=rec.u,
+                            valid=rec.valid, residuals=out.residuals, flags=out.flags,
+                            verdict=out.verdict, schedule=sched, onset_s=sc.onset_s,
+                            fault=None if sc.fault is None else dict(sc.fault),
+                            enabled=enabled, params=fdi_params, fdi_params=fdi_params,
+                            groups=rec.groups)
+    if ident is not None:
+        summary['identification'] = ident
     summary.update(record=final.name, sim_s=sc.duration_s,
                    wall_sim_s=t_sim - t0, wall_s=time.perf_counter() - t0)
     return summary
@@ -266,8 +406,47 @@ def _execute_dask(todo: list[Scenario], out_dir: Path, scheduler: Any) -> Iterat
             client.close()
 
 
+def _cpu_s() -> float:
+    """CPU time (s) of this process and its waited-for children (the local workers)."""
+    import resource
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
+        resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _load_avg() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def record_run(out_dir: str | os.PathLike, run: dict) -> dict:
+    """Append one campaign run (wall time, jobs, scenario counts, ...) to ``campaign.json``.
+
+    The file holds ``runs`` (one entry per invocation, oldest first), the noise levels of the
+    observability check and its factor; it is replaced atomically.  Returns its content.
+    """
+    path = Path(out_dir) / CAMPAIGN_JSON
+    try:
+        doc = json.loads(path.read_text()) if path.is_file() else {}
+    except (OSError, json.JSONDecodeError):
+        doc = {}
+    if not isinstance(doc, dict) or not isinstance(doc.get('runs'), list):
+        doc = {'runs': []}
+    doc['runs'].append(run)
+    doc['levels'] = sensor_levels()
+    from joint_fdi.observability import OBSERVABLE_FACTOR
+    doc['observable_factor'] = OBSERVABLE_FACTOR
+    tmp = path.with_name(f'.{CAMPAIGN_JSON}.{os.getpid()}.tmp')
+    tmp.write_text(json.dumps(doc, indent=1) + '\n')
+    os.replace(tmp, path)
+    return doc
+
+
 def run_campaign(scenarios: Iterable[Scenario], out_dir: str | os.PathLike, jobs: int = 2,
-                 scheduler: Any = None, progress: bool = True) -> list[dict]:
+                 scheduler: Any = None, progress: bool = True,
+                 meta: dict | None = None) -> list[dict]:
     """Run every scenario not yet done; their summaries in the order of ``scenarios``.
 
     Parameters
@@ -284,6 +463,10 @@ def run_campaign(scenarios: Iterable[Scenario], out_dir: str | os.PathLike, jobs
         workers must see ``out_dir``.
     progress
         Print a ``[k/n] id status, eta`` line to stderr per finished scenario.
+    meta
+        Extra fields (e.g. the command line, the preset) for this run's entry in
+        ``campaign.json`` (:func:`record_run`: wall time, jobs, counts), written at the end,
+        also of an interrupted run.
     """
     scenarios = list(scenarios)
     for sc in scenarios:
@@ -315,14 +498,45 @@ def run_campaign(scenarios: Iterable[Scenario], out_dir: str | os.PathLike, jobs
             torn = fh.read(1) != b'\n'
     else:
         torn = False
-    with open(path, 'a') as fh:
-        if torn:
-            fh.write('\n')       # end a line cut short by an interrupted run
-        for entry in _execute(todo, out, jobs, scheduler):
-            fh.write(json.dumps(entry, separators=(',', ':')) + '\n')
-            fh.flush()
-            results[entry['id']] = entry
-            prog.done(entry)
+    started = time.time()
+    t0 = time.perf_counter()
+    cpu0 = _cpu_s()
+    load0 = _load_avg()
+    n_done, ran, failed = len(results), [], 0
+    interrupted = True
+    try:
+        with open(path, 'a') as fh:
+            if torn:
+                fh.write('\n')       # end a line cut short by an interrupted run
+            for entry in _execute(todo, out, jobs, scheduler):
+                fh.write(json.dumps(entry, separators=(',', ':')) + '\n')
+                fh.flush()
+                results[entry['id']] = entry
+                ran.append(entry)
+                failed += entry.get('status') != 'ok'
+                prog.done(entry)
+        interrupted = False
+    finally:
+        wall = time.perf_counter() - t0
+        by_id = {sc.id: sc for sc in scenarios}
+        run = dict(meta or {})
+        run.update({
+            'started_utc': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime(started)),
+            'wall_s': round(wall, 3), 'jobs': jobs if scheduler is None else None,
+            'scheduler': None if scheduler is None else str(scheduler),
+            'cpus': os.cpu_count(), 'load_avg_start': load0, 'load_avg_end': _load_avg(),
+            'n_scenarios': len(scenarios), 'n_run': len(ran), 'n_already_done': n_done,
+            'n_failed': failed, 'interrupted': interrupted,
+            'sim_s_total': round(sum(sc.duration_s for sc in scenarios), 3),
+            'sim_s_run': round(sum(by_id[e['id']].duration_s for e in ran), 3),
+            'worker_s_run': round(sum(float(e.get('wall_s', 0.0)) for e in ran), 3),
+            # local processes: this process and its workers; a Dask run: this process only
+            'cpu_s': round(_cpu_s() - cpu0, 3)})
+        try:
+            record_run(out, run)
+        except OSError as err:
+            if progress:
+                print(f'campaign: cannot write {out / CAMPAIGN_JSON}: {err}', file=sys.stderr)
     return [results[sc.id] for sc in scenarios]
 
 
@@ -357,17 +571,24 @@ def main(argv: list[str] | None = None) -> int:
                     help='output directory (default: %(default)s)')
     ap.add_argument('--jobs', type=int, default=2, help='local worker processes')
     ap.add_argument('--scheduler', help='Dask scheduler address, e.g. tcp://host:8786')
-    ap.add_argument('--kinds', default='all', help='catalogue kinds, comma separated, or all')
+    ap.add_argument('--preset', default='catalogue', choices=sorted(PRESETS),
+                    help='the fault cases: catalogue (every catalogue kind, chapter 5) or '
+                         'prototype (thesis Table 6.2 on the prototype inputs q, theta_m, '
+                         'tau_J, i_q and its trajectory, chapter 6); default %(default)s')
+    ap.add_argument('--kinds', default='all', help='fault kinds, comma separated, or all')
     ap.add_argument('--targets', default='all', help='targets, comma separated, or all')
     ap.add_argument('--magnitudes', default=','.join(f'{x:g}' for x in LEVELS),
                     help='magnitude levels (factors on the table magnitude)')
     ap.add_argument('--onsets', default=','.join(f'{x:g}' for x in ONSETS_S),
                     help='fault onsets in s')
-    ap.add_argument('--trajectories', default=','.join(TRAJECTORIES))
+    ap.add_argument('--trajectories', default=None,
+                    help='default: the preset\'s (catalogue: thesis,prototype; prototype: '
+                         'prototype)')
     ap.add_argument('--seeds', default=','.join(map(str, SEEDS)), help='e.g. 0-2,5')
     ap.add_argument('--loads', default=','.join(f'{x:g}' for x in LOADS_NM),
                     help='link loads in N m')
-    ap.add_argument('--variants', default='full', help='full and/or prototype')
+    ap.add_argument('--variants', default=None,
+                    help='full and/or prototype (default: the preset\'s: full / prototype)')
     ap.add_argument('--duration-s', type=float, default=DURATION_S, help='fault run length in s')
     ap.add_argument('--fault-free-minutes', type=float, default=FAULT_FREE_MINUTES,
                     help='simulated minutes of fault-free runs (0: none)')
@@ -378,14 +599,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.jobs < 1:
             raise CampaignError(f'--jobs must be >= 1, got {args.jobs}')
-        grid = campaign_grid(
+        grid = preset_grid(
+            args.preset,
             kinds=None if args.kinds == 'all' else _list(args.kinds, str, 'kind'),
             targets=None if args.targets == 'all' else _list(args.targets, str, 'target'),
             levels=_list(args.magnitudes, float, 'magnitude level'),
             onsets_s=_list(args.onsets, float, 'onset'),
-            trajectories=_list(args.trajectories, str, 'trajectory'),
+            trajectories=None if args.trajectories is None
+            else _list(args.trajectories, str, 'trajectory'),
             seeds=_list(args.seeds, int, 'seed'), loads_nm=_list(args.loads, float, 'load'),
-            variants=_list(args.variants, str, 'variant'), duration_s=args.duration_s,
+            variants=None if args.variants is None else _list(args.variants, str, 'variant'),
+            duration_s=args.duration_s,
             fault_free_minutes=args.fault_free_minutes,
             fault_free_duration_s=args.fault_free_duration_s)
     except CampaignError as err:
@@ -407,7 +631,9 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         results = run_campaign(grid, args.out, jobs=args.jobs, scheduler=args.scheduler,
-                               progress=not args.quiet)
+                               progress=not args.quiet,
+                               meta={'preset': args.preset,
+                                     'argv': list(sys.argv[1:] if argv is None else argv)})
     except CampaignError as err:
         print(f'campaign: error: {err}', file=sys.stderr)
         return 2

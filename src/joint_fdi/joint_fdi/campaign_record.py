@@ -129,3 +129,81 @@ def load_record(path: str | os.PathLike) -> Record:
 
 
 # ----------------------------------------------------------------------------- the campaign
+
+
+# ----------------------------------------------------------------------------- identification
+#: fault classes the identification may answer for each catalogue kind (a stuck motor bounds
+#: its friction factor from below); kinds not listed have no class it knows
+_ID_CLASS = {'sensor_offset': ('offset',), 'sensor_gain': ('gain',),
+             'sensor_drift': ('drift',), 'position_shift': ('drift',),
+             'friction_gain': ('friction_factor', 'stuck'), 'sensor_hold': ('hold',),
+             'sensor_zero': ('zero',), 'current_burned': ('zero',), 'encoder_skip': ('hold',),
+             'msg_drop': ('message_loss',), 'cable_break': ('message_loss',)}
+
+
+def summarize_identification(sc: Scenario, t: NDArray[np.float64], u: NDArray[np.float64],
+                             valid: NDArray[np.uint8], residuals: NDArray[np.float64],
+                             flags: NDArray[np.bool_], verdict: Sequence[str],
+                             params) -> dict | None:
+    """The fault identification of one run (:func:`joint_fdi.identification.identify_fault`)
+    scored against the scenario's fault; JSON-serializable.
+
+    Returns None for a fault-free run without an estimate (nothing to report); otherwise
+    ``{'estimate': FaultEstimate.to_dict() or None, 'truth': {'kind', 'target', 'magnitude',
+    'unit', 'onset_s'} or None, 'onset_error_s', 'size_error_rel', 'class_match',
+    'target_match', 'bound_ok'}``:
+
+    - ``onset_error_s``: estimated minus true onset (s);
+    - ``size_error_rel``: (estimated - true size) / |true size - healthy value| (offsets and
+      drifts: relative to the size, gains and friction factors: to their deviation from 1);
+      None unless the class matches and the size is an estimate (not a bound);
+    - ``class_match``: the estimated class is the one the kind produces (None: the kind has no
+      class the identification knows, e.g. an inverter fault);
+    - ``target_match``: ``'exact'``, ``'ambiguous'`` (the true target is among the equally
+      good alternatives: the size error is then the alternative's) or ``'wrong'``;
+    - ``bound_ok``: for a lower bound (a stuck motor), whether it holds.
+    """
+    from joint_faults.catalogue import KINDS
+
+    from joint_fdi.identification import identify_fault
+
+    est = identify_fault(t, u, valid, residuals, flags, verdict, params)
+    if sc.fault is None:
+        if est is None:
+            return None
+        return {'estimate': est.to_dict(), 'truth': None, 'onset_error_s': None,
+                'size_error_rel': None, 'class_match': None, 'target_match': None,
+                'bound_ok': None}
+    kind = KINDS[sc.fault['kind']]
+    target = str(sc.fault.get('target', ''))
+    mag = sc.fault.get('magnitude')
+    truth = {'kind': kind.name, 'target': target,
+             'magnitude': None if mag is None else float(mag),
+             'unit': kind.magnitude_unit(target) if target in kind.targets else kind.unit,
+             'onset_s': sc.onset_s}
+    out = {'estimate': None if est is None else est.to_dict(), 'truth': truth,
+           'onset_error_s': None, 'size_error_rel': None, 'class_match': None,
+           'target_match': None, 'bound_ok': None}
+    if est is None:
+        return out
+    out['onset_error_s'] = _us(est.onset_s - sc.onset_s)
+    want = _ID_CLASS.get(kind.name)
+    # the candidates for the true target: the estimate itself, then its alternatives
+    cands = [(est.target, est.fault_class, est.size, est.bound)] + [
+        (a[1], a[2], a[3], '') for a in est.alternatives]
+    same = [c for c in cands if c[0] == target]
+    if est.target:
+        out['target_match'] = ('exact' if est.target == target else
+                               'ambiguous' if same else 'wrong')
+    if want is None:
+        return out
+    hit = [c for c in same if c[1] in want]
+    out['class_match'] = bool(hit) if same else est.fault_class in want
+    if not hit or mag is None or hit[0][2] is None:
+        return out
+    size, bound = hit[0][2], hit[0][3]
+    if bound == 'lower':
+        out['bound_ok'] = bool(size <= float(mag) * (1.0 + 1e-9))
+    elif abs(float(mag) - kind.healthy) > 0.0:
+        out['size_error_rel'] = round((size - float(mag)) / abs(float(mag) - kind.healthy), 6)
+    return out

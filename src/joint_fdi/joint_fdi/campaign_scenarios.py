@@ -15,8 +15,13 @@ from joint_fdi.table import (
     NONE,
     PEAK,
     PROTOTYPE_INPUTS,
+    SOFTWARE_HEALTHY,
+    SOFTWARE_KINDS,
+    SOFTWARE_TARGETS,
     STEADY,
+    Case,
     catalogue_cases,
+    prototype_cases,
 )
 
 
@@ -135,6 +140,9 @@ class Scenario:
             if 'start_s' in fault and fault['start_s'] != onset:
                 raise CampaignError(f'fault start_s {fault["start_s"]!r} differs from onset_s '
                                     f'{onset:g} (give only onset_s)')
+            if fault['kind'] in SOFTWARE_KINDS and fault.get('target') not in SOFTWARE_TARGETS:
+                raise CampaignError(f'a {fault["kind"]} fault acts on one of '
+                                    f'{", ".join(SOFTWARE_TARGETS)}, got {fault.get("target")!r}')
             fault = yaml.safe_load(yaml.safe_dump(fault))   # a private, YAML-clean copy
             fault['start_s'] = onset
             object.__setattr__(self, 'onset_s', onset)
@@ -153,9 +161,18 @@ class Scenario:
                 else f'{self.fault["kind"]}-{self.fault.get("target", "default")}')
         return f'{head}-{digest[:12]}'
 
+    @property
+    def software(self) -> bool:
+        """The fault is a software-side manipulation of the recorded signal (thesis Table 6.2
+        "software", :data:`joint_fdi.table.SOFTWARE_KINDS`), not a fault of the plant."""
+        return self.fault is not None and self.fault['kind'] in SOFTWARE_KINDS
+
     def schedule_dict(self) -> dict:
-        """The mapping for :meth:`joint_faults.schedule.Schedule.from_dict`."""
-        return {'faults': [] if self.fault is None else [dict(self.fault)]}
+        """The mapping for :meth:`joint_faults.schedule.Schedule.from_dict` (a software fault
+        acts after the simulation: its schedule is empty)."""
+        if self.fault is None or self.software:
+            return {'faults': []}
+        return {'faults': [dict(self.fault)]}
 
     def to_dict(self) -> dict:
         """Plain mapping (YAML/JSON safe); :meth:`from_dict` gives the scenario back."""
@@ -191,7 +208,14 @@ class Scenario:
 
 # ----------------------------------------------------------------------------- the grid
 def scaled_magnitude(kind_name: str, target: str, magnitude: float, level: float) -> float:
-    """``magnitude`` (the table's) at severity ``level``, clipped into the catalogue range."""
+    """``magnitude`` (the table's) at severity ``level``, clipped into the catalogue range.
+
+    A software fault (:data:`joint_fdi.table.SOFTWARE_KINDS`) has no catalogue range: its
+    deviation from the healthy value (gain 1, offset 0) is scaled, unclipped.
+    """
+    if kind_name in SOFTWARE_HEALTHY:
+        h = SOFTWARE_HEALTHY[kind_name]
+        return float(h + level * (magnitude - h))
     from joint_faults.catalogue import KINDS
     kind = KINDS[kind_name]
     lo, hi = kind.magnitude_range(target)
@@ -200,19 +224,46 @@ def scaled_magnitude(kind_name: str, target: str, magnitude: float, level: float
     return float(min(max(m, lo), hi))
 
 
+#: grid presets: the fault cases, and the trajectories and FDI variants they run on unless the
+#: caller gives others.  ``catalogue``: every kind of the fault catalogue (the detection tables'
+#: cases), every signal, both trajectories (chapter 5 / Tables 5.2, 5.3).  ``prototype``: the
+#: faults of thesis Table 6.2 (software shutdown / amplification / offset of q, theta_m, tau_J
+#: and i_q, unplugged sensors, friction gain) on the prototype's inputs q, theta_m, tau_J, i_q
+#: and its trajectory (chapter 6 / Tables 6.3-6.5).
+PRESETS = {
+    'catalogue': {'cases': catalogue_cases, 'trajectories': TRAJECTORIES,
+                  'variants': ('full',)},
+    'prototype': {'cases': prototype_cases, 'trajectories': ('prototype',),
+                  'variants': ('prototype',)},
+}
+
+
+def preset_grid(preset: str = 'catalogue', **kwargs: Any) -> list[Scenario]:
+    """:func:`campaign_grid` of a preset (:data:`PRESETS`); ``kwargs`` override its defaults
+    (``trajectories=None`` / ``variants=None`` keep the preset's)."""
+    if preset not in PRESETS:
+        raise CampaignError(f'unknown preset {preset!r} (one of {", ".join(PRESETS)})')
+    p = PRESETS[preset]
+    for key in ('trajectories', 'variants'):
+        if kwargs.get(key) is None:
+            kwargs[key] = p[key]
+    return campaign_grid(cases=p['cases'](), **kwargs)
+
+
 def campaign_grid(kinds: Iterable[str] | None = None, targets: Iterable[str] | None = None,
                   levels: Sequence[float] = LEVELS, onsets_s: Sequence[float] = ONSETS_S,
                   trajectories: Sequence[str] = TRAJECTORIES, seeds: Sequence[int] = SEEDS,
                   loads_nm: Sequence[float] = LOADS_NM, variants: Sequence[str] = ('full',),
                   duration_s: float = DURATION_S,
                   fault_free_minutes: float = FAULT_FREE_MINUTES,
-                  fault_free_duration_s: float = FAULT_FREE_DURATION_S) -> list[Scenario]:
+                  fault_free_duration_s: float = FAULT_FREE_DURATION_S,
+                  cases: Sequence[Case] | None = None) -> list[Scenario]:
     """The scenarios of a campaign (faults first, then the fault-free runs).
 
     Parameters
     ----------
     kinds, targets
-        Catalogue kinds / targets to keep of the table's cases (None: all).
+        Kinds / targets to keep of the cases (None: all).
     levels
         Magnitude levels, factors > 0 on the table's fault size (see the module docstring).
     onsets_s
@@ -226,8 +277,11 @@ def campaign_grid(kinds: Iterable[str] | None = None, targets: Iterable[str] | N
         Simulated minutes of fault-free runs (0: none), spread evenly over trajectories x
         loads x variants, each run ``fault_free_duration_s`` long with its own seed from
         :data:`FAULT_FREE_SEED0` on.
+    cases
+        The fault cases (:class:`joint_fdi.table.Case`); None: every catalogue kind
+        (:func:`joint_fdi.table.catalogue_cases`).  See also :func:`preset_grid`.
     """
-    cases = catalogue_cases()
+    cases = catalogue_cases() if cases is None else list(cases)
     for what, chosen, attr in (('kind', kinds, 'kind'), ('target', targets, 'target')):
         if chosen is None:
             continue

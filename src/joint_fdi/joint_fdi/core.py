@@ -13,11 +13,12 @@ from numpy.typing import NDArray
 
 from joint_fdi import kernel as kn
 from joint_fdi.change import ChangeDetector
+from joint_fdi.spectral import SpectralDetector, SpectralParams
 from joint_fdi.isolation import Isolator
 from joint_fdi.params import FdiParams
 from joint_fdi.signals import (
-    GROUP_NAMES, N_CHANGE, N_GROUPS, N_IN, N_RES, R_CUSUM0, RESIDUAL_INDEX, RESIDUALS,
-    Availability, availability, residual_groups,
+    GROUP_NAMES, N_CHANGE, N_GROUPS, N_IN, N_RES, N_SPEC, R_CUSUM0, R_SPEC0, RESIDUAL_INDEX,
+    RESIDUALS, Availability, availability, residual_groups,
 )
 from joint_fdi.thresholds import Thresholds
 
@@ -51,7 +52,8 @@ class FdiOutput:
 class FdiCore:
     """The FDI of one recording / one live stream."""
 
-    def __init__(self, params: FdiParams, thresholds: Thresholds, groups) -> None:
+    def __init__(self, params: FdiParams, thresholds: Thresholds, groups,
+                 spectral: SpectralParams | None = None) -> None:
         self.params = params
         self.thresholds = thresholds
         self.availability = availability(groups, params.processing.current_source)
@@ -72,6 +74,9 @@ class FdiCore:
         self.isolator = Isolator(av)
         self.change = ChangeDetector(
             params, thresholds.values[R_CUSUM0:R_CUSUM0 + N_CHANGE])
+        #: the order-spectrum detector (signal models), when its signals are there
+        self.spectral = SpectralDetector(params, spectral or SpectralParams()) \
+            if 'spec_pos_amp' in av.enabled else None
         self._r = np.empty(N_RES)
         #: the thresholds applied in the last :meth:`step`
         self.last_thresholds = thresholds.applied(True)
@@ -86,12 +91,17 @@ class FdiCore:
                     np.zeros(N_GROUPS, dtype=np.uint8), self._no_trace, 0, self._r)
         self.change.step(self._r, self.last_thresholds)
         self.change.reset()
+        if self.spectral is not None:
+            self.spectral.step(0.0, np.zeros(N_IN), np.zeros(N_GROUPS, dtype=np.uint8), self._r)
+            self.spectral.reset()
 
     def reset(self) -> None:
         """Start over (new recording)."""
         kn.fdi_init(self.state, self.avail)
         self.isolator.reset()
         self.change.reset()
+        if self.spectral is not None:
+            self.spectral.reset()
 
     def _trace(self, trace) -> tuple:
         if trace is None or self.n_trace == 0:
@@ -121,6 +131,8 @@ class FdiCore:
                            np.asarray(valid, np.uint8), tr, has, self._r)
         #: whether the line-current observer ran on a duty trace in the last step
         self.last_used_trace = bool(used)
+        if self.spectral is not None:
+            self._r[R_SPEC0:R_SPEC0 + N_SPEC] = self.spectral.step(t, u, valid, self._r)[:N_SPEC]
         op = self.state[kn.S_OP:kn.S_OP + kn.N_OP]
         thr = self.thresholds.applied(bool(used), op)
         self.last_thresholds = thr
@@ -158,6 +170,9 @@ class FdiCore:
         used = np.zeros(n, dtype=np.uint8)
         op = np.zeros((n, kn.N_OP))
         kn.fdi_run(self.state, self.pv, self.table, self.dep, u, valid, tr, has, r, used, op)
+        if self.spectral is not None:
+            r[:, R_SPEC0:R_SPEC0 + N_SPEC] = self.spectral.run(
+                np.asarray(t, np.float64), u, valid, r)[:, :N_SPEC]
         thr = self.thresholds.applied(used.astype(bool), op)
         self.change.run(r, thr)
         with np.errstate(invalid='ignore'):

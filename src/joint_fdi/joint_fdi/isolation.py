@@ -70,9 +70,9 @@ def _any(f: tuple, *names: str) -> bool:
 
 
 def effective(flags) -> tuple:
-    """Per kernel residual: flagged itself or through its CUSUM / GLR statistic."""
+    """Per residual: flagged itself or (a watched one) through its CUSUM / GLR statistic."""
     fl = np.asarray(flags, dtype=bool)
-    f = fl[:N_KERNEL].copy()
+    f = fl.copy()
     f[_BASES] |= fl[R_CUSUM0:R_CUSUM0 + _NB] | fl[R_GLR0:R_GLR0 + _NB]
     return tuple(f.tolist())
 
@@ -141,7 +141,8 @@ def _suspect(f: tuple, raw_i: tuple, line_observer: bool) -> str:
     if sum(obs_i) == 1:
         return f'current_sensor_{obs_i.index(True) + 1}'
     if _any(f, 'par_none', 'par_iso_q', 'par_iso_theta_m', 'par_iso_tau_j', 'obs_tau_ext',
-            'obs_momentum', 'lim_tau_j', 'obs_tau_d', 'obs_tau_f', 'est_k_rls', 'est_n_rls'):
+            'obs_momentum', 'lim_tau_j', 'obs_tau_d', 'obs_tau_f', 'est_k_rls', 'est_n_rls',
+            'spec_pos_amp', 'spec_dir_amp'):
         # the motor-side balance fails with the measured tau_J but holds with tau_J replaced by
         # K (theta_m/N - q) (5.54): the torque sensor (the idea of 5.4)
         if par_none and par_q and par_th and not par_tj:

@@ -34,7 +34,7 @@ INPUT_GROUP = tuple(next(g for g, ins in GROUP_INPUTS.items() if i in ins) for i
 #: pseudo-group "torque current": line currents or the DSP's i_q (processing.current_source)
 CURRENT = 'current'
 
-METHODS = ('limits', 'estimation', 'observers', 'parity', 'change')
+METHODS = ('limits', 'estimation', 'observers', 'parity', 'change', 'signal')
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class Residual:
     line_only: bool = False   # needs the three line currents (not the prototype's i_q)
 
 
-_LIM, _EST, _OBS, _PAR, _CHG = METHODS
+_LIM, _EST, _OBS, _PAR, _CHG, _SIG = METHODS
 _R = Residual
 RESIDUALS: tuple[Residual, ...] = (
     _R('lim_i1', 'A', _LIM, ('line_currents',), '5.3', '|i1|', True),
@@ -116,6 +116,16 @@ RESIDUALS = RESIDUALS + tuple(
     _R(f'{kind}_{b}', '-', _CHG, _BASE[b].needs, f'beyond: 7.2 ({kind.upper()})',
        f'{kind.upper()} statistic of {b} / threshold', _BASE[b].line_only)
     for kind in ('cusum', 'glr') for b in CHANGE_BASES)
+#: signal-model methods (thesis 2.2.1.2): order spectra of the motor-side torque balance over
+#: theta_m (joint_fdi.spectral): bearing wear (locked to the angle) and torque ripple
+#: (position-dependent friction: flips with the direction of motion)
+_SPEC_NEEDS = (CURRENT, 'motor_encoder', 'link_encoder', 'joint_torque')
+RESIDUALS = RESIDUALS + (
+    _R('spec_pos_amp', 'N m', _SIG, _SPEC_NEEDS, 'beyond: 2.2.1.2 (order spectrum)',
+       'largest order amplitude locked to the motor angle (bearing wear)'),
+    _R('spec_dir_amp', 'N m', _SIG, _SPEC_NEEDS, 'beyond: 2.2.1.2 (order spectrum)',
+       'largest order amplitude that flips with the direction of motion (torque ripple)'),
+)
 RESIDUAL_NAMES = tuple(r.name for r in RESIDUALS)
 RESIDUAL_UNITS = tuple(r.unit for r in RESIDUALS)
 RESIDUAL_INDEX = {r.name: i for i, r in enumerate(RESIDUALS)}
@@ -131,6 +141,10 @@ N_CHANGE = len(CHANGE_BASES)
 CHANGE_BASE_INDEX = tuple(RESIDUAL_INDEX[b] for b in CHANGE_BASES)
 R_CUSUM0 = RESIDUAL_INDEX[f'cusum_{CHANGE_BASES[0]}']
 R_GLR0 = RESIDUAL_INDEX[f'glr_{CHANGE_BASES[0]}']
+#: the change statistics (cusum_*, glr_*) and the spectral residuals
+CHANGE_SLICE = slice(R_CUSUM0, R_GLR0 + N_CHANGE)
+R_SPEC0 = RESIDUAL_INDEX['spec_pos_amp']
+N_SPEC = 2
 
 #: the residuals of the prototype variant (chapter 6: q, theta_m, tau_J and i_q only)
 PROTOTYPE_RESIDUALS = tuple(r.name for r in RESIDUALS if not r.line_only)

@@ -16,9 +16,12 @@ not as a residual flag); ``verdict`` is the most frequent non-empty isolation ve
 onset.
 
 Table E repeats the prototype experiment of chapter 6 (inputs q, theta_m, tau_J and the DSP's
-i_q; prototype trajectory; the faults of thesis Table 6.2) beside the thesis's marks.  The
-catalogue has no i_q target: the i_q faults are, as on the prototype (Table 6.2 "software"),
-applied to the recorded i_q column after the simulation, so they never reach the controller.
+i_q; prototype trajectory; the faults of thesis Table 6.2) beside the thesis's marks.  As on the
+prototype (Table 6.2 "software", Fig. 6.3: "those manipulated readings are not fed back to the
+controller"), shutdown, amplification and offset of q, theta_m, tau_J and i_q are applied to the
+recorded FDI inputs after the simulation (kinds :data:`SOFTWARE_KINDS`), so they never reach the
+controller; "unplug" (hardware) is a ``cable_break`` of the sensor's topic and the friction gain
+a plant fault, both of which the controller does feel.
 
 This module runs simulations; like :mod:`joint_fdi.evaluation` it is an evaluation tool, never
 part of the FDI core.
@@ -37,7 +40,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from joint_fdi.signals import IN_IQ, RESIDUAL_INDEX, RESIDUAL_NAMES
+from joint_fdi.signals import RESIDUAL_INDEX, RESIDUAL_NAMES
 
 STEADY = '✓'
 PEAK = '✓*'
@@ -109,12 +112,11 @@ class Case:
     """One table row: a catalogue fault (or a software-side i_q manipulation)."""
 
     label: str                 # row label
-    kind: str                  # catalogue kind, or 'software_iq'
+    kind: str                  # catalogue kind, or one of SOFTWARE_KINDS
     target: str
     magnitude: float | None    # None: the kind has no size
     unit: str
     aux: tuple = ()            # sorted (name, value)
-    iq_mode: str = ''          # software_iq: 'zero', 'gain' or 'offset'
 
     def spec(self, onset_s: float) -> dict:
         """The fault mapping for :meth:`joint_faults.schedule.Schedule.from_dict`."""
@@ -192,22 +194,32 @@ def catalogue_cases() -> list[Case]:
     return cases
 
 
+#: software-side sensor faults of the prototype (thesis Table 6.2 "software"): applied to the
+#: recorded FDI inputs after the simulation, never fed back to the controller (Fig. 6.3)
+SOFTWARE_KINDS = ('software_zero', 'software_gain', 'software_offset')
+#: the healthy value of each sized software kind (gain 1, offset 0)
+SOFTWARE_HEALTHY = {'software_gain': 1.0, 'software_offset': 0.0}
+#: the FDI inputs a software fault may act on (the prototype's signals)
+SOFTWARE_TARGETS = PROTOTYPE_INPUTS
 _IQ_OFFSET_A = 0.5
+_PROTO_OFFSET = {**_OFFSET, 'i_q': _IQ_OFFSET_A}
+_PROTO_UNIT = {**_SU, 'i_q': 'A'}
 #: rows of thesis Tables 6.3-6.5 and the thesis's marks (limit checks dq, dtheta_m, tau_J, i_q;
-#: observers tau_m, tau_f, tau_D, tau_ext, q; parity none, iso q, iso theta_m, iso tau_J)
+#: observers tau_m, tau_f, tau_D, tau_ext, q; parity none, iso q, iso theta_m, iso tau_J);
+#: ``X`` = ✓, ``*`` = ✓* (short peak, then no signaled fault), ``-`` = not detected
 PROTOTYPE_ROWS = (
-    ('shutdown q', ('sensor_zero', 'q'), '*---', '--XXX', '*-XX'),
-    ('shutdown theta_m', ('sensor_zero', 'theta_m'), '-*--', '--XXX', 'XX-X'),
-    ('shutdown i_q', ('software_iq', 'zero'), '----', '-----', '----'),
-    ('shutdown tau_J', ('sensor_zero', 'tau_j'), '----', '-----', '----'),
-    ('amplify q', ('sensor_gain', 'q'), '*---', '--X*X', 'X-XX'),
-    ('amplify theta_m', ('sensor_gain', 'theta_m'), '-*--', '--XXX', 'XX-X'),
-    ('amplify i_q', ('software_iq', 'gain'), '----', '-----', 'XXXX'),
-    ('amplify tau_J', ('sensor_gain', 'tau_j'), '----', '-----', '----'),
-    ('offset q', ('sensor_offset', 'q'), '*---', '--**X', '*-*X'),
-    ('offset theta_m', ('sensor_offset', 'theta_m'), '-*--', '--**X', '**-X'),
-    ('offset i_q', ('software_iq', 'offset'), '----', '-----', '----'),
-    ('offset tau_J', ('sensor_offset', 'tau_j'), '----', '-----', '----'),
+    ('shutdown q', ('software_zero', 'q'), '*---', '--XXX', '*-XX'),
+    ('shutdown theta_m', ('software_zero', 'theta_m'), '-*--', '--XXX', 'XX-X'),
+    ('shutdown i_q', ('software_zero', 'i_q'), '----', '-----', '----'),
+    ('shutdown tau_J', ('software_zero', 'tau_j'), '----', '-----', '----'),
+    ('amplify q', ('software_gain', 'q'), '*---', '--X*X', 'X-XX'),
+    ('amplify theta_m', ('software_gain', 'theta_m'), '-*--', '--XXX', 'XX-X'),
+    ('amplify i_q', ('software_gain', 'i_q'), '----', '-----', 'XXXX'),
+    ('amplify tau_J', ('software_gain', 'tau_j'), '----', '-----', '----'),
+    ('offset q', ('software_offset', 'q'), '*---', '--**X', '*-*X'),
+    ('offset theta_m', ('software_offset', 'theta_m'), '-*--', '--**X', '**-X'),
+    ('offset i_q', ('software_offset', 'i_q'), '----', '-----', '----'),
+    ('offset tau_J', ('software_offset', 'tau_j'), '----', '-----', '----'),
     ('unplug q', ('cable_break', 'link_encoder'), '*---', '--XXX', '--XX'),
     ('unplug theta_m', ('cable_break', 'motor_encoder'), '-*--', '--*-X', 'XXXX'),
     ('unplug tau_J', ('cable_break', 'joint_torque'), '--X-', '---XX', 'XXX-'),
@@ -223,19 +235,50 @@ def prototype_cases() -> list[Case]:
     """The rows of Table E (thesis Table 6.2 faults)."""
     out = []
     for label, (kind, tgt), *_ in PROTOTYPE_ROWS:
-        if kind == 'software_iq':
-            mag = {'zero': None, 'gain': 1.5, 'offset': _IQ_OFFSET_A}[tgt]
-            unit = {'zero': '-', 'gain': '-', 'offset': 'A'}[tgt]
-            out.append(Case(label, kind, 'i_q', mag, unit, (), tgt))
-        elif kind == 'sensor_gain':
-            out.append(Case(label, kind, tgt, 1.5, '-'))
-        elif kind == 'sensor_offset':
-            out.append(Case(label, kind, tgt, _OFFSET[tgt], _SU[tgt]))
-        elif kind == 'friction_gain':
-            out.append(Case(label, kind, tgt, 20.0, '-'))
+        if kind in ('software_gain', 'friction_gain'):
+            out.append(Case(label, kind, tgt, 1.5 if kind == 'software_gain' else 20.0, '-'))
+        elif kind == 'software_offset':
+            out.append(Case(label, kind, tgt, _PROTO_OFFSET[tgt], _PROTO_UNIT[tgt]))
         else:
             out.append(Case(label, kind, tgt, None, '-'))
     return out
+
+
+def apply_software_fault(t: NDArray[np.float64], u: NDArray[np.float64], kind: str,
+                         target: str, magnitude: float | None, onset_s: float) -> None:
+    """A software-side sensor fault on the recorded FDI inputs ``u`` (in place, from the onset).
+
+    Parameters
+    ----------
+    t
+        Sample times in s, shape (n,).
+    u
+        FDI inputs, shape (n, N_IN) in :data:`joint_fdi.signals.INPUT_NAMES` order and units.
+    kind
+        ``'software_zero'`` (shutdown: the reading is 0), ``'software_gain'`` (multiplied by
+        ``magnitude``) or ``'software_offset'`` (``magnitude`` in the signal's unit added).
+    target
+        The FDI input, one of :data:`SOFTWARE_TARGETS`.
+    onset_s
+        Samples with ``t >= onset_s`` are manipulated.
+    """
+    from joint_fdi.signals import INPUT_NAMES
+    if target not in SOFTWARE_TARGETS:
+        raise TableError(f'a software fault acts on one of {", ".join(SOFTWARE_TARGETS)}, '
+                         f'got {target!r}')
+    col = INPUT_NAMES.index(target)
+    after = np.asarray(t) >= onset_s - 1e-12
+    if kind == 'software_zero':
+        u[after, col] = 0.0
+        return
+    if magnitude is None or not math.isfinite(float(magnitude)):
+        raise TableError(f'{kind} needs a finite magnitude, got {magnitude!r}')
+    if kind == 'software_gain':
+        u[after, col] *= float(magnitude)
+    elif kind == 'software_offset':
+        u[after, col] += float(magnitude)
+    else:
+        raise TableError(f'unknown software fault {kind!r} (one of {", ".join(SOFTWARE_KINDS)})')
 
 
 # ----------------------------------------------------------------------------- running
@@ -248,20 +291,6 @@ class CaseResult:
     comm: str = NONE
     verdict: str = NONE
     error: str = ''
-
-
-def _iq_manipulation(rec, case: Case, onset_s: float) -> None:
-    """Software-side fault on the recorded i_q (thesis Table 6.2), in place."""
-    after = rec.t >= onset_s
-    col = rec.u[:, IN_IQ]
-    if case.iq_mode == 'zero':
-        col[after] = 0.0
-    elif case.iq_mode == 'gain':
-        col[after] *= case.magnitude
-    elif case.iq_mode == 'offset':
-        col[after] += case.magnitude
-    else:
-        raise TableError(f'unknown i_q manipulation {case.iq_mode!r}')
 
 
 def _comm_text(rec, onset_s: float) -> str:
@@ -293,7 +322,7 @@ def run_case(case: Case, seed: int = 0, trajectory: str = 'thesis',
 
     p = load_params(overrides={'trajectory.kind': trajectory, 'sim.seed': seed})
     try:
-        if case.kind == 'software_iq':
+        if case.kind in SOFTWARE_KINDS:
             res = simulate(p, duration_s)
         else:
             sched = Schedule.from_dict({'faults': [case.spec(onset_s)]})
@@ -301,10 +330,12 @@ def run_case(case: Case, seed: int = 0, trajectory: str = 'thesis',
     except (ValueError, RuntimeError) as err:
         return CaseResult(case, error=f'simulation failed: {err}')
     rec = recording_from_sim(res, inputs=inputs)
-    if case.kind == 'software_iq':
-        if 'i_q' not in rec.groups:
-            raise TableError('the i_q manipulation needs the i_q input')
-        _iq_manipulation(rec, case, onset_s)
+    if case.kind in SOFTWARE_KINDS:
+        from joint_fdi.signals import GROUP_NAMES, INPUT_GROUP, INPUT_NAMES
+        group = GROUP_NAMES[INPUT_GROUP[INPUT_NAMES.index(case.target)]]
+        if group not in rec.groups:
+            raise TableError(f'the software fault on {case.target} needs the {group} input')
+        apply_software_fault(rec.t, rec.u, case.kind, case.target, case.magnitude, onset_s)
     core = FdiCore(load_fdi_params(), Thresholds.load(thresholds_path), rec.groups)
     out = core.run_recording(rec)
     enabled = set(core.availability.enabled)
@@ -395,11 +426,10 @@ def markdown(full: Sequence[CaseResult], proto: Sequence[CaseResult], seed: int 
     lines += [
         '**Table E: prototype variant** (chapter 6: inputs q, theta_m, tau_J, i_q; prototype '
         'trajectory; the faults of thesis Table 6.2).  Cell: this FDI / thesis Tables 6.3-6.5.  '
-        'The i_q faults are software-side manipulations of the recorded i_q after the '
-        'simulation (as on the prototype, Table 6.2 "software"); the other sensor faults act '
-        'in the sensors, so theta_m faults also reach the controller and the commutation.  '
-        'unplug = `cable_break` of the sensor topic (the FDI then marks the signal missing '
-        'instead of reading zeros).', '']
+        'Shutdown, amplification and offset are software-side manipulations of the recorded '
+        'signal after the simulation (as on the prototype, Table 6.2 "software": not fed back '
+        'to the controller); unplug = `cable_break` of the sensor topic (hardware: the '
+        'controller feels it; the FDI marks the signal missing instead of reading zeros).', '']
     idx = {row[0]: row for row in PROTOTYPE_ROWS}
     for sub, names, col in (('E1', PROTO_LIM, 2), ('E2', PROTO_OBS, 3), ('E3', PROTO_PAR, 4)):
         title = {'E1': 'limit checks (Table 6.3)', 'E2': 'observers (Table 6.4)',

@@ -36,7 +36,7 @@ import yaml
 from numpy.typing import NDArray
 
 from joint_fdi.signals import (
-    N_KERNEL, N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUAL_UNITS, RESIDUALS,
+    CHANGE_SLICE, N_KERNEL, N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUAL_UNITS, RESIDUALS,
 )
 
 N_OP = 5          # = kernel.N_OP (the kernel imports this module's users, not the reverse)
@@ -118,8 +118,8 @@ class Thresholds:
         """The fixed thresholds alone (the thesis's rule; the change tests never flag)."""
         v = np.asarray(self.values, np.float64).copy()
         nt = np.asarray(self.values_no_trace, np.float64).copy()
-        v[N_KERNEL:] = np.inf
-        nt[N_KERNEL:] = np.inf
+        v[CHANGE_SLICE] = np.inf
+        nt[CHANGE_SLICE] = np.inf
         return Thresholds(values=v, margin=self.margin, fault_free_max=self.fault_free_max,
                           sources=self.sources, values_no_trace=nt)
 
@@ -418,7 +418,7 @@ def calibrate_dynamic(runs: Sequence, params, margin: float = DEFAULT_MARGIN,
         det.run(rc, interim.applied(u, op))
         with np.errstate(invalid='ignore'):
             peak = np.fmax(peak, np.nanmax(np.abs(rc), axis=0, initial=-np.inf))
-    change = slice(N_KERNEL, N_RES)
+    change = CHANGE_SLICE
     seen = np.isfinite(peak[change]) & (peak[change] >= 0.0)
     values[change] = np.where(seen, np.maximum(margin * np.maximum(peak[change], 0.0),
                                                CHANGE_FLOOR[change]), np.inf)

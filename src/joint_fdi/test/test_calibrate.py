@@ -14,7 +14,7 @@ from joint_fdi.calibrate import (
     parse_seeds,
     simulated_run_labels,
 )
-from joint_fdi.signals import N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES, availability
+from joint_fdi.signals import N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUALS, availability
 from joint_fdi.thresholds import ThresholdError, Thresholds
 
 
@@ -46,7 +46,7 @@ def test_constant_residual_closed_form() -> None:
     r[:, 3] = 0.0                                   # always exactly zero
     th = calibrate_from_runs([('c', r)], margin=1.5)
     expect = 1.5 * np.abs(r[0])
-    expect[3] = 1e-12                               # a threshold must be > 0
+    expect[expect == 0.0] = 1e-12                   # a threshold must be > 0
     np.testing.assert_allclose(th.values, expect, rtol=1e-15, atol=0)
 
 
@@ -93,14 +93,18 @@ def test_fault_free_residuals_variants() -> None:
     # warm-up (0.3 s): nothing evaluated; afterwards every residual of the variant is
     # (the direct quotients est_k / est_n are NaN where the deflection is exactly zero)
     assert np.all(np.isnan(full[:299]))
-    assert np.all(np.mean(np.isfinite(full[310:]), axis=0) > 0.99)
+    # (but the order spectra: their first window needs 8 motor revolutions)
+    quick = [i for i, r in enumerate(RESIDUALS) if r.method != 'signal']
+    assert np.all(np.mean(np.isfinite(full[310:, quick]), axis=0) > 0.99)
     proto_enabled = availability(('link_encoder', 'motor_encoder', 'joint_torque',
                                   'i_q')).enabled
     assert 'obs_q' in proto_enabled and 'obs_i1' not in proto_enabled
     for name in RESIDUAL_NAMES:
         col = proto[310:, RESIDUAL_INDEX[name]]
-        if name in proto_enabled:
+        if name in proto_enabled and RESIDUALS[RESIDUAL_INDEX[name]].method != 'signal':
             assert np.mean(np.isfinite(col)) > 0.99, name
+        elif name in proto_enabled:
+            continue
         else:
             assert np.all(np.isnan(col)), name
 

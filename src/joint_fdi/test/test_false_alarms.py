@@ -15,7 +15,7 @@ from joint_fdi.calibrate import VARIANTS
 from joint_fdi.core import FdiCore
 from joint_fdi.evaluation import recording_from_sim
 from joint_fdi.params import load_fdi_params
-from joint_fdi.signals import RESIDUAL_INDEX, RESIDUAL_NAMES
+from joint_fdi.signals import RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUALS
 from joint_fdi.thresholds import Thresholds
 from joint_sim.params import load_params
 from joint_sim.simulate import simulate
@@ -55,9 +55,12 @@ def test_no_false_alarm_on_held_out_runs(shipped, trajectory, seed, load_nm) -> 
         enabled = [RESIDUAL_INDEX[n] for n in core.availability.enabled]
         # the residuals really were evaluated after the warm-up (a test that can fail); the
         # direct quotients est_k / est_n are NaN where the deflection is exactly zero
+        # (the order spectra need 8 motor revolutions of travel for their first window)
         share = np.mean(np.isfinite(out.residuals[warm + 5:, enabled]), axis=0)
-        assert np.all(share > 0.99), variant
-        worst = np.nanmax(np.abs(out.residuals[:, enabled]) / shipped.values[enabled], axis=0)
+        spectral = np.array([RESIDUALS[i].method == 'signal' for i in enabled])
+        assert np.all(share[~spectral] > 0.99) and np.all(share[spectral] > 0.5), variant
+        # against the thresholds applied (the dynamic ones are below the fixed ones)
+        worst = np.nanmax(np.abs(out.residuals[:, enabled]) / out.applied[:, enabled], axis=0)
         flagged = [RESIDUAL_NAMES[enabled[i]] for i in np.flatnonzero(worst > 1.0)]
         assert not flagged, f'{variant}: false alarm on {flagged} (|r|/threshold ' \
                             f'{np.round(worst[worst > 1.0], 3)})'

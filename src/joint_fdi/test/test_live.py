@@ -175,14 +175,16 @@ def test_diagnostic_levels(sim):
         assert o.levels[0] == want, o.k
         seen.add(want)
         if o.t >= 0.5:          # after warm-up every other method is evaluated, never flags
-            assert o.levels[1:5] == (OK, OK, OK, OK) or o.k in range(drop_k, drop_k + 200), o.k
+            # (the order spectra, 'signal', are not evaluated before 8 motor revolutions: WARN)
+            assert o.levels[1:5] == (OK,) * 4 or o.k in range(drop_k, drop_k + 200), o.k
+            assert o.levels[DIAGNOSTIC_GROUPS.index('signal')] in (OK, WARN)
     assert seen == {OK, WARN, ERROR}
     comm = [o.levels[DIAGNOSTIC_GROUPS.index('communication')] for o in outs]
     assert comm[drop_k] == ERROR and comm[drop_k + 500] == WARN and comm[drop_k + 1050] == OK
     assert comm[drop_k - 1] == OK
     # the diagnostics of the newest sample: one summary plus one status per residual / group
     diag = live.diagnostics()
-    assert set(diag) == {'limits', 'estimation', 'observers', 'parity', 'change',
+    assert set(diag) == {'limits', 'estimation', 'observers', 'parity', 'change', 'signal',
                          'communication'}
     st = {s[0]: s for g in diag.values() for s in g}
     tj = st['joint_fdi/limits/lim_tau_j']

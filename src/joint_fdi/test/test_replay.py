@@ -71,7 +71,7 @@ def test_graph_bag_replay_equals_the_core_on_the_simulation(run, graph_bag, tmp_
     assert list(first.name) == [labelled_name(r) for r in RESIDUALS]
     assert np.all(np.isinf(first.velocity)) and not np.any(first.effort)
     assert list(topics[itf.TOPIC_FDI_FLAGS][0][1].name) == [
-        'limits', 'estimation', 'observers', 'parity', 'change', 'communication']
+        'limits', 'estimation', 'observers', 'parity', 'change', 'signal', 'communication']
     assert len(topics[itf.TOPIC_FDI_VERDICT]) == 1                # '' from the start, no change
     assert len(topics[itf.TOPIC_DIAGNOSTICS]) == 20               # 10 Hz over 2 s
     names = [s.name for s in topics[itf.TOPIC_DIAGNOSTICS][-1][1].status]
@@ -111,8 +111,9 @@ def test_foreign_bag_replay_writes_graph_topics(run, tmp_path) -> None:
     r_ref = ts.run_core(recording_from_sim(res), trace=False)
     r = result.output.residuals
     assert_array_equal(np.isnan(r), np.isnan(r_ref))
-    scale = np.nanmax(np.abs(r_ref), axis=0)
-    assert np.all(np.nanmax(np.abs(r - r_ref), axis=0) <= 1e-6 * scale + 1e-12)
+    seen = np.isfinite(r_ref).any(axis=0)          # (the order spectra need a longer run)
+    scale = np.nanmax(np.abs(r_ref[:, seen]), axis=0)
+    assert np.all(np.nanmax(np.abs(r - r_ref)[:, seen], axis=0) <= 1e-6 * scale + 1e-12)
     topics = read_bag(tmp_path / 'out' / 'fdi')
     assert '/joint_states' not in topics
     q = np.array([m.position[0] for _, m in topics[itf.TOPIC_LINK_ENCODER]])

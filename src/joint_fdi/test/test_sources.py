@@ -15,7 +15,7 @@ from joint_fdi import sources
 from joint_fdi.core import FdiCore
 from joint_fdi.evaluation import recording_from_sim, write_graph_bag
 from joint_fdi.params import load_fdi_params
-from joint_fdi.signals import GROUP_NAMES, N_RES, RESIDUAL_NAMES
+from joint_fdi.signals import GROUP_NAMES, N_RES, RESIDUAL_NAMES, RESIDUALS
 from joint_fdi.sources import SourceError, load_mapping, load_messages, load_recording
 from joint_fdi.thresholds import Thresholds
 from joint_fdi.topics import FDI_INPUT_TOPICS
@@ -177,7 +177,9 @@ def test_graph_bag_gives_the_simulation_samples_and_residuals(run, graph_bag) ->
     assert set(rec.comm['switching']) >= {'missing', 'late', 'malformed'}
     r = run_core(rec)
     assert_array_equal(r, r_ref)                  # bit for bit, NaN where not evaluated
-    assert np.isfinite(r[-1]).all() and np.isnan(r[0]).all()
+    # every residual evaluated at the end but the order spectra (8 motor revolutions first)
+    spectral = [i for i, res in enumerate(RESIDUALS) if res.method == 'signal']
+    assert np.isfinite(np.delete(r[-1], spectral)).all() and np.isnan(r[0]).all()
     assert not np.array_equal(r, r_mean, equal_nan=True)      # the trace matters
 
 
@@ -267,7 +269,8 @@ def test_foreign_bag_through_a_mapping_gives_the_same_residuals(run, tmp_path) -
     assert_allclose(r[ok], r_ref[ok], rtol=1e-6,
                     atol=1e-6 * np.broadcast_to(scale, r.shape)[ok].max())
     for i, name in enumerate(RESIDUAL_NAMES):
-        assert np.nanmax(np.abs(r[:, i] - r_ref[:, i])) <= 1e-6 * scale[i] + 1e-12, name
+        if np.isfinite(r_ref[:, i]).any():      # (NaN alike in both: checked above)
+            assert np.nanmax(np.abs(r[:, i] - r_ref[:, i])) <= 1e-6 * scale[i] + 1e-12, name
 
 
 def test_foreign_messages_with_the_mapping_only_read_its_topics(run, tmp_path) -> None:
@@ -298,7 +301,8 @@ def test_csv_log_gives_the_same_residuals(run, tmp_path, with_time) -> None:
     assert_array_equal(np.isnan(r), np.isnan(r_ref))
     scale = np.nanmax(np.abs(r_ref), axis=0)
     for i, name in enumerate(RESIDUAL_NAMES):
-        assert np.nanmax(np.abs(r[:, i] - r_ref[:, i])) <= 1e-6 * scale[i] + 1e-12, name
+        if np.isfinite(r_ref[:, i]).any():      # (NaN alike in both: checked above)
+            assert np.nanmax(np.abs(r[:, i] - r_ref[:, i])) <= 1e-6 * scale[i] + 1e-12, name
 
 
 def test_csv_nan_cells_are_invalid_samples(run, tmp_path) -> None:

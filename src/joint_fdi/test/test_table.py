@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from joint_faults.catalogue import KINDS, make_spec
+from joint_fdi.signals import IN_IQ, IN_Q, IN_THETA_M, N_IN
 from joint_fdi.table import (
     MARK_END,
     MARK_START,
@@ -11,9 +12,11 @@ from joint_fdi.table import (
     PEAK,
     PROTOTYPE_INPUTS,
     PROTOTYPE_ROWS,
+    SOFTWARE_KINDS,
     STEADY,
     Case,
     TableError,
+    apply_software_fault,
     catalogue_cases,
     classify,
     main,
@@ -80,10 +83,39 @@ def test_every_catalogue_kind_has_a_valid_row() -> None:
 def test_prototype_rows_follow_thesis_table_6_2() -> None:
     cases = prototype_cases()
     assert len(cases) == len(PROTOTYPE_ROWS) == 16
-    iq = [c for c in cases if c.kind == 'software_iq']
-    assert sorted(c.iq_mode for c in iq) == ['gain', 'offset', 'zero']
+    # Table 6.2: shutdown / amplify / offset of the four signals in software, unplug of the
+    # three sensors and the friction gain in hardware
+    soft = {(c.kind, c.target) for c in cases if c.kind in SOFTWARE_KINDS}
+    assert soft == {(k, s) for k in SOFTWARE_KINDS for s in ('q', 'theta_m', 'tau_j', 'i_q')}
+    hard = {(c.kind, c.target) for c in cases if c.kind not in SOFTWARE_KINDS}
+    assert hard == {('cable_break', 'link_encoder'), ('cable_break', 'motor_encoder'),
+                    ('cable_break', 'joint_torque'), ('friction_gain', 'motor')}
+    by = {c.label: c for c in cases}
+    assert by['amplify i_q'].magnitude == 1.5 and by['offset i_q'].magnitude == 0.5
+    assert by['offset q'].magnitude == 0.02 and by['shutdown tau_J'].magnitude is None
     for _, _, lim, obs, par in PROTOTYPE_ROWS:
         assert len(lim) == 4 and len(obs) == 5 and len(par) == 4
+
+
+def test_software_fault_acts_from_the_onset_on_one_input() -> None:
+    u = np.tile(np.arange(1.0, 1.0 + N_IN), (T.size, 1))
+    before = u.copy()
+    apply_software_fault(T, u, 'software_gain', 'i_q', 3.0, ONSET)
+    after = T >= ONSET
+    np.testing.assert_array_equal(u[~after], before[~after])
+    np.testing.assert_array_equal(u[after, IN_IQ], 3.0 * before[after, IN_IQ])
+    others = [i for i in range(N_IN) if i != IN_IQ]
+    np.testing.assert_array_equal(u[:, others], before[:, others])
+    apply_software_fault(T, u, 'software_offset', 'theta_m', 0.3, ONSET)
+    np.testing.assert_allclose(u[after, IN_THETA_M], before[after, IN_THETA_M] + 0.3)
+    apply_software_fault(T, u, 'software_zero', 'q', None, ONSET)
+    assert not u[after, IN_Q].any() and (u[~after, IN_Q] == before[~after, IN_Q]).all()
+    with pytest.raises(TableError, match='acts on one of'):
+        apply_software_fault(T, u, 'software_gain', 'i1', 2.0, ONSET)
+    with pytest.raises(TableError, match='finite magnitude'):
+        apply_software_fault(T, u, 'software_offset', 'q', None, ONSET)
+    with pytest.raises(TableError, match='unknown software fault'):
+        apply_software_fault(T, u, 'software_drift', 'q', 1.0, ONSET)
 
 
 @pytest.fixture(scope='module')
@@ -92,7 +124,7 @@ def real() -> dict:
              'zero_i1': Case('sensor_zero i1', 'sensor_zero', 'i1', None, '-'),
              'unplug_q': Case('unplug q', 'cable_break', 'link_encoder', None, '-')}
     out = {k: run_case(c) for k, c in cases.items()}
-    out['iq_gain'] = run_case(Case('amplify i_q', 'software_iq', 'i_q', 3.0, '-', (), 'gain'),
+    out['iq_gain'] = run_case(Case('amplify i_q', 'software_gain', 'i_q', 3.0, '-'),
                               trajectory='prototype', inputs=PROTOTYPE_INPUTS)
     return out
 
@@ -141,3 +173,63 @@ def test_cli_without_markers_exits_2_and_leaves_readme(tmp_path, capsys) -> None
     assert MARK_START in capsys.readouterr().err
     assert readme.read_text() == '# title\n'
     assert main(['--jobs', '0']) == 2
+
+
+# ----------------------------------------------------------------------------- thesis tables
+def test_thesis_tables_5_2_and_5_3_transcribed() -> None:
+    from joint_fdi.thesis_tables import THESIS_5_2, THESIS_5_3, row_name
+    # Table 5.2: dq detects noise gain, amplification, offset, shutdown of q -- not its hold
+    for kind in ('sensor_noise', 'sensor_gain', 'sensor_offset', 'sensor_zero'):
+        assert THESIS_5_2[(kind, 'q')]['dq'] == STEADY
+        assert THESIS_5_2[(kind, 'theta_m')]['dtheta_m'] == STEADY
+        assert THESIS_5_2[(kind, 'q')]['dtheta_m'] == NONE
+    assert THESIS_5_2[('sensor_hold', 'q')]['dq'] == NONE
+    assert THESIS_5_2[('link_blocked', 'link')]['tau_J'] == STEADY
+    assert all(m['i_line'] == NONE for m in THESIS_5_2.values())        # no reliable detection
+    assert {k for k, m in THESIS_5_2.items() if m['sum i_line'] == STEADY} == {
+        (k, 'i1') for k in ('sensor_gain', 'sensor_offset', 'sensor_noise', 'sensor_hold',
+                            'sensor_zero')}
+    # Table 5.3: tau_m, tau_f nothing; q^ every fault of both position sensors, no tau_J fault
+    assert all(m['tau_m'] == NONE and m['tau_f'] == NONE for m in THESIS_5_3.values())
+    for kind in ('sensor_hold', 'encoder_skip', 'encoder_line_loss'):
+        assert THESIS_5_3[(kind, 'theta_m')]['q'] == STEADY
+        assert THESIS_5_3[(kind, 'q')]['tau_D'] == STEADY
+    assert all(THESIS_5_3[(k, 'tau_j')][c] == NONE for k in ('sensor_gain', 'sensor_offset')
+               for c in THESIS_5_3[(k, 'tau_j')])
+    assert THESIS_5_3[('gear_break', 'gear')]['tau_D'] == STEADY
+    assert THESIS_5_3[('gear_break', 'gear')]['q'] == NONE
+    assert THESIS_5_3[('switch_open', '*')]['i_line'] == STEADY
+    assert THESIS_5_3[('phase_short', '*')]['i_line'] == STEADY
+    assert THESIS_5_3[('friction_gain', 'motor')]['i_line'] == NONE
+    assert row_name(('switch_open', 's4')) == 'inverter: single open'
+    assert row_name(('sensor_drift', 'q')) == ''                      # not simulated there
+
+
+def test_thesis_tables_6_3_to_6_5_follow_the_rows() -> None:
+    from joint_fdi.thesis_tables import THESIS_6_3, THESIS_6_4, THESIS_6_5, TABLES, row_name
+    assert THESIS_6_3[('cable_break', 'joint_torque')] == {'dq': NONE, 'dtheta_m': NONE,
+                                                           'tau_J': STEADY, 'i_q': NONE}
+    assert THESIS_6_4[('software_gain', 'q')]['tau_ext'] == PEAK
+    assert THESIS_6_4[('cable_break', 'motor_encoder')]['tau_D'] == PEAK
+    assert THESIS_6_5[('software_gain', 'i_q')] == dict.fromkeys(
+        ('no isolation', 'isolating q', 'isolating theta_m', 'isolating tau_J'), STEADY)
+    assert THESIS_6_5[('cable_break', 'link_encoder')]['no isolation'] == NONE
+    assert row_name(('software_offset', 'theta_m')) == 'offset theta_m'
+    for table in TABLES:
+        assert set(table.marks) >= ({r[1] for r in PROTOTYPE_ROWS}
+                                    if table.variant == 'prototype' else set())
+        for marks in table.marks.values():
+            assert set(marks) == {c for c, _ in table.columns}
+            assert set(marks.values()) <= {STEADY, PEAK, NONE}
+        for _, names in table.columns:
+            from joint_fdi.signals import RESIDUAL_NAMES
+            assert set(names) <= set(RESIDUAL_NAMES)
+
+
+@pytest.mark.parametrize('ours, thesis, binary, status', [
+    (STEADY, STEADY, True, 'agree'), (PEAK, STEADY, True, 'agree'),
+    (PEAK, STEADY, False, 'partial'), (NONE, NONE, False, 'agree'),
+    (STEADY, NONE, True, 'ours_detects'), (NONE, PEAK, False, 'ours_misses')])
+def test_thesis_compare(ours, thesis, binary, status) -> None:
+    from joint_fdi.thesis_tables import compare
+    assert compare(ours, thesis, binary) == status

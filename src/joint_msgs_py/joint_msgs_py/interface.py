@@ -70,7 +70,7 @@ TOPIC_FDI_FLAGS = '/joint/fdi/flags'           # named vector: a flag per method
 TOPIC_FDI_VERDICT = '/joint/fdi/verdict'       # std_msgs/String YAML: stamp_ns, suspect, flagged
 TOPIC_FDI_DIAGNOSTICS = '/joint/fdi/diagnostics'  # prefix: /joint/fdi/diagnostics/<method>
 TOPIC_DIAGNOSTICS = '/diagnostics'             # diagnostic_msgs/DiagnosticArray (ROS standard)
-FDI_DIAGNOSTIC_GROUPS = ('limits', 'estimation', 'observers', 'parity', 'change',
+FDI_DIAGNOSTIC_GROUPS = ('limits', 'estimation', 'observers', 'parity', 'change', 'signal',
                          'communication')
 FDI_DIAGNOSTIC_TOPICS = tuple(f'{TOPIC_FDI_DIAGNOSTICS}/{g}' for g in FDI_DIAGNOSTIC_GROUPS)
 # fault management (joint_fdi supervisor): the reaction to the verdict, which the controller

@@ -459,3 +459,11 @@ fdi_thresholds:
       threshold: 16.286385785304223
       unit: '-'
       fault_free_max: 10.857590523536148
+    spec_pos_amp:
+      threshold: 0.006168593539004028
+      unit: N m
+      fault_free_max: 0.004112395692669352
+    spec_dir_amp:
+      threshold: 0.0064512247415882615
+      unit: N m
+      fault_free_max: 0.004300816494392175
