@@ -432,5 +432,5 @@ def replace_spec(spec: FaultSpec, **changes) -> FaultSpec:
 
 
 __all__ = ['FaultError', 'FaultSpec', 'KINDS', 'Kind', 'Aux', 'make_spec', 'slots', 'overlap',
-           'replace_spec', 'check_limits', 'limits_from_params', 'DEFAULT_LIMITS', 'SENSORS', 'SWITCHES', 'PHASES', 'SENSOR_TOPICS', 'FIELDS',
-           'PROFILES']
+           'replace_spec', 'check_limits', 'limits_from_params', 'DEFAULT_LIMITS', 'SENSORS',
+           'SWITCHES', 'PHASES', 'SENSOR_TOPICS', 'FIELDS', 'PROFILES']

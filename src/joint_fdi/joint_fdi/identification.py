@@ -57,11 +57,13 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal as sps
 from scipy.optimize import lsq_linear
 
+from joint_fdi.changepoint import (
+    MIN_PRE, Fit, ar1, bic, deflection, finite_or_none, first_order_lag, fit_model,
+    robust_noise, spring, spring_slope, svf_lowpass,
+)
 from joint_fdi.isolation import COMPONENTS, GENERIC
-from joint_fdi.kernel import svf_coefficients
 from joint_fdi.params import FdiParams
 from joint_fdi.signals import (
     GROUP_NAMES, IN_I1, IN_Q, IN_TAU_J, IN_TAU_M_DES, IN_THETA_M, N_GROUPS, N_IN, N_RES,
@@ -90,7 +92,6 @@ _HYPOTHESES = {
 }
 #: BIC margin for "decisive" evidence (Kass & Raftery: > 10)
 DECISIVE = 10.0
-CHI2_1_95 = 3.841
 #: BIC difference "not worth more than a bare mention" (Kass & Raftery): a tie
 TIE = 2.0
 #: a model is adequate when it explains this share of the change (variance beyond the noise)
@@ -98,7 +99,6 @@ ADEQUATE = 0.8
 #: ... and the change (rms after the onset) is at least the residual's healthy spread: smaller
 #: ones are side effects of the fault elsewhere (a friction fault shifts obs_q a little)
 MIN_EFFECT = 1.0
-MIN_PRE = 20          # samples before the earliest change time considered (baseline)
 MIN_POST = 10         # samples after the latest one
 MIN_HOLD = 20         # samples of a frozen output before it counts as a hold
 UNKNOWN_LOOKBACK_S = 0.25   # s before the first flag searched for the onset of an unknown fault
@@ -140,213 +140,13 @@ class FaultEstimate:
     def to_dict(self) -> dict:
         """Plain, JSON-serializable mapping (NaN as None)."""
         d = asdict(self)
-        d['onset_interval_s'] = [_num(x) for x in self.onset_interval_s]
+        d['onset_interval_s'] = [finite_or_none(x) for x in self.onset_interval_s]
         d['alternatives'] = [list(a) for a in self.alternatives]
         for k in ('size', 'std_error', 'onset_s', 'first_flag_s', 'explained'):
-            d[k] = _num(d[k])
+            d[k] = finite_or_none(d[k])
         return d
 
 
-def _num(x) -> float | None:
-    return None if x is None or not math.isfinite(float(x)) else float(x)
-
-
-# ----------------------------------------------------------------------------- model pieces
-def spring(defl: NDArray[np.float64], params: FdiParams) -> NDArray[np.float64]:
-    """The FDI's spring torque (N m) of deflections (rad), vectorized ``kernel.spring``."""
-    m = params.model
-    k, a2, a3, dm = (m.stiffness_nm_per_rad, m.stiffness_a2_nm_per_rad3,
-                     m.stiffness_a3_nm_per_rad5, m.stiffness_valid_deflection_rad)
-    d2 = defl * defl
-    inside = defl * (k + d2 * (a2 + a3 * d2))
-    dm2 = dm * dm
-    edge = dm * (k + dm2 * (a2 + a3 * dm2))
-    slope = k + dm2 * (3.0 * a2 + 5.0 * a3 * dm2)
-    outside = np.copysign(edge + slope * (np.abs(defl) - dm), defl)
-    return np.where(np.abs(defl) <= dm, inside, outside)
-
-
-def spring_slope(defl: NDArray[np.float64], params: FdiParams) -> NDArray[np.float64]:
-    """d spring / d deflection (N m/rad), vectorized ``kernel.spring_slope``."""
-    m = params.model
-    ad = np.minimum(np.abs(defl), m.stiffness_valid_deflection_rad)
-    d2 = ad * ad
-    return m.stiffness_nm_per_rad + d2 * (3.0 * m.stiffness_a2_nm_per_rad3
-                                          + 5.0 * m.stiffness_a3_nm_per_rad5 * d2)
-
-
-def _svf(x: NDArray[np.float64], hz: float, period_s: float) -> tuple:
-    """The kernel's 2nd-order low-pass differentiator over ``x``: (mean, velocity, acceleration).
-
-    Started at rest on the first value (``kernel.svf_reset``); the outputs are the means over
-    each period as ``kernel.svf`` returns them, so they match the residuals' filtered terms.
-    """
-    a00, a01, a10, a11, b0, b1, _w = svf_coefficients(hz, period_s)
-    a = np.array([[a00, a01], [a10, a11]])
-    b = np.array([[b0], [b1]])
-    states = []
-    for row, start in (([1.0, 0.0], x[0]), ([0.0, 1.0], 0.0)):
-        # state after sample k: C (zI - A)^-1 B z u  (the kernel's update uses u_k)
-        num, den = sps.ss2tf(a, b, np.array([row]), np.zeros((1, 1)))
-        num = np.append(num[0][1:], 0.0)
-        zi = sps.lfilter_zi(num, den) * x[0]
-        k, _ = sps.lfilter(num, den, x, zi=zi)
-        states.append((np.concatenate(([start], k[:-1])), k))
-    (p0, p1), (v0, v1) = states
-    return 0.5 * (p0 + p1), (p1 - p0) / period_s, (v1 - v0) / period_s
-
-
-def _lag(x: NDArray[np.float64], gain_per_s: float, period_s: float) -> NDArray[np.float64]:
-    """The friction observer's first-order lag (its Euler step in the kernel), from rest."""
-    g = gain_per_s * period_s
-    y = sps.lfilter([g], [1.0, -(1.0 - g)], x, zi=np.array([0.0]))[0]
-    return y
-
-
-def _noise(x: NDArray[np.float64]) -> float:
-    """Standard deviation of the white noise on ``x`` from its first differences (median
-    absolute deviation: a step or a slow fault in ``x`` does not inflate it); 0 if unknown."""
-    if x.size < 3:
-        return 0.0
-    d = np.diff(x)
-    return float(np.median(np.abs(d - np.median(d)))) / (0.6745 * math.sqrt(2.0))
-
-
-def _revcumsum(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.cumsum(x[::-1])[::-1]
-
-
-def _ar1(r: NDArray[np.float64]) -> float:
-    """Lag-1 autocorrelation of a fit residual, clipped to [0, 0.98]."""
-    if r.size < 3:
-        return 0.0
-    rc = r - r.mean()
-    den = float(rc @ rc)
-    if den <= 0.0:
-        return 0.0
-    return float(min(max(float(rc[:-1] @ rc[1:]) / den, 0.0), 0.98))
-
-
-def _deflection(tau: NDArray[np.float64], params: FdiParams) -> NDArray[np.float64]:
-    """Inverse of :func:`spring` by Newton steps (vectorized ``kernel.deflection``)."""
-    m = params.model
-    x = tau / m.stiffness_nm_per_rad
-    if m.stiffness_a2_nm_per_rad3 == 0.0 and m.stiffness_a3_nm_per_rad5 == 0.0:
-        return x
-    for _ in range(30):
-        slope = spring_slope(x, params)
-        dx = np.where(slope > 0.0, (spring(x, params) - tau) / slope, 0.0)
-        x = x - dx
-        if np.all(np.abs(dx) <= 1e-15 + 1e-12 * np.abs(x)):
-            break
-    return x
-
-
-# ----------------------------------------------------------------------------- the fit
-@dataclass(frozen=True)
-class _Fit:
-    """One fault model fitted with its change time (indices into the window's samples)."""
-
-    cls: str
-    j: int                    # change sample
-    theta: float              # tail coefficient
-    se: float                 # its standard error (autocorrelation-inflated)
-    rss: float
-    n_eff: float
-    interval: tuple           # onset interval (s)
-    k: int                    # parameters: baseline, coefficient, change time
-    b1: float                 # healthy slope of the baseline on y
-    pre_sd: float             # spread of the fit residual before the change (healthy noise)
-    resid: NDArray[np.float64]
-
-
-def _profile(tt, e, w, z, drift: bool, j_lo: int, j_hi: int) -> NDArray[np.float64]:
-    """RSS of ``e = w beta + theta h_j`` for every change sample j in [j_lo, j_hi].
-
-    ``w`` (n, p) is the healthy baseline over the whole window, ``h_j = z 1[i >= j]`` (``z``
-    fixed) or, for a drift, ``(t_i - t_j) 1[i >= j]``.  Closed form by Frisch-Waugh-Lovell:
-    with ``e~`` the residual of e on w, ``RSS_j = e~'e~ - (h_j'e~)^2 / (h_j'h_j - g_j' M g_j)``,
-    ``g_j = w'h_j``, ``M = (w'w)^-1``; every tail sum is one reverse cumulative sum.
-    """
-    beta, *_ = np.linalg.lstsq(w, e, rcond=None)
-    er = e - w @ beta
-    see = float(er @ er)
-    m_inv = np.linalg.pinv(w.T @ w)
-    if drift:
-        s = tt - tt[0]
-        cnt = e.size - np.arange(e.size)
-
-        def tail(v):             # sum over i >= j of v_i (s_i - s_j)
-            return _revcumsum(v * s) - s * _revcumsum(v)
-        c = tail(er)
-        bb = _revcumsum(s * s) - 2.0 * s * _revcumsum(s) + s * s * cnt
-        g = np.column_stack([tail(w[:, k]) for k in range(w.shape[1])])
-    else:
-        c = _revcumsum(z * er)
-        bb = _revcumsum(z * z)
-        g = np.column_stack([_revcumsum(z * w[:, k]) for k in range(w.shape[1])])
-    sl = slice(j_lo, j_hi + 1)
-    c, bb, g = c[sl], bb[sl], g[sl]
-    den = bb - np.einsum('ij,jk,ik->i', g, m_inv, g)
-    ok = den > 1e-9 * np.maximum(bb, 1e-300)
-    rss = np.full(den.shape, see)
-    rss[ok] = see - c[ok] * c[ok] / den[ok]
-    return np.maximum(rss, 0.0)
-
-
-def _fit(cls: str, tt, e, z, j_lo: int, j_hi: int, nuis=None, own: bool = False
-         ) -> _Fit | None:
-    """Profile the change time over [j_lo, j_hi], then least squares at the best one.
-
-    The model is ``e = b0 + b1 nuis + theta h_j``: the healthy baseline (``nuis``: structure of
-    the healthy deviation, e.g. the torque for the gear's hysteresis; None: a constant) over the
-    whole window, the fault after the change.  ``own``: the nuisance is the sensor's own output,
-    whose fault then also scales ``b1`` (see :func:`_size`).  ``j_hi < j_lo`` (no samples
-    before the first flag): the fault is taken as present from the window's first sample and
-    fitted without a baseline.
-    """
-    drift = cls == 'drift'
-    n = e.size
-    baseline = j_hi >= j_lo
-    cols = [np.ones(n)] + ([nuis] if nuis is not None and np.ptp(nuis) > 0.0 else [])
-    w = np.column_stack(cols) if baseline else np.zeros((n, 0))
-    if baseline:
-        rss = _profile(tt, e, w, z, drift, j_lo, j_hi)
-        j = j_lo + int(np.argmin(rss))
-    else:
-        rss, j = None, 0
-    h = (tt - tt[j]) if drift else np.array(z, dtype=np.float64)
-    h[:j] = 0.0
-    if not np.any(h != 0.0):
-        return None
-    x = np.column_stack([w, h])
-    coef, *_ = np.linalg.lstsq(x, e, rcond=None)
-    r = e - x @ coef
-    rho = _ar1(r)
-    n_eff = max(n * (1.0 - rho) / (1.0 + rho), 4.0)
-    rss_best = float(r @ r)
-    s2 = rss_best / max(n - x.shape[1] - 1, 1)
-    cov = np.linalg.pinv(x.T @ x) * s2 * (1.0 + rho) / (1.0 - rho)
-    se = math.sqrt(max(float(cov[-1, -1]), 0.0))
-    if rss is not None:
-        lr = n_eff * np.log(np.maximum(rss, 1e-300) / max(rss_best, 1e-300))
-        inside = np.flatnonzero(lr <= CHI2_1_95)
-        interval = (float(tt[j_lo + inside[0]]), float(tt[j_lo + inside[-1]])) \
-            if inside.size else (float(tt[j]), float(tt[j]))
-    else:
-        interval = (float(tt[0]), float(tt[0]))
-    b1 = float(coef[1]) if own and w.shape[1] == 2 else 0.0
-    pre_sd = float(np.std(r[:j])) if j >= MIN_PRE else float(np.std(r))
-    return _Fit(cls, j, float(coef[-1]), se, rss_best, n_eff, interval, x.shape[1] + 1, b1,
-                pre_sd, r)
-
-
-def _bic(rss: float, scale: float, n_eff: float, k: int) -> float:
-    """BIC of a Gaussian fit with ``n_eff`` independent samples; ``scale`` = n sigma0^2."""
-    return n_eff * math.log(max(rss, 1e-300) / max(scale, 1e-300)) + k * math.log(n_eff)
-
-
-# ----------------------------------------------------------------------------- hypotheses
 @dataclass(frozen=True)
 class _Hypothesis:
     """One suspected component with its deviation signal (NaN where not evaluated)."""
@@ -379,7 +179,7 @@ def _sensor_hypotheses(targets: Sequence[str], u, res, params: FdiParams) -> lis
     obs_q = res[:, RESIDUAL_INDEX['obs_q']].astype(np.float64)
     isum_ok = np.isfinite(res[:, RESIDUAL_INDEX['lim_i_sum']])
     tau = u[:, IN_TAU_J]
-    defl_tau = _deflection(np.where(np.isfinite(tau), tau, 0.0), params)
+    defl_tau = deflection(np.where(np.isfinite(tau), tau, 0.0), params)
     slope = spring_slope(defl_tau, params)
     for tg in targets:
         y = u[:, _COLUMN[tg]]
@@ -414,11 +214,11 @@ def _friction_hypothesis(tg: str, t, u, res, params: FdiParams, lo: int, j_end: 
     if tg == 'motor':
         pos = u[sl, IN_THETA_M]
     else:        # the link angle from theta_m and tau_J (5.46): 90 x finer than the link encoder
-        pos = u[sl, IN_THETA_M] / m.gear_ratio - _deflection(u[sl, IN_TAU_J], params)
+        pos = u[sl, IN_THETA_M] / m.gear_ratio - deflection(u[sl, IN_TAU_J], params)
     ok = np.isfinite(r)
     if not np.all(np.isfinite(pos)) or ok.sum() < 2 * MIN_PRE:
         return None
-    _, v, acc = _svf(pos, pr.model_filter_hz, period)
+    _, v, acc = svf_lowpass(pos, pr.model_filter_hz, period)
     pre = ok & (np.arange(r.size) < j_end - lo)
     if pre.sum() < MIN_PRE:
         return None
@@ -432,8 +232,8 @@ def _friction_hypothesis(tg: str, t, u, res, params: FdiParams, lo: int, j_end: 
     if min(np.sum(v[pre] > v_s), np.sum(v[pre] < -v_s)) >= MIN_PRE:
         other.append(np.ones(r.size))
     if tg == 'motor':            # tau_f^ follows the friction through the observer's lag
-        fric = [_lag(c, pr.friction_gain_per_s, period) for c in fric]
-        other = [_lag(c, pr.friction_gain_per_s, period) for c in other]
+        fric = [first_order_lag(c, pr.friction_gain_per_s, period) for c in fric]
+        other = [first_order_lag(c, pr.friction_gain_per_s, period) for c in other]
     x = np.column_stack(fric + other)
     # friction dissipates: Coulomb level and viscous coefficient are >= 0 (a short one-sided
     # window otherwise trades them against the inertia term)
@@ -482,7 +282,7 @@ def _identify_one(h: _Hypothesis, t, u, lo: int, i_first: int, hi: int) -> _Resu
         return None
     tt, e, y = t[idx], h.e[idx], h.y[idx]
     j_lo = MIN_PRE
-    sigma0 = _noise(e[:max(j_hi + 1, MIN_PRE)]) or _noise(e) or 1.0
+    sigma0 = robust_noise(e[:max(j_hi + 1, MIN_PRE)]) or robust_noise(e) or 1.0
     special = (_stuck(h, t, u, idx, j_hi, sigma0) if h.relation.startswith('friction')
                else _hold(h, t, idx, j_hi, sigma0))
     if special is not None:
@@ -499,13 +299,13 @@ def _identify_one(h: _Hypothesis, t, u, lo: int, i_first: int, hi: int) -> _Resu
     for v in variants:
         for cls in classes:
             z = None if cls == 'drift' else (np.ones(n) if cls == 'offset' else y)
-            f = _fit(cls, tt, e, z, j_lo, j_hi, v, h.nuisance_is_y)
+            f = fit_model(cls, tt, e, z, j_lo, j_hi, v, h.nuisance_is_y)
             if f is not None and not (cls == 'friction_factor' and 1.0 + f.theta < 0.0):
                 fits.append(f)          # a negative friction factor is no friction fault
     if not fits:
         return None
     n_eff = min(fits, key=lambda f: f.rss).n_eff      # one sample count for all models
-    bics = [_bic(f.rss, n, n_eff, f.k) for f in fits]
+    bics = [bic(f.rss, n, n_eff, f.k) for f in fits]
     # the healthy structure only where it helps decisively (it may trade against the fault);
     # then the simplest model (CLASSES order) among those as good as the best
     plain = [b for f, b in zip(fits, bics) if f.k <= 3]
@@ -528,8 +328,8 @@ def _identify_one(h: _Hypothesis, t, u, lo: int, i_first: int, hi: int) -> _Resu
         rss0, k0 = float(r0 @ r0), w.shape[1] + 1
     else:
         rss0, k0 = float(e @ e), 0
-    bic0 = _bic(rss0, n, n_eff, k0)
-    bic_best = _bic(best.rss, n, n_eff, best.k)
+    bic0 = bic(rss0, n, n_eff, k0)
+    bic_best = bic(best.rss, n, n_eff, best.k)
     noise = best.pre_sd if best.pre_sd > 0.0 else sigma0
     scale = n * noise * noise
     # the share of the change (the variance beyond the healthy noise) the model explains
@@ -540,15 +340,15 @@ def _identify_one(h: _Hypothesis, t, u, lo: int, i_first: int, hi: int) -> _Resu
         np.ones(n - best.j) if best.cls == 'offset' else y[best.j:])
     effect = abs(best.theta) * math.sqrt(float(np.mean(hb * hb))) / noise
     rc = best.resid * np.broadcast_to(np.asarray(h.common, np.float64), h.e.shape)[idx]
-    rho = _ar1(rc)
+    rho = ar1(rc)
     n_eff_c = max(n * (1.0 - rho) / (1.0 + rho), 4.0)
     size, se = _size(best)
     return _Result(h, best.cls, size, se, float(tt[best.j]), best.interval, bic0 - bic_best,
-                   min(max(explained, 0.0), 1.0), _bic(float(rc @ rc), n, n_eff_c, best.k),
+                   min(max(explained, 0.0), 1.0), bic(float(rc @ rc), n, n_eff_c, best.k),
                    effect, also=also)
 
 
-def _size(f: _Fit) -> tuple[float, float]:
+def _size(f: Fit) -> tuple[float, float]:
     """Fault size and its standard error from the fitted change ``theta``.
 
     With the healthy relation ``e = b0 + b1 y``: an offset c gives ``theta = c (1 - b1)``, a
@@ -630,8 +430,8 @@ def _check(t, u, valid, residuals, flags, verdict, params):
     for name, (a, shape) in shapes.items():
         a = np.asarray(a)
         if a.shape != shape:
-            raise IdentificationError(f'{name} must have shape {shape} (samples x '
-                                      f'{"inputs" if name == "u" else "groups" if name == "valid" else "residuals"}), '
+            what = {'u': 'inputs', 'valid': 'groups'}.get(name, 'residuals')
+            raise IdentificationError(f'{name} must have shape {shape} (samples x {what}), '
                                       f'got {a.shape}')
         arrays[name] = a
     if len(verdict) != n:
@@ -791,7 +591,7 @@ def _seen_by_link(r: _Result, t, u, res, params: FdiParams, lo: int,
     else:
         err = (1.0 - 1.0 / r.size) * tau if r.size != 0.0 else np.zeros(tau.size)
     err[:j0 - lo] = 0.0
-    err = _svf(err, params.processing.model_filter_hz, float(np.median(np.diff(t))))[0]
+    err = svf_lowpass(err, params.processing.model_filter_hz, float(np.median(np.diff(t))))[0]
     f, e = err[j0 - lo:], link.e[sl]
     ok = np.isfinite(e)
     den = float(f[ok] @ f[ok])
@@ -825,10 +625,11 @@ def _choose(comp, results, t, res, flags, lo, i_first, hi) -> FaultEstimate:
                                               else lt[0].explained))
     if not lead.definite and not _adequate(lead):
         return _unknown(comp, t, res, flags, lo, i_first, hi, partial=lead)
-    alts = tuple((r.hyp.component, r.hyp.target, r.cls, _num(r.size), _unit(r), _num(r.se))
+    fn = finite_or_none
+    alts = tuple((r.hyp.component, r.hyp.target, r.cls, fn(r.size), _unit(r), fn(r.se))
                  for r in ties)
-    alts += tuple((lead.hyp.component, lead.hyp.target, cls, _num(size),
-                   _unit(replace(lead, cls=cls)), _num(se)) for cls, size, se in lead.also)
+    alts += tuple((lead.hyp.component, lead.hyp.target, cls, fn(size),
+                   _unit(replace(lead, cls=cls)), fn(se)) for cls, size, se in lead.also)
     component = lead.hyp.component
     if ties:          # the data cannot tell these apart: name the class they belong to
         comps = {lead.hyp.component} | {r.hyp.component for r in ties}
@@ -907,11 +708,11 @@ def _unknown(comp, t, res, flags, lo, i_first, hi, partial: _Result | None = Non
         if j_hi < MIN_PRE:
             continue
         xs = x[idx].astype(np.float64)
-        f = _fit('offset', t[idx], xs, np.ones(idx.size), MIN_PRE, j_hi)
+        f = fit_model('offset', t[idx], xs, np.ones(idx.size), MIN_PRE, j_hi)
         if f is None:
             continue
         xc = xs - xs.mean()
-        if _bic(float(xc @ xc), idx.size, f.n_eff, 2) - _bic(f.rss, idx.size, f.n_eff, 3) \
+        if bic(float(xc @ xc), idx.size, f.n_eff, 2) - bic(f.rss, idx.size, f.n_eff, 3) \
                 >= DECISIVE:
             onset, interval, used = float(t[idx[f.j]]), f.interval, name
             break

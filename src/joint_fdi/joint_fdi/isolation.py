@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from joint_fdi.signals import (
-    CHANGE_BASE_INDEX, GROUP_NAMES, N_KERNEL, R_CUSUM0, R_GLR0, RESIDUAL_INDEX, Availability,
+    CHANGE_BASE_INDEX, GROUP_NAMES, R_CUSUM0, R_GLR0, RESIDUAL_INDEX, Availability,
 )
 
 COMPONENTS = ('link_encoder', 'motor_encoder', 'torque_sensor', 'current_sensor_1',

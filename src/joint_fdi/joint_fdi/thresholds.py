@@ -15,7 +15,8 @@ Dynamic thresholds (thesis outlook 7.2): the model errors of observers, parity e
 estimators grow with the motion, so a fixed threshold set by the fastest moment of the
 calibration is blind at rest.  For those residuals the calibration also fits the smallest
 operating-point envelope ``a + b . op`` (``op`` = |dq^|, |ddq^|, |tau_J|, |dtheta_m/N| of the
-sample and its nearness to a velocity reversal, :data:`joint_fdi.kernel.OP_NAMES`; a, b >= 0) that lies above every fault-free |r|, by
+sample and its nearness to a velocity reversal, :data:`joint_fdi.kernel.OP_NAMES`; a, b >= 0)
+that lies above every fault-free |r|, by
 linear programming (scipy HiGHS) on the block maxima of the runs, and multiplies it by the
 margin.  The threshold applied to a sample is ``min(fixed, margin (a + b . op))``: never above the
 fixed one, and, like it, above every fault-free residual of the calibration.  The change

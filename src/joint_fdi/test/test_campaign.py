@@ -285,7 +285,8 @@ def test_observability_on_a_synthetic_pair() -> None:
     assert d['signals']['q']['ratio'] == pytest.approx(10.0)
     assert d['signals']['q']['first_s'] == pytest.approx(onset)
     assert d['signals']['tau_j']['ratio'] == 0.0 and d['strongest'] == 'q'
-    assert d['observable'] and d['change'] == STEADY and d['first_change_s'] == pytest.approx(onset)
+    assert d['observable'] and d['change'] == STEADY
+    assert d['first_change_s'] == pytest.approx(onset)
     assert d['changed_s'] == pytest.approx(after.sum() * 1e-3)
     assert 'i1' not in d['signals']                  # not a group of this recording
     # a change before the onset does not count

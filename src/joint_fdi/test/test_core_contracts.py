@@ -25,7 +25,7 @@ EVALUATION = {'evaluation.py', 'table.py', 'calibrate.py', 'benchmark.py', 'node
 #: the numerical core: no ROS at all
 NUMERIC = {'kernel.py', 'core.py', 'signals.py', 'params.py', 'thresholds.py', 'isolation.py',
            'recording.py', 'comm.py', 'identify.py', 'compare.py', 'change.py',
-           'identification.py', 'spectral.py'}
+           'identification.py', 'spectral.py', 'changepoint.py'}
 
 
 def test_core_never_sees_the_plant():

@@ -1,4 +1,4 @@
-"""Fault identification: known faults on synthetic residuals, model choice, errors, a simulation."""
+"""Fault identification: known faults on synthetic residuals, model choice, errors, a run."""
 from __future__ import annotations
 
 import json
@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from joint_fdi import kernel as kn
-from joint_fdi.identification import (
-    FaultEstimate, IdentificationError, _deflection, _svf, identify_fault, spring, spring_slope,
-)
+from joint_fdi.changepoint import deflection, spring, spring_slope, svf_lowpass
+from joint_fdi.identification import FaultEstimate, IdentificationError, identify_fault
 from joint_fdi.params import load_fdi_params, replace_model
 from joint_fdi.signals import (
     IN_I1, IN_Q, IN_TAU_J, IN_THETA_M, N_GROUPS, N_IN, N_RES, RESIDUAL_INDEX,
@@ -134,8 +133,8 @@ def test_nonlinear_spring_is_exact_for_the_torque_sensor():
     t, u, valid, res, flags, verdict = scene('tau_j', 'offset', 4.0)
     # rebuild the joint and the residual with the nonlinear spring
     tau = u[:, IN_TAU_J] - np.where(t >= 1.2, 4.0, 0.0)
-    u[:, IN_THETA_M] = N_GEAR * (u[:, IN_Q] + _deflection(tau, PARAMS))
-    obs_q = u[:, IN_THETA_M] / N_GEAR - _deflection(u[:, IN_TAU_J], PARAMS) - u[:, IN_Q]
+    u[:, IN_THETA_M] = N_GEAR * (u[:, IN_Q] + deflection(tau, PARAMS))
+    obs_q = u[:, IN_THETA_M] / N_GEAR - deflection(u[:, IN_TAU_J], PARAMS) - u[:, IN_Q]
     res[WARMUP:, RESIDUAL_INDEX['obs_q']] = obs_q[WARMUP:]
     est = identify_fault(t, u, valid, res, flags, verdict, PARAMS)
     assert (est.target, est.fault_class) == ('tau_j', 'offset')
@@ -243,7 +242,8 @@ def test_bad_input_is_refused_with_a_reason():
         ((t, u, valid, res[:, :5], flags, verdict, LINEAR), 'residuals must have shape'),
         ((t, u, valid, res, flags[:10], verdict, LINEAR), 'flags must have shape'),
         ((t, u, valid, res, flags, verdict[:-1], LINEAR), 'one entry per sample'),
-        ((t, u, valid, res, flags, verdict[:-1] + ['gearbox'], LINEAR), "unknown verdict 'gearbox'"),
+        ((t, u, valid, res, flags, verdict[:-1] + ['gearbox'], LINEAR),
+         "unknown verdict 'gearbox'"),
         ((t[::-1].copy(), u, valid, res, flags, verdict, LINEAR), 'strictly increasing'),
         ((np.full(N, np.nan), u, valid, res, flags, verdict, LINEAR), 'finite'),
         ((t[:1], u[:1], valid[:1], res[:1], flags[:1], verdict[:1], LINEAR), 'at least 2'),
@@ -266,13 +266,14 @@ def test_vectorized_model_matches_the_kernel():
     np.testing.assert_allclose(spring_slope(d, PARAMS), [kn.spring_slope(x, *spr) for x in d],
                                rtol=1e-12)
     tau = np.linspace(-150.0, 150.0, 31)
-    np.testing.assert_allclose(_deflection(tau, PARAMS), [kn.deflection(x, *spr) for x in tau],
+    np.testing.assert_allclose(deflection(tau, PARAMS), [kn.deflection(x, *spr) for x in tau],
                                rtol=1e-9, atol=1e-15)
     x = np.cumsum(np.random.default_rng(0).standard_normal(400)) * 0.01 + 3.0
     st = kn.new_state()
     kn.svf_reset(st, 0, x[0])
     ref = np.array([kn.svf(st, 0, pv, kn.P_MF_A00, xi) for xi in x])
-    mean, vel, acc = _svf(x, PARAMS.processing.model_filter_hz, PARAMS.processing.sample_period_s)
+    pr = PARAMS.processing
+    mean, vel, acc = svf_lowpass(x, pr.model_filter_hz, pr.sample_period_s)
     np.testing.assert_allclose(mean, ref[:, 0], atol=1e-12)
     np.testing.assert_allclose(vel, ref[:, 1], atol=1e-9)
     np.testing.assert_allclose(acc, ref[:, 2], atol=1e-6)

@@ -54,7 +54,8 @@ def test_empty_schedule_is_bit_identical_to_fault_free(params, base):
 # faulty output is an exact function of the fault-free one
 def test_sensor_gain(params, base):
     r = run(params, kind='sensor_gain', target='q', magnitude=2.0, duration_s=0.5)
-    np.testing.assert_array_equal(r.measured['q'][K0:K0 + 500], 2 * base.measured['q'][K0:K0 + 500])
+    np.testing.assert_array_equal(r.measured['q'][K0:K0 + 500],
+                                  2 * base.measured['q'][K0:K0 + 500])
     np.testing.assert_array_equal(r.measured['q'][K0 + 500:], base.measured['q'][K0 + 500:])
     np.testing.assert_array_equal(r.true['q'], base.true['q'])
 

@@ -38,7 +38,7 @@ I_ZERO_A = 1e-6
 
 @numba.njit(cache=True, error_model='numpy')
 def leg_fractions(duty: float, enabled: bool, h_hi: int, h_lo: int, u_dc: float):
-    """Split one PWM period of a leg: (driven voltage part V, off fraction, shoot-through fraction).
+    """Split one PWM period of a leg: (driven voltage part V, off share, shoot-through share).
 
     ``V`` is the period-average voltage contributed by the conducting intervals; the leg voltage
     is ``V + f_off * v_off`` with ``v_off`` from the diodes or the floating condition.
