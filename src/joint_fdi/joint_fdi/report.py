@@ -85,6 +85,25 @@ def isolated_right(truth: str, verdict: str) -> bool:
     return verdict == truth
 
 
+#: verdicts the identification may make specific (a class, or the mechanics that a torque-sensor
+#: fault and a link-side load share when only the link balance sees it)
+REFINABLE = {'position_torque_sensors', 'mechanics', 'unknown'}
+
+
+def refined_verdict(s: dict) -> str:
+    """The verdict after fault identification (the two-stage isolation, offline only).
+
+    Where the signature rules leave a class or ``mechanics`` and the identification's best
+    hypothesis names one component, that component; otherwise the signature verdict.
+    """
+    verdict = s.get('verdict') or ''
+    est = (s.get('identification') or {}).get('estimate') or {}
+    comp = est.get('component') or ''
+    if verdict in REFINABLE and comp and comp not in REFINABLE and not comp.startswith('comm:'):
+        return comp
+    return verdict
+
+
 def load_summaries(path: str | Path) -> list[dict]:
     """The summaries of a campaign folder (or a summaries.jsonl file)."""
     p = Path(path)
@@ -328,12 +347,17 @@ def targets(runs: list[dict], fault_free: list[dict], meta: dict) -> list[dict]:
     def right(s: dict) -> bool:
         return isolated_right(expected_component(*fault_key(s)), s.get('verdict') or '')
 
+    def refined_right(s: dict) -> bool:
+        return isolated_right(expected_component(*fault_key(s)), refined_verdict(s))
+
     iso = [s for s in det if right(s)]
     out.append({'name': 'detected observable faults isolated to the right component',
                 'target': f'>= {100 * TARGET_ISOLATED:.0f} %',
                 'achieved': _pct(len(iso), len(det)),
                 'met': (len(iso) >= TARGET_ISOLATED * len(det)) if det else None,
-                'note': f'of all fault runs: {_pct(sum(map(right, runs)), len(runs))}'})
+                'note': f'of all fault runs: {_pct(sum(map(right, runs)), len(runs))}; with '
+                        f'the fault identification as a second stage (offline): '
+                        f'{_pct(sum(map(refined_right, det)), len(det))}'})
     d = [min(delays(s)) for s in det if delays(s)]
     med = float(np.median(d)) if d else math.nan
     out.append({'name': 'median detection delay (first residual flag, detected observable '

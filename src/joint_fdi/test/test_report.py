@@ -265,3 +265,17 @@ def test_cli_writes_markdown_and_html(tmp_path, capsys):
     assert 'summaries.jsonl:1: not a JSON summary' in capsys.readouterr().err
     with pytest.raises(ReportError, match='no such file'):
         load_summaries(tmp_path / 'absent.jsonl')
+
+
+def test_refined_verdict_takes_the_identified_component_of_a_class_only():
+    from joint_fdi.report import refined_verdict
+    ident = {'estimate': {'component': 'torque_sensor'}}
+    assert refined_verdict({'verdict': 'mechanics', 'identification': ident}) == 'torque_sensor'
+    assert refined_verdict({'verdict': 'position_torque_sensors',
+                            'identification': ident}) == 'torque_sensor'
+    # a specific verdict stays; no estimate or a class estimate changes nothing
+    assert refined_verdict({'verdict': 'link_encoder', 'identification': ident}) == 'link_encoder'
+    assert refined_verdict({'verdict': 'mechanics', 'identification': None}) == 'mechanics'
+    assert refined_verdict({'verdict': 'mechanics', 'identification': {
+        'estimate': {'component': 'position_torque_sensors'}}}) == 'mechanics'
+    assert refined_verdict({'verdict': None}) == ''
