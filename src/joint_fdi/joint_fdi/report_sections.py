@@ -244,6 +244,15 @@ def _ms(x) -> str:
     return '-' if not isinstance(x, (int, float)) else f'{1e3 * x:.0f}'
 
 
+def _estimate_text(est: dict) -> str:
+    """'target: class size unit' of an identification estimate."""
+    size = '' if est.get('size') is None else f" {_num(est['size'])}"
+    unit = est.get('size_unit') or ''
+    size += f' {unit}' if size and unit not in ('', '-') else ''
+    bound = ' (lower bound)' if est.get('bound') == 'lower' else ''
+    return f"{est.get('target') or est.get('component')}: {est.get('fault_class')}{size}{bound}"
+
+
 def identification_section(runs: Sequence[dict]) -> list[str]:
     """Estimated against injected class, target, size and onset, where the summaries carry
     an ``identification`` entry (:func:`joint_fdi.campaign_record.summarize_identification`:
@@ -253,7 +262,7 @@ def identification_section(runs: Sequence[dict]) -> list[str]:
     if not ident:
         return []
     out = ['## Fault identification', '',
-           'Per fault run: what the identification (onset, class and size from the FDI\'s own '
+           'What the identification (onset, class and size from the FDI\'s own '
            'view) estimated, beside the injected fault. Size error: relative to the fault\'s '
            'deviation from healthy; software faults of the prototype are scored as the sensor '
            'fault they imitate.', '']
@@ -274,28 +283,36 @@ def identification_section(runs: Sequence[dict]) -> list[str]:
                 f'{tm.count("ambiguous")}, wrong in {tm.count("wrong")}; median |onset error| '
                 f'{_ms(float(np.median(oe))) if oe else "-"} ms; median |size error| '
                 + (f'{100 * float(np.median(se)):.1f} %' if se else '-') + '.', '',
-                '| fault | target | variant | magnitude | load (N m) | estimate | target match | '
-                'size error (rel.) | onset (s) | onset error (ms) |',
-                '|---|---|---|---|---|---|---|---|---|---|']
-        for s, d in sorted(scored, key=lambda x: (fault_key(x[0]) or ('', ''), str(
-                magnitude(x[0])))):
+                'Per fault case (all onsets, seeds and loads together): the runs, how many got '
+                'an estimate, the most frequent estimate, the shares with the right class and '
+                'the exact target, the median |size error| and |onset error|; each run is in '
+                '`summaries.jsonl` (`identification`).', '',
+                '| fault | target | variant | magnitude | runs | estimated | most frequent '
+                'estimate | class right | target exact | median \\|size error\\| | '
+                'median \\|onset error\\| (ms) |',
+                '|---|---|---|---|---|---|---|---|---|---|---|']
+        groups: dict = {}
+        for s, d in scored:
             kind, target = fault_key(s) or ('fault_free', '-')
-            est = d.get('estimate') or {}
-            what = '-'
-            if est:
-                size = '' if est.get('size') is None else f" {_num(est['size'])}"
-                unit = est.get('size_unit') or ''
-                size += f' {unit}' if size and unit not in ('', '-') else ''
-                bound = ' (lower bound)' if est.get('bound') == 'lower' else ''
-                what = (f"{est.get('target') or est.get('component')}: "
-                        f"{est.get('fault_class')}{size}{bound}")
-            ser = d.get('size_error_rel')
-            load = (s.get('scenario') or {}).get('load_nm')
-            out.append(f"| `{kind}` | `{target}` | {variant(s)} | {_fmt_mag(magnitude(s))} | "
-                       f"{_fmt_mag(load)} | {cell(what)} | {d.get('target_match') or '-'} | "
-                       f"{'-' if ser is None else f'{100 * ser:+.1f} %'} | "
-                       f"{_num(est.get('onset_s')) if est else '-'} | "
-                       f"{_ms(d.get('onset_error_s'))} |")
+            groups.setdefault((kind, target, variant(s), str(magnitude(s))), []).append((s, d))
+        for (kind, target, var, _m), items in sorted(groups.items()):
+            ests = [d.get('estimate') for _, d in items if d.get('estimate')]
+            texts = Counter(_estimate_text(e) for e in ests)
+            top = texts.most_common(1)[0][0] if texts else '-'
+            cls = [d.get('class_match') for _, d in items if d.get('class_match') is not None]
+            tgt = [d.get('target_match') for _, d in items if d.get('target_match') is not None]
+            ser = [abs(d['size_error_rel']) for _, d in items
+                   if isinstance(d.get('size_error_rel'), (int, float))]
+            oer = [abs(d['onset_error_s']) for _, d in items
+                   if isinstance(d.get('onset_error_s'), (int, float))]
+            exact = tgt.count('exact')
+            out.append(
+                f"| `{kind}` | `{target}` | {var} | {_fmt_mag(magnitude(items[0][0]))} | "
+                f"{len(items)} | {len(ests)} | {cell(top)} | "
+                f"{f'{sum(map(bool, cls))}/{len(cls)}' if cls else '-'} | "
+                f"{f'{exact}/{len(tgt)}' if tgt else '-'} | "
+                f"{f'{100 * float(np.median(ser)):.1f} %' if ser else '-'} | "
+                f"{_ms(float(np.median(oer))) if oer else '-'} |")
         out.append('')
     if other and len(other) > failed:
         out += ['| fault | target | variant | fields |', '|---|---|---|---|']

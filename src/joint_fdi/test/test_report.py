@@ -231,9 +231,11 @@ def test_identification_and_reactions_sections(tmp_path):
     assert ('2 runs: no estimate in 0; class right in 2 of 2 with a known class; target exact '
             'in 1, ambiguous (among equally good alternatives) in 0, wrong in 1; median |onset '
             'error| 2 ms; median |size error| 5.0 %.') in sec
-    assert ('| `sensor_offset` | `q` | full | 0.02 | - | q: offset 0.021 rad | exact | +5.0 % | '
-            '1.503 | 3 |') in sec
-    assert '| 0.04 | - | theta_m: offset 0.021 rad | wrong | - | 1.503 | -1 |' in sec
+    # one row per fault case: runs, estimated, the most frequent estimate, class right,
+    # target exact, median |size error|, median |onset error|
+    assert ('| `sensor_offset` | `q` | full | 0.02 | 1 | 1 | q: offset 0.021 rad | 1/1 | 1/1 | '
+            '5.0 % | 3 |') in sec, sec
+    assert '| 0.04 | 1 | 1 | theta_m: offset 0.021 rad | 1/1 | 0/1 | - | 1 |' in sec, sec
     assert '1 identification(s) failed' in sec
     fm = md.split('## Fault management')[1].split('## ')[0]
     assert 'offset q' in fm and 'link_encoder -> hold_position' in fm and '12' in fm
