@@ -9,15 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from joint_fdi.campaign_scenarios import _RANK, MAX_CHANGES, CampaignError, Scenario, _us
 from joint_fdi.signals import RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUALS
-from joint_fdi.table import (
-    NONE,
-    classify,
-)
-
-
-from joint_fdi.campaign_scenarios import (MAX_CHANGES, CampaignError, Scenario, _RANK,
-                                          _us)
+from joint_fdi.table import NONE, classify
 
 
 def summarize(sc: Scenario, t: NDArray[np.float64], flags: NDArray[np.bool_],
@@ -126,9 +120,6 @@ def load_record(path: str | os.PathLike) -> Record:
             schedule_yaml=str(d['schedule_yaml']))
     except KeyError as err:
         raise CampaignError(f'{path} is not a campaign record (no {err.args[0]!r})') from None
-
-
-# ----------------------------------------------------------------------------- the campaign
 
 
 # ----------------------------------------------------------------------------- identification
