@@ -99,7 +99,11 @@ def test_link_stays_on_its_reference_where_the_open_loop_loses_it(graph_run):
     plain = simulate(p, faults=Injector(p, Schedule.load(scenario)))
     dev_plain = np.abs(plain.true['q'] - plain.command['q_d'])
     assert np.max(dev_plain[k0:]) > math.radians(30.0)
-    assert np.max(dev[k0:]) < math.radians(2.0)
+    # how far the link gets before the switch depends on how fast the action crosses the graph
+    # (scheduling on a loaded machine: tens of ms here); after it the link is back on its
+    # reference (the tight, deterministic figures: test_closed_loop_fdi.py)
+    assert np.max(dev[k0:]) < 0.2 * np.max(dev_plain[k0:])
+    assert np.max(dev[-300:]) < math.radians(1.0)
     # before the fault the graph and the offline loop agree (lock-step, same seed)
     np.testing.assert_array_equal(res.true['q'][:k0], plain.true['q'][:k0])
 
