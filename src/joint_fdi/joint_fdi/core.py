@@ -23,11 +23,6 @@ from joint_fdi.signals import (
 from joint_fdi.thresholds import Thresholds
 
 
-from joint_fdi.thresholds import N_OP as _N_OP_THRESHOLDS
-
-assert kn.N_OP == _N_OP_THRESHOLDS, 'kernel and thresholds disagree on the operating point'
-
-
 class FdiError(RuntimeError):
     """The FDI cannot run on what it was given (no usable signal, wrong shapes)."""
 

@@ -153,10 +153,8 @@ def _last_true_time(t: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[
 class _Diagnostics:
     """The live node's diagnostic statuses (joint_fdi.live rules) at chosen samples."""
 
-    def __init__(self, rec: Recording, out: FdiOutput, thr: NDArray[np.float64],
-                 thr_no_trace: NDArray[np.float64] | None = None) -> None:
-        self.rec, self.out, self.thr = rec, out, thr
-        self.thr_no_trace = thr if thr_no_trace is None else thr_no_trace
+    def __init__(self, rec: Recording, out: FdiOutput) -> None:
+        self.rec, self.out = rec, out
         self.last_flag = _last_true_time(rec.t, out.flags)
         self.expected = [GROUP_NAMES.index(g) for g in rec.groups]
         bad = rec.comm_code != COMM_OK
@@ -166,13 +164,8 @@ class _Diagnostics:
                     for g in rec.groups}
 
     def threshold(self, j: int) -> NDArray[np.float64]:
-        """The thresholds applied to sample ``j`` (with or without the duty trace)."""
-        if self.out.applied is not None:
-            return self.out.applied[j]
-        used = self.out.used_trace
-        if used is None or used[j]:
-            return self.thr
-        return self.thr_no_trace
+        """The thresholds applied to sample ``j`` (the core's, per sample)."""
+        return self.out.applied[j]
 
     def statuses(self, j: int) -> list:
         t, r, f = self.rec.t[j], self.out.residuals[j], self.out.flags[j]
@@ -270,7 +263,7 @@ def write_output_bag(path: Path, data: SourceData, out: FdiOutput,
                       for m in METHODS]
         mflags = np.column_stack([out.flags[:, idx].any(axis=1) for idx in method_idx]
                                  + [comm_invalid(rec)]).astype(np.float64)
-        diag = _Diagnostics(rec, out, thr, np.asarray(thresholds.values_no_trace, np.float64))
+        diag = _Diagnostics(rec, out)
         diag_ns = int(round(DIAG_PERIOD_S * 1e9))
         prev_verdict, prev_slot = None, None
         for j, t_ns in enumerate(stamps):
@@ -384,8 +377,7 @@ def plot_residuals(out_dir: Path, rec: Recording, out: FdiOutput,
         for ax, i in zip(axes[:, 0], idx):
             res = RESIDUALS[i]
             ax.plot(t[::step], out.residuals[::step, i], lw=0.7, color='C0')
-            thr = out.applied[::step, i] if out.applied is not None \
-                else np.full(t[::step].size, float(thresholds.values[i]))
+            thr = out.applied[::step, i]
             if np.isfinite(thr).any():
                 ax.fill_between(t[::step], -thr, thr, color='C2', alpha=0.15, lw=0)
                 ax.plot(t[::step], thr, color='C2', lw=0.6)
@@ -465,9 +457,7 @@ def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None
     period = params.processing.sample_period_s
     result.samples_per_s = rec.n / dt
     result.realtime_factor = rec.n * period / dt
-    result.events = detection_events(rec.t, out.residuals, out.flags,
-                                     out.applied if out.applied is not None
-                                     else np.asarray(thresholds.values), period)
+    result.events = detection_events(rec.t, out.residuals, out.flags, out.applied, period)
     result.verdicts = verdict_timeline(rec.t, out.verdict)
     if out_dir is not None:
         od = Path(out_dir)

@@ -36,11 +36,11 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from joint_fdi.kernel import N_OP
 from joint_fdi.signals import (
     CHANGE_SLICE, N_KERNEL, N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUAL_UNITS, RESIDUALS,
 )
 
-N_OP = 5          # = kernel.N_OP (the kernel imports this module's users, not the reverse)
 #: residuals that get an operating-point envelope: model residuals of the kernel
 #: (not the direct quotients est_k, est_n: they are singular where the deflection or the link
 #: position crosses zero, which no operating point describes)
