@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 import random
 import signal
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -167,8 +167,8 @@ def test_inject_list_remove_clear(manager):
 
 
 def test_graph_injection_through_the_service_lands_in_the_bag(tmp_path):
+    from joint_bringup.launcher import run_graph
     from joint_sim.bagdata import faults_from_bag, result_from_bag
-    from joint_sim.launcher import run_graph
     domain = _domain(1)
     bag = tmp_path / 'run'
     box = {}

@@ -3,26 +3,26 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 import re
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-import pytest
 from numpy.testing import assert_array_equal
+import pytest
 from rosbags.highlevel import AnyReader
 
-from joint_fdi.live import LiveFdi, MalformedMessage
-from joint_fdi.params import load_fdi_params
-from joint_fdi.recording import COMM_EVENTS
-from joint_fdi.signals import RESIDUAL_INDEX, RESIDUALS, labelled_name
-from joint_fdi.thresholds import TRACE_RESIDUALS, Thresholds
-from joint_fdi.topics import FDI_INPUT_TOPICS
+from joint_bringup.launcher import run_graph
+from joint_fdi.core.params import load_fdi_params
+from joint_fdi.core.recording import COMM_EVENTS
+from joint_fdi.core.signals import RESIDUAL_INDEX, RESIDUALS, labelled_name
+from joint_fdi.core.thresholds import TRACE_RESIDUALS, Thresholds
+from joint_fdi.online.live_pipeline import LiveFdi, MalformedMessage
+from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
 from joint_msgs_py import interface as itf
-from joint_sim.launcher import run_graph
 
 DURATION = 1.5
 DOMAIN_GRAPH = 201
@@ -113,7 +113,7 @@ def test_offline_replay_equals_online(graph_run):
 
 def test_replay_command_equals_online(graph_run, tmp_path):
     """``replay`` of the recorded bag (the users' offline path) gives the node's residuals."""
-    from joint_fdi.replay import replay
+    from joint_fdi.offline.replay import replay
     _, bag, msgs = graph_run
     res = replay(bag, out_dir=tmp_path / 'replay', plots=False)
     assert res.exit_code == 0

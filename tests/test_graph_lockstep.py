@@ -3,15 +3,14 @@ from __future__ import annotations
 
 import os
 
-
-import numpy as np
-import pytest
 from mcap.reader import make_reader
+import numpy as np
 from numpy.testing import assert_array_equal
+import pytest
 
+from joint_bringup.launcher import run_graph
 from joint_msgs_py import interface as itf
 from joint_sim.bagdata import result_from_bag
-from joint_sim.launcher import run_graph
 from joint_sim.params import load_params
 from joint_sim.simulate import simulate
 

@@ -21,7 +21,8 @@ import time
 import pytest
 import yaml
 
-from joint_msgs_py import bag, interface as itf
+from joint_msgs_py import bag
+from joint_msgs_py import interface as itf
 from joint_msgs_py.bag import BagError
 
 pytestmark = pytest.mark.timeout(60)

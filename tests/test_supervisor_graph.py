@@ -9,20 +9,20 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from joint_bringup.launcher import LaunchError, run_graph
 from joint_faults.schedule import Schedule
 from joint_msgs_py import interface as itf
 from joint_sim.bagdata import result_from_bag
 from joint_sim.faults import Injector
-from joint_sim.launcher import LaunchError, run_graph
 from joint_sim.params import load_params
 from joint_sim.simulate import simulate
 

@@ -10,8 +10,10 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    # parameter and threshold files as package data (importlib.resources) and under share/
-    package_data={package_name: ['config/*.yaml']},
+    # parameter and threshold files as package data (importlib.resources) and under share/;
+    # the campaign report's curated texts as package data beside their renderer
+    package_data={package_name: ['config/*.yaml'],
+                  package_name + '.evaluation.report': ['*.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -28,17 +30,16 @@ setup(
         'console_scripts': [
             'fdi = joint_fdi.nodes.fdi_node:main',
             'play = joint_fdi.nodes.play_node:main',
-            'replay = joint_fdi.replay:main',
-            'identify = joint_fdi.identify:main',
-            'compare = joint_fdi.compare:main',
-            'fdi_calibrate = joint_fdi.calibrate:main',
-            'fdi_table = joint_fdi.table:main',
-            'fdi_benchmark = joint_fdi.benchmark:main',
-            'fdi_node_benchmark = joint_fdi.node_benchmark:main',
-            'campaign = joint_fdi.campaign:main',
-            'campaign_report = joint_fdi.report:main',
+            'replay = joint_fdi.offline.replay:main',
+            'identify = joint_fdi.offline.model_identification:main',
+            'compare = joint_fdi.offline.compare:main',
+            'fdi_calibrate = joint_fdi.evaluation.calibration:main',
+            'fdi_table = joint_fdi.evaluation.detection_tables:main',
+            'fdi_benchmark = joint_fdi.bench.replay_throughput:main',
+            'campaign = joint_fdi.evaluation.campaign.cli:main',
+            'campaign_report = joint_fdi.evaluation.report.document:main',
             'supervisor = joint_fdi.nodes.supervisor_node:main',
-            'fdi_reaction_benchmark = joint_fdi.closed_loop:main',
+            'fdi_reaction_benchmark = joint_fdi.evaluation.closed_loop:main',
         ],
     },
 )

@@ -20,6 +20,6 @@ setup(
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={'console_scripts': [
-        'bag_reindex = joint_msgs_py.bag:main',
+        'bag_reindex = joint_msgs_py.bag.reindex:main',
     ]},
 )

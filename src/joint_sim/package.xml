@@ -17,8 +17,6 @@
   <exec_depend>joint_msgs_py</exec_depend>
   <exec_depend>joint_faults</exec_depend>
 
-  <exec_depend>launch</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-catkin-pkg-modules</test_depend>

@@ -19,10 +19,12 @@ Faults without a size (hold, break, blocked, ...) only take ``abrupt`` and ``int
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import re
-from dataclasses import dataclass, field
 from typing import Any
+
+from joint_msgs_py.names import SENSOR_TOPIC_NAMES
 
 SENSORS = ('q', 'theta_m', 'tau_j', 'i1', 'i2', 'i3', 'u_dc')
 ANALOG_SENSORS = ('tau_j', 'i1', 'i2', 'i3', 'u_dc')
@@ -30,8 +32,8 @@ ENCODERS = ('q', 'theta_m')
 SWITCHES = ('s1', 's2', 's3', 's4', 's5', 's6')
 PHASES = ('ab', 'bc', 'ca')
 TERMINALS = ('a', 'b', 'c')
-SENSOR_TOPICS = ('motor_encoder', 'link_encoder', 'joint_torque', 'line_currents',
-                 'bus_voltage')
+#: the sensor topics by their short names (the comm faults' targets)
+SENSOR_TOPICS = tuple(SENSOR_TOPIC_NAMES.values())
 PROFILES = ('abrupt', 'drift', 'intermittent')
 _ID = re.compile(r'[A-Za-z0-9_.-]{1,64}')
 #: signal unit of each sensor target
@@ -296,6 +298,83 @@ def _real(name: str, v: Any, lo: float | None = None, hi: float | None = None) -
     return v
 
 
+def _kind_and_target(d: dict) -> tuple[Kind, str]:
+    """Return the fault kind and its target named by the fields ``d``."""
+    kind_name = d.get('kind')
+    if not isinstance(kind_name, str) or kind_name not in KINDS:
+        raise FaultError('kind', f'unknown fault kind {kind_name!r} (known: '
+                         f'{", ".join(KINDS)})')
+    kind = KINDS[kind_name]
+    target = d.get('target', kind.targets[0] if len(kind.targets) == 1 else None)
+    if not isinstance(target, str) or target not in kind.targets:
+        raise FaultError('target', f'{target!r} is not a target of {kind_name} (one of '
+                         f'{", ".join(kind.targets)})')
+    return kind, target
+
+
+def _duration(d: dict) -> float | None:
+    """Return the fault's duration (s), None for a permanent fault."""
+    dur = d.get('duration_s')
+    if dur is None or dur == 'permanent' or (isinstance(dur, float) and math.isinf(dur)
+                                             and dur > 0):
+        return None
+    dur = _real('duration_s', dur, 0.0)
+    if dur <= 0.0:
+        raise FaultError('duration_s', 'must be > 0 s (or omitted for permanent)')
+    return dur
+
+
+def _drift_rate(d: dict, kind: Kind, profile: str) -> float:
+    """Return the drift rate (magnitude units per s); 0 for the other profiles."""
+    if profile != 'drift':
+        if d.get('rate') not in (None, 0, 0.0):
+            raise FaultError('rate', 'only the drift profile takes a rate')
+        return 0.0
+    if not kind.sized:
+        raise FaultError('profile', f'{kind.name} has no size that could drift')
+    rate = _real('rate', d.get('rate'), 0.0)
+    if rate <= 0.0:
+        raise FaultError('rate', 'drift needs a rate > 0 (magnitude units per s)')
+    return rate
+
+
+def _intermittence(d: dict, profile: str) -> tuple[float, float, float, int]:
+    """Return ``(on_s, off_s, jitter, seed)`` of an intermittent fault; zeros otherwise."""
+    if profile != 'intermittent':
+        for name in ('on_s', 'off_s', 'jitter', 'seed'):
+            if d.get(name) not in (None, 0, 0.0):
+                raise FaultError(name, 'only the intermittent profile takes on_s/off_s/'
+                                       'jitter/seed')
+        return 0.0, 0.0, 0.0, 0
+    on_s = _real('on_s', d.get('on_s'), 1e-3, 3600.0)
+    off_s = _real('off_s', d.get('off_s'), 1e-3, 3600.0)
+    jitter = _real('jitter', d.get('jitter', 0.0), 0.0, 0.99)
+    seed = d.get('seed', 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 31:
+        raise FaultError('seed', f'must be an integer in [0, 2^31), got {seed!r}')
+    return on_s, off_s, jitter, seed
+
+
+def _aux_fields(d: dict, kind: Kind) -> dict[str, float]:
+    """Return the kind-specific ``aux`` fields, validated against the kind's ranges."""
+    aux_in = d.get('aux') or {}
+    if not isinstance(aux_in, dict):
+        raise FaultError('aux', f'must be a mapping, got {type(aux_in).__name__}')
+    aux = {}
+    for name, v in aux_in.items():
+        if name not in kind.aux:
+            raise FaultError(f'aux.{name}', f'not a field of {kind.name} (its aux fields: '
+                             f'{", ".join(kind.aux) or "none"})')
+        a = kind.aux[name]
+        val = _real(f'aux.{name}', v, a.lo, a.hi)
+        if a.integer:
+            if val != int(val):
+                raise FaultError(f'aux.{name}', f'must be an integer, got {v!r}')
+            val = int(val)
+        aux[name] = val
+    return aux
+
+
 def make_spec(d: dict, default_id: str = '', now_s: float = 0.0) -> FaultSpec:
     """Validate a mapping of fields into a :class:`FaultSpec` (raises :class:`FaultError`).
 
@@ -307,71 +386,21 @@ def make_spec(d: dict, default_id: str = '', now_s: float = 0.0) -> FaultSpec:
     unknown = sorted(set(d) - set(FIELDS))
     if unknown:
         raise FaultError(unknown[0], f'unknown field (known: {", ".join(FIELDS)})')
-    kind_name = d.get('kind')
-    if not isinstance(kind_name, str) or kind_name not in KINDS:
-        raise FaultError('kind', f'unknown fault kind {kind_name!r} (known: '
-                         f'{", ".join(KINDS)})')
-    kind = KINDS[kind_name]
-    target = d.get('target', kind.targets[0] if len(kind.targets) == 1 else None)
-    if not isinstance(target, str) or target not in kind.targets:
-        raise FaultError('target', f'{target!r} is not a target of {kind_name} (one of '
-                         f'{", ".join(kind.targets)})')
+    kind, target = _kind_and_target(d)
     lo, hi = kind.magnitude_range(target)
     mag = _real('magnitude', d.get('magnitude', kind.default), lo, hi)
     start = _real('start_s', d.get('start_s', now_s), 0.0)
-    dur = d.get('duration_s')
-    if dur is None or dur == 'permanent' or (isinstance(dur, float) and math.isinf(dur)
-                                             and dur > 0):
-        dur = None
-    else:
-        dur = _real('duration_s', dur, 0.0)
-        if dur <= 0.0:
-            raise FaultError('duration_s', 'must be > 0 s (or omitted for permanent)')
+    dur = _duration(d)
     profile = d.get('profile', 'abrupt')
     if profile not in PROFILES:
         raise FaultError('profile', f'unknown profile {profile!r} (one of {", ".join(PROFILES)})')
-    rate = on_s = off_s = jitter = 0.0
-    seed = 0
-    if profile == 'drift':
-        if not kind.sized:
-            raise FaultError('profile', f'{kind_name} has no size that could drift')
-        rate = _real('rate', d.get('rate'), 0.0)
-        if rate <= 0.0:
-            raise FaultError('rate', 'drift needs a rate > 0 (magnitude units per s)')
-    else:
-        if d.get('rate') not in (None, 0, 0.0):
-            raise FaultError('rate', 'only the drift profile takes a rate')
-    if profile == 'intermittent':
-        on_s = _real('on_s', d.get('on_s'), 1e-3, 3600.0)
-        off_s = _real('off_s', d.get('off_s'), 1e-3, 3600.0)
-        jitter = _real('jitter', d.get('jitter', 0.0), 0.0, 0.99)
-        seed = d.get('seed', 0)
-        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 31:
-            raise FaultError('seed', f'must be an integer in [0, 2^31), got {seed!r}')
-    else:
-        for name in ('on_s', 'off_s', 'jitter', 'seed'):
-            if d.get(name) not in (None, 0, 0.0):
-                raise FaultError(name, 'only the intermittent profile takes on_s/off_s/'
-                                       'jitter/seed')
-    aux_in = d.get('aux') or {}
-    if not isinstance(aux_in, dict):
-        raise FaultError('aux', f'must be a mapping, got {type(aux_in).__name__}')
-    aux = {}
-    for name, v in aux_in.items():
-        if name not in kind.aux:
-            raise FaultError(f'aux.{name}', f'not a field of {kind_name} (its aux fields: '
-                             f'{", ".join(kind.aux) or "none"})')
-        a = kind.aux[name]
-        val = _real(f'aux.{name}', v, a.lo, a.hi)
-        if a.integer:
-            if val != int(val):
-                raise FaultError(f'aux.{name}', f'must be an integer, got {v!r}')
-            val = int(val)
-        aux[name] = val
+    rate = _drift_rate(d, kind, profile)
+    on_s, off_s, jitter, seed = _intermittence(d, profile)
+    aux = _aux_fields(d, kind)
     fid = d.get('id', default_id)
     if not isinstance(fid, str) or not _ID.fullmatch(fid):
         raise FaultError('id', f'must be 1-64 characters of [A-Za-z0-9_.-], got {fid!r}')
-    return FaultSpec(id=fid, kind=kind_name, target=target, magnitude=mag, start_s=start,
+    return FaultSpec(id=fid, kind=kind.name, target=target, magnitude=mag, start_s=start,
                      duration_s=dur, profile=profile, rate=rate, on_s=on_s, off_s=off_s,
                      jitter=jitter, seed=int(seed), aux=tuple(sorted(aux.items())))
 

@@ -65,7 +65,7 @@ class Schedule:
     def ids(self) -> list[str]:
         return [f.id for f in self.faults]
 
-    def add(self, spec: FaultSpec) -> 'Schedule':
+    def add(self, spec: FaultSpec) -> Schedule:
         """A new schedule with ``spec`` added (FaultError if the id exists or it conflicts)."""
         if spec.id in self.ids():
             raise FaultError('id', f'a fault with id {spec.id!r} is already scheduled')
@@ -78,12 +78,12 @@ class Schedule:
                                  f'{shared}')
         return Schedule(self.faults + (spec,), self.revision + 1)
 
-    def remove(self, fault_id: str) -> 'Schedule':
+    def remove(self, fault_id: str) -> Schedule:
         if fault_id not in self.ids():
             raise FaultError('id', f'no scheduled fault with id {fault_id!r}')
         return Schedule(tuple(f for f in self.faults if f.id != fault_id), self.revision + 1)
 
-    def cleared(self) -> 'Schedule':
+    def cleared(self) -> Schedule:
         return Schedule((), self.revision + 1)
 
     def next_id(self, kind: str) -> str:
@@ -104,7 +104,7 @@ class Schedule:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
     @classmethod
-    def from_dict(cls, d, base: 'Schedule | None' = None) -> 'Schedule':
+    def from_dict(cls, d, base: Schedule | None = None) -> Schedule:
         """Schedule from ``{'faults': [...]}`` (or a bare list), added on top of ``base``."""
         if isinstance(d, dict):
             items = d.get('faults', [])
@@ -127,7 +127,7 @@ class Schedule:
         return sched
 
     @classmethod
-    def from_yaml(cls, text: str, base: 'Schedule | None' = None) -> 'Schedule':
+    def from_yaml(cls, text: str, base: Schedule | None = None) -> Schedule:
         try:
             d = yaml.safe_load(text)
         except yaml.YAMLError as err:
@@ -139,7 +139,7 @@ class Schedule:
         return cls.from_dict(d, base)
 
     @classmethod
-    def load(cls, path: str | Path, base: 'Schedule | None' = None) -> 'Schedule':
+    def load(cls, path: str | Path, base: Schedule | None = None) -> Schedule:
         """Read a scenario file (YAML: ``faults: [{kind: ..., target: ..., ...}, ...]``)."""
         try:
             text = Path(path).read_text()

@@ -6,8 +6,9 @@ import random
 
 import pytest
 
-from joint_faults.catalogue import (DEFAULT_LIMITS, KINDS, FaultError, check_limits,
-                                    limits_from_params, make_spec)
+from joint_faults.catalogue import (
+    DEFAULT_LIMITS, KINDS, FaultError, check_limits, limits_from_params, make_spec,
+)
 from joint_faults.schedule import Schedule, intervals, level, value
 
 

@@ -1,125 +1,39 @@
-"""The one interface module of the joint graph: topic names, message types, QoS, conversions.
+"""The one interface module of the joint graph: names, message types, QoS, conversions.
 
-Only common_interfaces types travel on the wire.  Every message is stamped with the *plant time*
-it belongs to (``header.stamp``; in lock-step mode this is the simulated time that /clock
-carries).  Units are SI (REP-103).  The README has the table of all topics.
-
-Two message flavours are used:
-
-- physical joint quantities as ``sensor_msgs/JointState`` with joint names ``link`` (q, link
-  side) and ``motor`` (theta_m, motor side): position rad, velocity rad/s, effort N m;
-- *named vectors* (true signals, drive state): a ``JointState`` whose ``name`` lists the signal
-  names and whose ``position`` holds their values (SI, units in the README table);
-  :func:`named_vector_msg` / :func:`named_vector_values` convert them.
+Only common_interfaces types travel on the wire.  The topic, service and node names are defined
+in :mod:`joint_msgs_py.names` (pure, for the cores that must not import rclpy) and the message
+conversions in :mod:`joint_msgs_py.conversions`; this module re-exports both next to the QoS
+profile of every topic, so a node takes all it needs from here.  The README has the table of
+all topics.
 """
 from __future__ import annotations
 
-import math
-from array import array
-from typing import Sequence
-
-import numpy as np
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Vector3Stamped
-from numpy.typing import NDArray
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import BatteryState, JointState
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 
-
-class InterfaceError(ValueError):
-    """A message does not have the layout this interface defines."""
-
-
-# ----------------------------------------------------------------------------- topic names
-TOPIC_CLOCK = '/clock'
-TOPIC_RUN_PARAMETERS = '/joint/run/parameters'      # std_msgs/String (YAML), latched
-TOPIC_PLANT_STATUS = '/joint/plant/status'          # diagnostic_msgs/DiagnosticArray
-TOPIC_READY = '/joint/ready'                        # std_msgs/String node name, latched
-# plant: true signals ("*" in the thesis), published each control period at t_k
-TOPIC_TRUE_SIGNALS = '/joint/true/signals'          # named vector: every true signal
-TOPIC_DRIVE_STATE = '/joint/drive/state'            # named vector: duties, i_q, ... of period k;
-#                                                     effort = the duty of each PWM period,
-#                                                     leg-major (a..., b..., c...)
-# sensor publishers: measured signals at t_k (behind the sensor models, thesis Fig. 4.12)
-TOPIC_LINK_ENCODER = '/joint/sensors/link_encoder'    # JointState link: q, dq
-TOPIC_MOTOR_ENCODER = '/joint/sensors/motor_encoder'  # JointState motor: theta_m, dtheta_m
-TOPIC_JOINT_TORQUE = '/joint/sensors/joint_torque'    # JointState link: effort tau_J
-TOPIC_LINE_CURRENTS = '/joint/sensors/line_currents'  # Vector3Stamped (i1, i2, i3)
-TOPIC_BUS_VOLTAGE = '/joint/sensors/bus_voltage'      # BatteryState.voltage
-# sensor bus frame: one per sample, after its messages; frame_id = "topic=n,..." (messages of
-# each sensor topic delivered in this frame) -- the controller's cycle trigger
-TOPIC_SENSOR_FRAME = '/joint/sensors/frame'          # std_msgs/Header
-# torque controller
-TOPIC_COMMAND = '/joint/command'    # JointState motor: effort tau_m,des; link: q_d, dq_d, ddq_d
-# fault injection (joint_faults): the schedule of injected faults, the ground truth of a run
-TOPIC_FAULTS = '/joint/faults/active'                # std_msgs/String (YAML), latched
-SERVICE_FAULT_INJECT = '/joint/faults/inject'        # rcl_interfaces/srv/SetParameters
-SERVICE_FAULT_REMOVE = '/joint/faults/remove'        # rcl_interfaces/srv/SetParameters (id)
-SERVICE_FAULT_LOAD = '/joint/faults/load'            # rcl_interfaces/srv/SetParameters (path|yaml)
-SERVICE_FAULT_CLEAR = '/joint/faults/clear'          # std_srvs/srv/Trigger
-SERVICE_FAULT_LIST = '/joint/faults/list'            # std_srvs/srv/Trigger (YAML in message)
-
-# fault detection and isolation (joint_fdi)
-# residuals: JointState, name = residual (with unit), position = value (NaN: not evaluated),
-# velocity = threshold, effort = flag (1.0 / 0.0)
-TOPIC_FDI_RESIDUALS = '/joint/fdi/residuals'
-TOPIC_FDI_FLAGS = '/joint/fdi/flags'           # named vector: a flag per method + comm (1 / 0)
-TOPIC_FDI_VERDICT = '/joint/fdi/verdict'       # std_msgs/String YAML: stamp_ns, suspect, flagged
-TOPIC_FDI_DIAGNOSTICS = '/joint/fdi/diagnostics'  # prefix: /joint/fdi/diagnostics/<method>
-TOPIC_DIAGNOSTICS = '/diagnostics'             # diagnostic_msgs/DiagnosticArray (ROS standard)
-FDI_DIAGNOSTIC_GROUPS = ('limits', 'estimation', 'observers', 'parity', 'change', 'signal',
-                         'communication')
-FDI_DIAGNOSTIC_TOPICS = tuple(f'{TOPIC_FDI_DIAGNOSTICS}/{g}' for g in FDI_DIAGNOSTIC_GROUPS)
-# fault management (joint_fdi supervisor): the reaction to the verdict, which the controller
-# carries out; std_msgs/String YAML: stamp_ns, action, verdict, since_ns, safe-stop values
-TOPIC_FDI_ACTION = '/joint/fdi/action'
-#: the actions, in order of severity (joint_fdi.management; joint_sim.controller.ACTION_MODES)
-FDI_ACTIONS = ('none', 'warn', 'tolerate_motor_encoder', 'safe_stop')
-
-SENSOR_TOPICS = (TOPIC_MOTOR_ENCODER, TOPIC_LINK_ENCODER, TOPIC_JOINT_TORQUE,
-                 TOPIC_LINE_CURRENTS, TOPIC_BUS_VOLTAGE)
-
-#: message type of every topic, as the rosbag2 type string
-TOPIC_TYPES = {
-    TOPIC_CLOCK: 'rosgraph_msgs/msg/Clock',
-    TOPIC_RUN_PARAMETERS: 'std_msgs/msg/String',
-    TOPIC_PLANT_STATUS: 'diagnostic_msgs/msg/DiagnosticArray',
-    TOPIC_READY: 'std_msgs/msg/String',
-    TOPIC_TRUE_SIGNALS: 'sensor_msgs/msg/JointState',
-    TOPIC_DRIVE_STATE: 'sensor_msgs/msg/JointState',
-    TOPIC_LINK_ENCODER: 'sensor_msgs/msg/JointState',
-    TOPIC_MOTOR_ENCODER: 'sensor_msgs/msg/JointState',
-    TOPIC_JOINT_TORQUE: 'sensor_msgs/msg/JointState',
-    TOPIC_LINE_CURRENTS: 'geometry_msgs/msg/Vector3Stamped',
-    TOPIC_BUS_VOLTAGE: 'sensor_msgs/msg/BatteryState',
-    TOPIC_SENSOR_FRAME: 'std_msgs/msg/Header',
-    TOPIC_COMMAND: 'sensor_msgs/msg/JointState',
-    TOPIC_FAULTS: 'std_msgs/msg/String',
-    TOPIC_FDI_RESIDUALS: 'sensor_msgs/msg/JointState',
-    TOPIC_FDI_FLAGS: 'sensor_msgs/msg/JointState',
-    TOPIC_FDI_VERDICT: 'std_msgs/msg/String',
-    TOPIC_DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
-    **{t: 'diagnostic_msgs/msg/DiagnosticArray' for t in FDI_DIAGNOSTIC_TOPICS},
-    TOPIC_FDI_ACTION: 'std_msgs/msg/String',
-}
-#: short name of each sensor topic (the fault catalogue's comm targets)
-SENSOR_TOPIC_NAMES = {t: t.rsplit('/', 1)[1] for t in SENSOR_TOPICS}
-
-JOINT_LINK = 'link'
-JOINT_MOTOR = 'motor'
-FRAME_ID = 'joint'
-
-def msg_class(type_string: str):
-    """Message class of a rosbag2 type string such as ``'sensor_msgs/msg/JointState'``."""
-    import importlib
-    try:
-        pkg, kind, name = type_string.split('/')
-        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
-    except (ValueError, ImportError, AttributeError) as err:
-        raise InterfaceError(f'unknown message type {type_string!r}') from err
+from joint_msgs_py.conversions import (
+    InterfaceError, bus_voltage_msg, clock_msg, command_drive_enabled, command_msg, command_off_msg,
+    command_reference, command_value, diagnostics_msg, duty_trace_values, fdi_action_msg,
+    fdi_action_values, fdi_residuals_msg, fdi_residuals_values, fdi_verdict_msg, fdi_verdict_values,
+    fill_joint_state, fill_sensor_msg, frame_counts, frame_msg, joint_state_fields, joint_state_msg,
+    msg_class, named_vector_msg, named_vector_values, parameters_msg, restamp, sensor_msgs_of,
+    sensor_values, set_duty_trace, stamp_ns, status_msg, time_msg, vector3_msg, vector3_values,
+)
+from joint_msgs_py.names import (
+    ACTION_NONE, ACTION_SAFE_STOP, ACTION_TOLERATE_MOTOR_ENCODER, ACTION_WARN, FDI_ACTIONS,
+    FDI_COMM_GROUP, FDI_DIAGNOSTIC_GROUPS, FDI_DIAGNOSTIC_TOPICS, FRAME_ID, JOINT_DRIVE, JOINT_LINK,
+    JOINT_MOTOR, NODE_CONTROLLER, NODE_FAULTS, NODE_FDI, NODE_PLANT, NODE_PLAY, NODE_RECORDER,
+    NODE_SENSORS, NODE_SUPERVISOR, NS_PER_S, QOS_RECORDER_DEPTH, SENSOR_TOPIC_NAMES, SENSOR_TOPICS,
+    SERVICE_FAULT_CLEAR, SERVICE_FAULT_INJECT, SERVICE_FAULT_LIST, SERVICE_FAULT_LOAD,
+    SERVICE_FAULT_REMOVE, STREAM_DEPTH, TOPIC_BUS_VOLTAGE, TOPIC_CLOCK, TOPIC_COMMAND,
+    TOPIC_DIAGNOSTICS, TOPIC_DRIVE_STATE, TOPIC_FAULTS, TOPIC_FDI_ACTION, TOPIC_FDI_DIAGNOSTICS,
+    TOPIC_FDI_FLAGS, TOPIC_FDI_RESIDUALS, TOPIC_FDI_VERDICT, TOPIC_JOINT_TORQUE,
+    TOPIC_LINE_CURRENTS, TOPIC_LINK_ENCODER, TOPIC_MOTOR_ENCODER, TOPIC_PLANT_STATUS, TOPIC_READY,
+    TOPIC_RUN_PARAMETERS, TOPIC_SENSOR_FRAME, TOPIC_TRUE_SIGNALS, TOPIC_TYPES,
+)
 
 
 # ----------------------------------------------------------------------------- QoS
@@ -128,10 +42,8 @@ def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
-#: writer history of the streams: a reliable KEEP_LAST writer overwrites samples a slow reader has
-#: not acknowledged yet, so this is how long (at 1 kHz) a reader may stall without losing any
-STREAM_DEPTH = 2000
-#: signal streams: reliable (lock-step and lossless recording need every sample), volatile
+#: signal streams: reliable (lock-step and lossless recording need every sample), volatile;
+#: STREAM_DEPTH samples of history (how long a reader may stall at 1 kHz without losing any)
 QOS_STREAM = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 #: commands of the controller
 QOS_COMMAND = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
@@ -142,16 +54,14 @@ QOS_LATCHED = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 QOS_FAULTS = _reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
 #: /clock as rclpy's time source expects it
 QOS_CLOCK = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
-#: monitors and recorders: deep queue so that nothing is dropped under load
-QOS_RECORDER_DEPTH = 100000
+#: the fault-management action: latched with its history (every change reaches a late joiner)
+QOS_FDI_ACTION = _reliable(100, DurabilityPolicy.TRANSIENT_LOCAL)
 
+#: the QoS every publisher of a topic offers
 TOPIC_QOS = {t: QOS_STREAM for t in TOPIC_TYPES}
 TOPIC_QOS.update({TOPIC_CLOCK: QOS_CLOCK, TOPIC_RUN_PARAMETERS: QOS_LATCHED,
                   TOPIC_READY: QOS_LATCHED, TOPIC_FAULTS: QOS_FAULTS,
-                  TOPIC_COMMAND: QOS_COMMAND})
-#: the fault-management action: latched with its history (every change reaches a late joiner)
-QOS_FDI_ACTION = _reliable(100, DurabilityPolicy.TRANSIENT_LOCAL)
-TOPIC_QOS[TOPIC_FDI_ACTION] = QOS_FDI_ACTION
+                  TOPIC_COMMAND: QOS_COMMAND, TOPIC_FDI_ACTION: QOS_FDI_ACTION})
 
 
 def recorder_qos(topic: str) -> QoSProfile:
@@ -159,399 +69,26 @@ def recorder_qos(topic: str) -> QoSProfile:
     return _reliable(QOS_RECORDER_DEPTH, TOPIC_QOS.get(topic, QOS_STREAM).durability)
 
 
-# ----------------------------------------------------------------------------- time
-NS_PER_S = 1_000_000_000
-
-
-def time_msg(t_ns: int) -> Time:
-    """``builtin_interfaces/Time`` of an integer time in ns (>= 0)."""
-    if t_ns < 0:
-        raise InterfaceError(f'stamp must be >= 0 ns, got {t_ns}')
-    return Time(sec=int(t_ns // NS_PER_S), nanosec=int(t_ns % NS_PER_S))
-
-
-def stamp_ns(stamp: Time) -> int:
-    """Integer ns of a ``builtin_interfaces/Time``."""
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
-
-
-def restamp(msg, t_ns: int):
-    """Set ``msg.header.stamp`` (or ``msg.clock`` of a Clock) to ``t_ns`` in place; returns msg.
-
-    Nodes build each outgoing message once and restamp/refill it per sample: constructing
-    messages is the dominant cost of a 1 kHz Python node.
-    """
-    if t_ns < 0:
-        raise InterfaceError(f'stamp must be >= 0 ns, got {t_ns}')
-    st = msg.clock if isinstance(msg, Clock) else msg.header.stamp
-    st.sec = int(t_ns // NS_PER_S)
-    st.nanosec = int(t_ns % NS_PER_S)
-    return msg
-
-
-def fill_joint_state(msg: JointState, position=None, velocity=None, effort=None) -> JointState:
-    """Replace the value arrays of a JointState built by this module (lengths must match)."""
-    n = len(msg.name)
-    for field, values in (('position', position), ('velocity', velocity), ('effort', effort)):
-        if values is None:
-            continue
-        arr = array('d', values)
-        if len(arr) != n:
-            raise InterfaceError(f'JointState.{field}: {len(arr)} values for {n} names')
-        setattr(msg, field, arr)
-    return msg
-
-
-def clock_msg(t_ns: int) -> Clock:
-    """/clock message for plant time ``t_ns``."""
-    return Clock(clock=time_msg(t_ns))
-
-
-def _header(msg, t_ns: int):
-    msg.header.stamp = time_msg(t_ns)
-    msg.header.frame_id = FRAME_ID
-    return msg
-
-
-def _finite(name: str, values) -> None:
-    for v in values:
-        if not math.isfinite(v):
-            raise InterfaceError(f'{name}: non-finite value {v!r}')
-
-
-# ----------------------------------------------------------------------------- named vectors
-def named_vector_msg(t_ns: int, names: Sequence[str], values) -> JointState:
-    """A named vector (signal names in ``name``, values in ``position``) stamped ``t_ns``."""
-    vals = [float(v) for v in values]
-    if len(vals) != len(names):
-        raise InterfaceError(f'{len(names)} names but {len(vals)} values')
-    msg = _header(JointState(), t_ns)
-    msg.name = list(names)
-    msg.position = vals
-    return msg
-
-
-def named_vector_values(msg: JointState, names: Sequence[str]) -> NDArray[np.float64]:
-    """Values of a named vector in the order of ``names`` (every name must be present)."""
-    index = {n: i for i, n in enumerate(msg.name)}
-    if len(msg.position) != len(msg.name):
-        raise InterfaceError(f'named vector: {len(msg.name)} names, {len(msg.position)} values')
-    try:
-        return np.array([msg.position[index[n]] for n in names], dtype=np.float64)
-    except KeyError as err:
-        raise InterfaceError(f'named vector lacks signal {err.args[0]!r}') from err
-
-
-def set_duty_trace(msg: JointState, trace) -> JointState:
-    """Put the per-PWM-period duties ``trace`` (n_sub, 3) into a drive-state message's effort."""
-    tr = np.asarray(trace, dtype=np.float64)
-    if tr.ndim != 2 or tr.shape[1] != 3:
-        raise InterfaceError(f'duty trace must have shape (n_sub, 3), got {tr.shape}')
-    msg.effort = array('d', tr.T.ravel())
-    return msg
-
-
-def duty_trace_values(msg: JointState) -> NDArray[np.float64] | None:
-    """The per-PWM-period duties (n_sub, 3) of a drive-state message; None if it has none."""
-    n = len(msg.effort)
-    if n == 0:
-        return None
-    if n % 3:
-        raise InterfaceError(f'drive state: {n} trace values, not a multiple of 3 legs')
-    return np.asarray(msg.effort, dtype=np.float64).reshape(3, n // 3).T.copy()
-
-
-# ----------------------------------------------------------------------------- joint states
-def joint_state_msg(t_ns: int, joint: str, position: float | None = None,
-                    velocity: float | None = None, effort: float | None = None) -> JointState:
-    """A one-joint JointState; fields left ``None`` stay empty (not measured)."""
-    msg = _header(JointState(), t_ns)
-    msg.name = [joint]
-    if position is not None:
-        msg.position = [float(position)]
-    if velocity is not None:
-        msg.velocity = [float(velocity)]
-    if effort is not None:
-        msg.effort = [float(effort)]
-    return msg
-
-
-def joint_state_fields(msg: JointState, joint: str) -> tuple[float | None, float | None,
-                                                               float | None]:
-    """(position, velocity, effort) of ``joint`` in ``msg``; ``None`` where a field is empty."""
-    try:
-        i = list(msg.name).index(joint)
-    except ValueError as err:
-        raise InterfaceError(f'JointState has no joint {joint!r} (has {list(msg.name)})') from err
-
-    def pick(arr):
-        if len(arr) == 0:
-            return None
-        if len(arr) != len(msg.name):
-            raise InterfaceError(f'JointState field length {len(arr)} != {len(msg.name)} names')
-        return float(arr[i])
-    return pick(msg.position), pick(msg.velocity), pick(msg.effort)
-
-
-def vector3_msg(t_ns: int, x: float, y: float, z: float) -> Vector3Stamped:
-    """Vector3Stamped (three line currents i1, i2, i3 in A)."""
-    msg = _header(Vector3Stamped(), t_ns)
-    msg.vector.x, msg.vector.y, msg.vector.z = float(x), float(y), float(z)
-    return msg
-
-
-def vector3_values(msg: Vector3Stamped) -> tuple[float, float, float]:
-    """(x, y, z) of a Vector3Stamped."""
-    return msg.vector.x, msg.vector.y, msg.vector.z
-
-
-def bus_voltage_msg(t_ns: int, u_v: float) -> BatteryState:
-    """Bus voltage as ``BatteryState.voltage`` (V); everything else unknown (NaN)."""
-    msg = _header(BatteryState(), t_ns)
-    msg.voltage = float(u_v)
-    msg.current = math.nan
-    msg.charge = math.nan
-    msg.capacity = math.nan
-    msg.design_capacity = math.nan
-    msg.percentage = math.nan
-    msg.present = True
-    return msg
-
-
-# ----------------------------------------------------------------------------- controller
-def command_msg(t_ns: int, tau_m_des: float, q_d: float = math.nan, dq_d: float = math.nan,
-                ddq_d: float = math.nan) -> JointState:
-    """Controller command of the period starting at ``t_ns``.
-
-    Joint ``motor``: effort = desired motor torque (N m; position/velocity NaN, not commanded).
-    Joint ``link``: the reference of the period, position q_d (rad), velocity dq_d (rad/s),
-    effort carries ddq_d (rad/s^2).
-    """
-    msg = _header(JointState(), t_ns)
-    msg.name = [JOINT_MOTOR, JOINT_LINK]
-    msg.position = [math.nan, float(q_d)]
-    msg.velocity = [math.nan, float(dq_d)]
-    msg.effort = [float(tau_m_des), float(ddq_d)]
-    return msg
-
-
-def command_value(msg: JointState) -> float:
-    """Desired motor torque (N m) of a command message."""
-    _, _, eff = joint_state_fields(msg, JOINT_MOTOR)
-    if eff is None or not math.isfinite(eff):
-        raise InterfaceError(f'command has no finite effort (desired motor torque): {eff!r}')
-    return eff
-
-
-def command_reference(msg: JointState) -> tuple[float, float, float]:
-    """(q_d, dq_d, ddq_d) of a command message (NaN when the sender gave none)."""
-    pos, vel, eff = joint_state_fields(msg, JOINT_LINK)
-    return (math.nan if pos is None else pos, math.nan if vel is None else vel,
-            math.nan if eff is None else eff)
-
-
-# ----------------------------------------------------------------------------- sensors
-def sensor_msgs_of(t_ns: int, q: float, dq: float, theta_m: float, dtheta_m: float,
-                   tau_j: float, i1: float, i2: float, i3: float, u_dc: float) -> dict:
-    """The five sensor messages of one sample, keyed by topic."""
-    return {
-        TOPIC_LINK_ENCODER: joint_state_msg(t_ns, JOINT_LINK, position=q, velocity=dq),
-        TOPIC_MOTOR_ENCODER: joint_state_msg(t_ns, JOINT_MOTOR, position=theta_m,
-                                             velocity=dtheta_m),
-        TOPIC_JOINT_TORQUE: joint_state_msg(t_ns, JOINT_LINK, effort=tau_j),
-        TOPIC_LINE_CURRENTS: vector3_msg(t_ns, i1, i2, i3),
-        TOPIC_BUS_VOLTAGE: bus_voltage_msg(t_ns, u_dc),
-    }
-
-
-def fill_sensor_msg(msg, topic: str, t_ns: int, values) -> object:
-    """Refill a message of :func:`sensor_msgs_of` with ``values`` (order of sensor_values)."""
-    if topic in (TOPIC_LINK_ENCODER, TOPIC_MOTOR_ENCODER):
-        fill_joint_state(msg, [values[0]], [values[1]])
-    elif topic == TOPIC_JOINT_TORQUE:
-        fill_joint_state(msg, effort=[values[0]])
-    elif topic == TOPIC_LINE_CURRENTS:
-        v = msg.vector
-        v.x, v.y, v.z = float(values[0]), float(values[1]), float(values[2])
-    elif topic == TOPIC_BUS_VOLTAGE:
-        msg.voltage = float(values[0])
-    else:
-        raise InterfaceError(f'{topic} is not a sensor topic')
-    return restamp(msg, t_ns)
-
-
-def frame_msg(t_ns: int, counts: dict) -> Header:
-    """The sensor-bus frame of sample ``t_ns``: ``counts`` = messages delivered per topic."""
-    h = Header(frame_id=','.join(f'{SENSOR_TOPIC_NAMES.get(t, t)}={n}' for t, n in
-                                 counts.items()))
-    h.stamp = time_msg(t_ns)
-    return h
-
-
-def frame_counts(msg: Header) -> dict:
-    """``{short topic name: messages delivered}`` of a frame message."""
-    out = {}
-    if not msg.frame_id:
-        return out
-    for item in msg.frame_id.split(','):
-        name, sep, n = item.partition('=')
-        if not sep or not n.isdigit():
-            raise InterfaceError(f'bad frame entry {item!r} in {msg.frame_id!r}')
-        out[name] = int(n)
-    return out
-
-
-def sensor_values(topic: str, msg) -> tuple:
-    """The values a sensor message carries, in the order of :func:`sensor_msgs_of`."""
-    if topic == TOPIC_LINK_ENCODER:
-        p, v, _ = joint_state_fields(msg, JOINT_LINK)
-        return p, v
-    if topic == TOPIC_MOTOR_ENCODER:
-        p, v, _ = joint_state_fields(msg, JOINT_MOTOR)
-        return p, v
-    if topic == TOPIC_JOINT_TORQUE:
-        return (joint_state_fields(msg, JOINT_LINK)[2],)
-    if topic == TOPIC_LINE_CURRENTS:
-        return vector3_values(msg)
-    if topic == TOPIC_BUS_VOLTAGE:
-        return (float(msg.voltage),)
-    raise InterfaceError(f'{topic} is not a sensor topic')
-
-
-# ----------------------------------------------------------------------------- status
-def status_msg(t_ns: int, name: str, level: int, message: str,
-               values: dict[str, object]) -> DiagnosticArray:
-    """A DiagnosticArray with one status (units belong in the keys, e.g. 'misses (-)')."""
-    arr = DiagnosticArray()
-    arr.header.stamp = time_msg(t_ns)
-    st = DiagnosticStatus(level=bytes([level]), name=name, message=message,
-                          hardware_id='joint')
-    st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-    arr.status = [st]
-    return arr
-
-
-# ----------------------------------------------------------------------------- FDI outputs
-def fdi_residuals_msg(t_ns: int, names: Sequence[str], values, thresholds, flags) -> JointState:
-    """Residual vector: name (with unit), value (NaN: not evaluated), threshold, flag."""
-    msg = _header(JointState(), t_ns)
-    msg.name = list(names)
-    n = len(msg.name)
-    vals = [array('d', (float(v) for v in x)) for x in (values, thresholds, flags)]
-    if any(len(v) != n for v in vals):
-        raise InterfaceError(f'residual vector: {n} names, lengths {[len(v) for v in vals]}')
-    msg.position, msg.velocity, msg.effort = vals
-    return msg
-
-
-def fdi_residuals_values(msg: JointState):
-    """``(names, values, thresholds, flags)`` of a residual vector message (numpy arrays)."""
-    n = len(msg.name)
-    if not (len(msg.position) == len(msg.velocity) == len(msg.effort) == n):
-        raise InterfaceError('residual vector: names, values, thresholds and flags differ '
-                             'in length')
-    return (list(msg.name), np.asarray(msg.position, dtype=np.float64),
-            np.asarray(msg.velocity, dtype=np.float64), np.asarray(msg.effort) > 0.5)
-
-
-def fdi_verdict_msg(t_ns: int, suspect: str, flagged: Sequence[str]) -> String:
-    """The isolation verdict: suspected component ('' = none) and the flagged residuals."""
-    import yaml
-    return String(data=yaml.safe_dump({'stamp_ns': int(t_ns), 'suspect': suspect,
-                                       'flagged': list(flagged)}, sort_keys=False))
-
-
-def fdi_verdict_values(msg: String) -> tuple[int, str, list]:
-    """``(stamp_ns, suspect, flagged)`` of a verdict message."""
-    import yaml
-    try:
-        d = yaml.safe_load(msg.data)
-        return int(d['stamp_ns']), str(d['suspect'] or ''), list(d['flagged'] or [])
-    except (yaml.YAMLError, KeyError, TypeError, ValueError) as err:
-        raise InterfaceError(f'not an FDI verdict: {msg.data[:80]!r}') from err
-
-
-def diagnostics_msg(t_ns: int, statuses) -> DiagnosticArray:
-    """A DiagnosticArray of ``(name, level, message, {key (unit): value})`` tuples."""
-    arr = DiagnosticArray()
-    arr.header.stamp = time_msg(t_ns)
-    out = []
-    for name, level, message, values in statuses:
-        st = DiagnosticStatus(level=bytes([level]), name=name, message=message,
-                              hardware_id='joint')
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        out.append(st)
-    arr.status = out
-    return arr
-
-
-# ----------------------------------------------------------------------------- fault management
-#: optional third joint of a command: position 1.0 = drive enabled, 0.0 = inverter off (all
-#: switches open; sent by the controller at the end of a safe stop)
-JOINT_DRIVE = 'drive'
-
-
-def command_off_msg(t_ns: int, q_d: float = math.nan, dq_d: float = math.nan,
-                    ddq_d: float = math.nan) -> JointState:
-    """A command that disables the drive: zero torque and joint ``drive`` at 0.0."""
-    msg = command_msg(t_ns, 0.0, q_d, dq_d, ddq_d)
-    msg.name = [JOINT_MOTOR, JOINT_LINK, JOINT_DRIVE]
-    msg.position = [math.nan, float(q_d), 0.0]
-    msg.velocity = [math.nan, float(dq_d), math.nan]
-    msg.effort = [0.0, float(ddq_d), math.nan]
-    return msg
-
-
-def command_drive_enabled(msg: JointState) -> bool:
-    """False when a command asks for the drive off (joint ``drive`` at position 0.0)."""
-    if JOINT_DRIVE not in msg.name:
-        return True
-    pos, _, _ = joint_state_fields(msg, JOINT_DRIVE)
-    if pos is None or not math.isfinite(pos):
-        raise InterfaceError(f'command joint {JOINT_DRIVE!r} needs a finite position, got {pos!r}')
-    return pos != 0.0
-
-
-def fdi_action_msg(t_ns: int, action: str, verdict: str, since_ns: int,
-                   safe_stop: dict | None = None) -> String:
-    """The fault-management action from plant time ``t_ns`` on.
-
-    ``verdict`` is the FDI verdict it answers (confirmed since ``since_ns``); ``safe_stop`` the
-    braking values the controller uses for ``safe_stop`` (``brake_s``, ``ramp_s`` in s,
-    ``brake_torque_nm`` in N m).
-    """
-    import yaml
-    if action not in FDI_ACTIONS:
-        raise InterfaceError(f'unknown action {action!r} (known: {", ".join(FDI_ACTIONS)})')
-    d = {'stamp_ns': int(t_ns), 'action': action, 'verdict': verdict,
-         'since_ns': int(since_ns)}
-    d.update({k: float(v) for k, v in (safe_stop or {}).items()})
-    return String(data=yaml.safe_dump(d, sort_keys=False))
-
-
-def fdi_action_values(msg: String) -> tuple[int, str, str, int, dict]:
-    """``(stamp_ns, action, verdict, since_ns, safe_stop values)`` of an action message."""
-    import yaml
-    try:
-        d = yaml.safe_load(msg.data)
-        action = str(d['action'])
-        out = (int(d['stamp_ns']), action, str(d.get('verdict') or ''), int(d['since_ns']),
-               {k: float(d[k]) for k in ('brake_s', 'ramp_s', 'brake_torque_nm') if k in d})
-    except (yaml.YAMLError, KeyError, TypeError, ValueError) as err:
-        raise InterfaceError(f'not a fault-management action: {msg.data[:80]!r}') from err
-    if action not in FDI_ACTIONS:
-        raise InterfaceError(f'unknown action {action!r} (known: {", ".join(FDI_ACTIONS)})')
-    return out
-
-
-def parameters_msg(yaml_text: str) -> String:
-    """The run's parameter file (YAML text), published latched."""
-    return String(data=yaml_text)
-
-
-__all__ = [n for n in dir() if n.isupper() or n.endswith('_msg') or n.endswith('_values')
-           or n in ('InterfaceError', 'msg_class', 'restamp', 'fill_joint_state',
-                    'command_reference', 'stamp_ns', 'recorder_qos', 'joint_state_fields',
-                    'command_value', 'sensor_msgs_of', 'fdi_residuals_values',
-                    'fdi_verdict_values', 'set_duty_trace', 'duty_trace_values',
-                    'command_drive_enabled')]
+__all__ = ['ACTION_NONE', 'ACTION_SAFE_STOP', 'ACTION_TOLERATE_MOTOR_ENCODER', 'ACTION_WARN',
+           'FDI_ACTIONS', 'FDI_COMM_GROUP', 'FDI_DIAGNOSTIC_GROUPS', 'FDI_DIAGNOSTIC_TOPICS',
+           'FRAME_ID', 'JOINT_DRIVE', 'JOINT_LINK', 'JOINT_MOTOR', 'NODE_CONTROLLER',
+           'NODE_FAULTS', 'NODE_FDI', 'NODE_PLANT', 'NODE_PLAY', 'NODE_RECORDER', 'NODE_SENSORS',
+           'NODE_SUPERVISOR', 'NS_PER_S', 'QOS_RECORDER_DEPTH', 'SENSOR_TOPICS',
+           'SENSOR_TOPIC_NAMES', 'SERVICE_FAULT_CLEAR', 'SERVICE_FAULT_INJECT',
+           'SERVICE_FAULT_LIST', 'SERVICE_FAULT_LOAD', 'SERVICE_FAULT_REMOVE', 'STREAM_DEPTH',
+           'TOPIC_BUS_VOLTAGE', 'TOPIC_CLOCK', 'TOPIC_COMMAND', 'TOPIC_DIAGNOSTICS',
+           'TOPIC_DRIVE_STATE', 'TOPIC_FAULTS', 'TOPIC_FDI_ACTION', 'TOPIC_FDI_DIAGNOSTICS',
+           'TOPIC_FDI_FLAGS', 'TOPIC_FDI_RESIDUALS', 'TOPIC_FDI_VERDICT', 'TOPIC_JOINT_TORQUE',
+           'TOPIC_LINE_CURRENTS', 'TOPIC_LINK_ENCODER', 'TOPIC_MOTOR_ENCODER',
+           'TOPIC_PLANT_STATUS', 'TOPIC_READY', 'TOPIC_RUN_PARAMETERS', 'TOPIC_SENSOR_FRAME',
+           'TOPIC_TRUE_SIGNALS', 'TOPIC_TYPES', 'QOS_CLOCK', 'QOS_COMMAND', 'QOS_FAULTS',
+           'QOS_FDI_ACTION', 'QOS_LATCHED', 'QOS_STREAM', 'TOPIC_QOS', 'recorder_qos',
+           'InterfaceError', 'msg_class', 'time_msg', 'stamp_ns', 'restamp', 'fill_joint_state',
+           'clock_msg', 'named_vector_msg', 'named_vector_values', 'set_duty_trace',
+           'duty_trace_values', 'joint_state_msg', 'joint_state_fields', 'vector3_msg',
+           'vector3_values', 'bus_voltage_msg', 'command_msg', 'command_value',
+           'command_reference', 'sensor_msgs_of', 'fill_sensor_msg', 'frame_msg', 'frame_counts',
+           'sensor_values', 'status_msg', 'fdi_residuals_msg', 'fdi_residuals_values',
+           'fdi_verdict_msg', 'fdi_verdict_values', 'diagnostics_msg', 'command_off_msg',
+           'command_drive_enabled', 'fdi_action_msg', 'fdi_action_values', 'parameters_msg',
+           'Clock', 'DiagnosticArray', 'Header', 'JointState', 'String']

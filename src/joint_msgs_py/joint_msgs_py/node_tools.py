@@ -9,21 +9,24 @@ are matched, so no sample of a run is published into the void.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 import signal
 import sys
-from typing import Callable
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
+from rclpy.exceptions import ParameterException
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from joint_msgs_py.interface import QOS_LATCHED, TOPIC_READY
-
 
 #: period of repeating the /joint/ready announcement until the run starts [s]
 REPEAT_S = 0.25
@@ -97,46 +100,90 @@ class ReadyAnnouncer:
             self._timer.cancel()
 
 
-def run(make_node: Callable[[], Node], argv: list[str] | None = None,
-        config_errors: tuple = (ValueError,)) -> int:
-    """Jazzy main pattern with an EventsExecutor; returns the process exit code.
+#: what :func:`run` calls to build the node: a node class or any callable taking ``context=``
+NodeFactory = Callable[..., Node]
+#: a drain hook: called as ``drain(node, executor)`` once the spin loop has ended
+DrainHook = Callable[[Node, Executor], object]
 
-    ``config_errors`` raised while the node is built (bad parameters) end the process with
-    exit code 2 and the reason on stderr.  SIGINT and SIGTERM end the spin loop (rclpy's own
-    handler would tear the context down first); then every publisher of the node waits, bounded
-    by ``ACK_TIMEOUT_S``, until its reliable readers acknowledged all it sent -- a reader that
-    fell behind (a loaded recorder) still gets every sample before the writer goes away.
+
+def run(make_node: NodeFactory, argv: list[str] | None = None,
+        config_errors: tuple[type[Exception], ...] = (ValueError,), *, prog: str | None = None,
+        executor: Callable[..., Executor] = EventsExecutor, drain: DrainHook | None = None,
+        ack_timeout_s: float = ACK_TIMEOUT_S) -> int:
+    """The main loop of every node of the graph (jazzy main pattern); returns the exit code.
+
+    Parameters
+    ----------
+    make_node : callable
+        Builds the node; called as ``make_node(context=context)`` with the context this call
+        initialises (``--ros-args`` of ``argv`` apply to it).
+    argv : list of str, optional
+        The command line (default ``sys.argv``).
+    config_errors : tuple of exception types
+        Raised while the node is built (bad parameters, a bad file): exit code 2 and
+        ``<prog>: invalid parameters: <reason>`` on stderr; rclpy's ParameterException too
+        (and unknown ``--ros-args`` or an unreadable ``--params-file``: exit code 2).
+    prog : str, optional
+        The program name of that message (default: the name of ``make_node``).
+    executor : callable
+        The executor class (or factory taking ``context=``): EventsExecutor by default.
+    drain : callable, optional
+        Called as ``drain(node, executor)`` after the loop has ended, while the context is still
+        valid: take what is still queued, flush, publish the last outputs.
+    ack_timeout_s : float
+        How long each publisher then waits for its reliable readers' acknowledgements [s].
+
+    The loop spins until SIGINT or SIGTERM (handled here, so that rclpy does not tear the
+    context down before the drain), until the node sets ``finished`` or until the context is
+    shut down.  Then the drain hook runs and every publisher of the node waits, bounded by
+    ``ack_timeout_s``, until its readers acknowledged all it sent -- a reader that fell behind
+    (a loaded recorder) still gets every sample before the writer goes away.  Last, the node's
+    ``close()`` (if it has one) prints its figures, the node is destroyed and the context shut
+    down.  The exit code is the node's ``exit_code`` (default 0).
     """
-    rclpy.init(args=argv if argv is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
-    stop: list = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
+    prog = prog or getattr(make_node, '__name__', 'node')
+    stop: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, _frame: stop.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    context = Context()
     node = None
-    code = 0
     try:
-        node = make_node()
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-        executor.add_node(node)
-        # spin_once in a loop: EventsExecutor.spin() / spin_until_future_complete() were seen to
-        # hang here (no timers, SIGTERM not honoured) with rclpy 7.1 from the PyPI wheels
-        while rclpy.ok() and not stop and not getattr(node, 'finished', False):
-            executor.spin_once(timeout_sec=0.1)
-        code = getattr(node, 'exit_code', 0)
-        if rclpy.ok():
-            for pub in list(node.publishers):
-                pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
-    except config_errors as err:
-        print(f'{make_node.__name__}: invalid parameters: {err}', file=sys.stderr)
-        code = 2
+        try:
+            rclpy.init(args=argv if argv is not None else sys.argv, context=context,
+                       signal_handler_options=SignalHandlerOptions.NO)
+        except (_rclpy.UnknownROSArgsError, _rclpy.RCLError) as err:
+            print(f'{prog}: invalid ROS arguments: {err}', file=sys.stderr)
+            return 2
+        try:
+            node = make_node(context=context)
+        except (*config_errors, ParameterException) as err:
+            print(f'{prog}: invalid parameters: {err}', file=sys.stderr)
+            return 2
+        return _spin(node, context, executor(context=context), stop, drain, ack_timeout_s)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        return getattr(node, 'exit_code', 0)
     finally:
         if node is not None:
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
             node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+        rclpy.try_shutdown(context=context)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _spin(node: Node, context: Context, executor: Executor, stop: list[int],
+          drain: DrainHook | None, ack_timeout_s: float) -> int:
+    """Spin ``node`` until a stop, drain it, wait for the acks; return its exit code."""
+    executor.add_node(node)
+    # spin_once in a loop: EventsExecutor.spin() / spin_until_future_complete() were seen to
+    # hang here (no timers, SIGTERM not honoured) with rclpy 7.1 from the PyPI wheels
+    while context.ok() and not stop and not getattr(node, 'finished', False):
+        executor.spin_once(timeout_sec=0.1)
+    if context.ok():
+        if drain is not None:
+            drain(node, executor)
+        for pub in list(node.publishers):
+            pub.wait_for_all_acked(Duration(seconds=ack_timeout_s))
+    return getattr(node, 'exit_code', 0)

@@ -8,12 +8,14 @@ its inverse; :func:`ros_parameters` unwraps the ``/**: ros__parameters:`` layout
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 import dataclasses
+from dataclasses import field
 import math
 import re
 import typing
-from dataclasses import field
-from typing import Any, Mapping
+from typing import Any
+
 
 class ParameterError(ValueError):
     """A parameter file or value is invalid; the message names the offending field."""
@@ -57,43 +59,60 @@ class Validated:
 _YAML11_FLOAT = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+')
 
 
+def _to_bool(path: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ParameterError(f'{path} must be true or false, got {value!r}')
+    return value
+
+
+def _to_int(path: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ParameterError(f'{path} must be an integer, got {value!r}')
+    return value
+
+
+def _to_float(path: str, value: Any) -> float:
+    if isinstance(value, str) and _YAML11_FLOAT.fullmatch(value.strip()):
+        # PyYAML (YAML 1.1) reads '1.4e10' as a string; ROS' parser reads it as a double
+        value = float(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f'{path} must be a number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(f'{path} must be finite, got {value!r}')
+    return value
+
+
+def _to_str(path: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ParameterError(f'{path} must be a string, got {value!r}')
+    return value
+
+
+def _to_number_tuple(path: str, value: Any) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)):
+        raise ParameterError(f'{path} must be a list, got {value!r}')
+    out = []
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ParameterError(f'{path}[{i}] must be a finite number, got {v!r}')
+        out.append(float(v))
+    return tuple(out)
+
+
+#: the converter of each scalar field type
+_SCALARS = {bool: _to_bool, int: _to_int, float: _to_float, str: _to_str}
+
+
 def _convert(path: str, tp: Any, value: Any) -> Any:
-    origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ParameterError(f'{path} must be a mapping, got {type(value).__name__}')
         return build(tp, value, path)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ParameterError(f'{path} must be true or false, got {value!r}')
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParameterError(f'{path} must be an integer, got {value!r}')
-        return value
-    if tp is float:
-        if isinstance(value, str) and _YAML11_FLOAT.fullmatch(value.strip()):
-            # PyYAML (YAML 1.1) reads '1.4e10' as a string; ROS' parser reads it as a double
-            value = float(value)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParameterError(f'{path} must be a number, got {value!r}')
-        value = float(value)
-        if not math.isfinite(value):
-            raise ParameterError(f'{path} must be finite, got {value!r}')
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ParameterError(f'{path} must be a string, got {value!r}')
-        return value
-    if tp is tuple or origin is tuple:
-        if not isinstance(value, (list, tuple)):
-            raise ParameterError(f'{path} must be a list, got {value!r}')
-        out = []
-        for i, v in enumerate(value):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ParameterError(f'{path}[{i}] must be a finite number, got {v!r}')
-            out.append(float(v))
-        return tuple(out)
+    if tp in _SCALARS:
+        return _SCALARS[tp](path, value)
+    if tp is tuple or typing.get_origin(tp) is tuple:
+        return _to_number_tuple(path, value)
     raise ParameterError(f'{path}: unsupported field type {tp!r}')
 
 

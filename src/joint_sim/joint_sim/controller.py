@@ -42,6 +42,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from joint_msgs_py.names import (
+    ACTION_NONE, ACTION_SAFE_STOP, ACTION_TOLERATE_MOTOR_ENCODER, ACTION_WARN,
+)
 from joint_sim.params import JointParams
 from joint_sim.sensors import M_DQ, M_DTHETA_M, M_Q, M_TAU_J, M_THETA_M
 from joint_sim.trajectories import TrajectoryKernelParams, reference, trajectory_kernel
@@ -100,9 +103,9 @@ def controller_step(ck: ControllerKernelParams, t: float, meas: NDArray[np.float
 # ----------------------------------------------------------------------------- modes
 MODE_NORMAL, MODE_TOLERANT, MODE_BRAKE, MODE_OFF = range(4)
 MODE_NAMES = ('normal', 'tolerant', 'brake', 'off')
-#: the mode each fault-management action asks for (joint_msgs_py.interface.FDI_ACTIONS)
-ACTION_MODES = {'none': MODE_NORMAL, 'warn': MODE_NORMAL,
-                'tolerate_motor_encoder': MODE_TOLERANT, 'safe_stop': MODE_BRAKE}
+#: the mode each fault-management action (joint_msgs_py.names.FDI_ACTIONS) asks for
+ACTION_MODES = {ACTION_NONE: MODE_NORMAL, ACTION_WARN: MODE_NORMAL,
+                ACTION_TOLERATE_MOTOR_ENCODER: MODE_TOLERANT, ACTION_SAFE_STOP: MODE_BRAKE}
 #: low-pass of the torque-rate term of the estimated motor velocity (tolerant mode) [Hz]
 EST_TAU_RATE_FILTER_HZ = 50.0
 

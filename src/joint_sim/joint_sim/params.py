@@ -17,11 +17,12 @@ wrong types, NaN/inf and out-of-range values raise :class:`ParameterError` namin
 """
 from __future__ import annotations
 
-import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
+import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
@@ -29,10 +30,7 @@ from joint_msgs_py.typed_params import ParameterError, build, ros_parameters, to
 from joint_msgs_py.typed_params import Validated as _Validated
 from joint_msgs_py.typed_params import field_spec as _f
 from joint_sim.sensors import (
-    AnalogSensorParams,
-    EncoderParams,
-    SensorBankParams,
-    TorqueSensorParams,
+    AnalogSensorParams, EncoderParams, SensorBankParams, TorqueSensorParams,
 )
 
 

@@ -9,28 +9,30 @@ spawned from the seed (``SeedSequence(seed).spawn(2)``: sensors, drive ADCs), dr
 from __future__ import annotations
 
 import argparse
-import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
+import sys
+import time
 from typing import Protocol
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from joint_sim.controller import (C_LEN, C_TAU_M_DES, COMMAND_NAMES, COMMAND_UNITS, MS_MODE,
-                                  controller_kernel, controller_mode_step, controller_step,
-                                  new_mode_state)
+from joint_sim.controller import (
+    C_LEN, C_TAU_M_DES, COMMAND_NAMES, COMMAND_UNITS, MS_MODE, controller_kernel,
+    controller_mode_step, controller_step, new_mode_state,
+)
 from joint_sim.params import JointParams, ParameterError, dump_params, load_params
-from joint_sim.plant.core import (N_DRIVE_NOISE, P_LEN, PERIOD_NAMES, PERIOD_UNITS, TR_I1,
-                                  TR_I2, TR_I3, TR_LEN, TR_Q, TR_TAU_J, TR_THETA_M, TR_UDC,
-                                  TRUE_NAMES, TRUE_UNITS, X_Q, X_TH, advance_period,
-                                  initial_drive, initial_state, no_plant_faults, plant_kernel,
-                                  true_signals)
-from joint_sim.sensors import (MEAS_NAMES, MEAS_UNITS, N_MEAS, N_TRUE, T_I1, T_I2,
-                               T_I3, T_Q, T_TAU_J, T_THETA_M, T_UDC, bank_sample,
-                               draw_sensor_noise, new_bank_state)
+from joint_sim.plant.core import (
+    N_DRIVE_NOISE, P_LEN, PERIOD_NAMES, PERIOD_UNITS, TR_I1, TR_I2, TR_I3, TR_LEN, TR_Q, TR_TAU_J,
+    TR_THETA_M, TR_UDC, TRUE_NAMES, TRUE_UNITS, X_Q, X_TH, advance_period, initial_drive,
+    initial_state, no_plant_faults, plant_kernel, true_signals,
+)
+from joint_sim.sensors import (
+    MEAS_NAMES, MEAS_UNITS, N_MEAS, N_TRUE, T_I1, T_I2, T_I3, T_Q, T_TAU_J, T_THETA_M, T_UDC,
+    bank_sample, draw_sensor_noise, new_bank_state,
+)
 
 
 class SimulationError(RuntimeError):
@@ -111,7 +113,7 @@ class FaultHooks(Protocol):
 
 
 class SupervisionHooks(Protocol):
-    """Fault management in the offline loop (``joint_fdi.closed_loop``), per period k.
+    """Fault management in the offline loop (``joint_fdi.evaluation.closed_loop``), per period k.
 
     ``before(k, t, ms)`` may request a controller mode for period k
     (:func:`joint_sim.controller.request_action` on the mode state ``ms``), from what it
@@ -230,7 +232,7 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
         without it the loop runs fully compiled.
     supervisor
         Optional fault management (:class:`SupervisionHooks`, e.g.
-        ``joint_fdi.closed_loop``): the controller follows the modes it requests.  Needs
+        ``joint_fdi.evaluation.closed_loop``): the controller follows the modes it requests.  Needs
         ``faults`` (an empty schedule reproduces the fault-free run).
     allow_divergence
         Return the periods completed so far (the result is shorter than asked) instead of

@@ -4,8 +4,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+import pytest
 
 from joint_sim.params import load_params
 from joint_sim.plant.tables import TableError, bemf_tables, cogging_table

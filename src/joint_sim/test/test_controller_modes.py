@@ -4,15 +4,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+import pytest
 
 from joint_faults.schedule import Schedule
-from joint_sim.controller import (C_DQ_D, C_LEN, C_Q_D, C_TAU_M_DES, MODE_BRAKE, MODE_NORMAL,
-                                  MODE_OFF, MODE_TOLERANT, MS_DTAU, MS_EST_DTH, MS_EST_TH,
-                                  MS_MODE, EST_TAU_RATE_FILTER_HZ, ControllerModeError,
-                                  controller_kernel, controller_mode_step, controller_step,
-                                  new_mode_state, request_action)
+from joint_sim.controller import (
+    C_DQ_D, C_LEN, C_Q_D, C_TAU_M_DES, EST_TAU_RATE_FILTER_HZ, MODE_BRAKE, MODE_NORMAL, MODE_OFF,
+    MODE_TOLERANT, MS_DTAU, MS_EST_DTH, MS_EST_TH, MS_MODE, ControllerModeError, controller_kernel,
+    controller_mode_step, controller_step, new_mode_state, request_action,
+)
 from joint_sim.faults import Injector
 from joint_sim.params import load_params
 from joint_sim.plant.core import P_LEG_OFF_A, PERIOD_NAMES

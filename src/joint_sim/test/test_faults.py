@@ -14,8 +14,9 @@ from joint_faults.catalogue import KINDS
 from joint_faults.schedule import Schedule
 from joint_sim.faults import CommandFaults, CommFaults, Injector
 from joint_sim.params import load_params
-from joint_sim.plant.core import (PF_RATCHET_EVENTS, PF_WEAR_NM, PF_WEAR_ORDER, no_plant_faults,
-                                  wear_torque)
+from joint_sim.plant.core import (
+    PF_RATCHET_EVENTS, PF_WEAR_NM, PF_WEAR_ORDER, no_plant_faults, wear_torque,
+)
 from joint_sim.simulate import simulate
 
 DUR = 1.5
@@ -356,3 +357,15 @@ def test_every_kind_has_a_signature_test():
     src = inspect.getsource(sys.modules[__name__])
     missing = [k for k in KINDS if f"'{k}'" not in src]
     assert missing == []
+
+
+def test_every_catalogue_kind_has_its_action():
+    """A new plant or sensor fault kind in the catalogue fails here until the injector acts."""
+    from joint_faults.catalogue import KINDS
+    from joint_sim.faults.plant import _PLANT_ACTIONS
+    from joint_sim.faults.sensors import _SENSOR_ACTIONS
+    plant = {k for k, spec in KINDS.items() if spec.acts_in == 'plant'}
+    sensors = {k for k, spec in KINDS.items() if spec.acts_in == 'sensors'}
+    assert set(_PLANT_ACTIONS) == plant
+    # the encoder faults act inside the encoder model (SensorFaults.encoders), not on outputs
+    assert set(_SENSOR_ACTIONS) == sensors - {'encoder_skip', 'encoder_line_loss'}

@@ -4,16 +4,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from numpy.testing import assert_allclose
+import pytest
 
 from joint_sim.params import load_params
-from joint_sim.plant.core import (X_DQ, X_IAB, X_IBC, X_ICA, X_Q, X_TH, X_W,
-                                  electrical_step, mechanical_step, no_plant_faults,
-                                  plant_kernel)
+from joint_sim.plant.core import (
+    X_DQ, X_IAB, X_IBC, X_ICA, X_Q, X_TH, X_W, electrical_step, mechanical_step, no_plant_faults,
+    plant_kernel,
+)
 from joint_sim.plant.inverter import SW_OK, SW_OPEN
-from joint_sim.plant.mechanics import (hysteresis_step, lugre_g, lugre_step, spring_energy,
-                                       spring_torque)
+from joint_sim.plant.mechanics import (
+    hysteresis_step, lugre_g, lugre_step, spring_energy, spring_torque,
+)
 
 P = load_params()
 

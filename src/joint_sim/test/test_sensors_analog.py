@@ -10,19 +10,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+import pytest
 
 from joint_sim.sensors import (
-    AnalogSensorParams,
-    SensorParameterError,
-    TorqueSensorParams,
-    adc_code,
-    adc_code_to_value,
-    adc_quantize,
-    analog_measure,
-    torque_measure,
-    torque_ripple,
+    AnalogSensorParams, SensorParameterError, TorqueSensorParams, adc_code, adc_code_to_value,
+    adc_quantize, analog_measure, torque_measure, torque_ripple,
 )
 
 TORQUE = AnalogSensorParams(range_min=-200.0, range_max=200.0, bits=16, noise_std=0.03)
@@ -188,7 +181,9 @@ def test_bad_torque_parameters_raise(kwargs, field):
         TorqueSensorParams(**base)
 
 
-def test_sensor_parameter_error_is_value_error():
-    assert issubclass(SensorParameterError, ValueError)
+def test_numpy_scalars_are_coerced_and_bad_ones_named():
+    """numpy scalars from YAML/arrays become Python numbers; a bad one is a ValueError naming it."""
+    with pytest.raises(ValueError, match=r'AnalogSensorParams\.bits'):
+        AnalogSensorParams(range_min=-1, range_max=1, bits=np.float64(8.5), noise_std=0)
     p = AnalogSensorParams(range_min=-1, range_max=1, bits=np.int32(8), noise_std=0)
     assert type(p.range_min) is float and type(p.bits) is int

@@ -10,36 +10,14 @@ import math
 
 import numba
 import numpy as np
-import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+import pytest
 
 from joint_sim.sensors import (
-    ENC_COUNT,
-    ENC_ERRORS,
-    ENC_INDEX_FLANKS,
-    ENC_INITIALIZED,
-    ENC_LAST_A,
-    ENC_LAST_B,
-    ENC_LAST_Z,
-    ENC_POS,
-    ENC_STATE_LEN,
-    ENC_TRUE_COUNT,
-    ENC_VEL,
-    LINE_A,
-    LINE_B,
-    LINE_STUCK_HIGH,
-    LINE_STUCK_LOW,
-    LINE_Z,
-    QUAD_ILLEGAL,
-    EncoderParams,
-    SensorParameterError,
-    encoder_init,
-    encoder_lines,
-    encoder_true_count,
-    encoder_update,
-    new_encoder_state,
-    no_line_force,
-    quad_step,
+    ENC_COUNT, ENC_ERRORS, ENC_INDEX_FLANKS, ENC_INITIALIZED, ENC_LAST_A, ENC_LAST_B, ENC_LAST_Z,
+    ENC_POS, ENC_STATE_LEN, ENC_TRUE_COUNT, ENC_VEL, LINE_A, LINE_B, LINE_STUCK_HIGH,
+    LINE_STUCK_LOW, LINE_Z, QUAD_ILLEGAL, EncoderParams, SensorParameterError, encoder_init,
+    encoder_lines, encoder_true_count, encoder_update, new_encoder_state, no_line_force, quad_step,
 )
 
 TWO_PI = 2.0 * np.pi

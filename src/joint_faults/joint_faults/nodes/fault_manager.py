@@ -23,17 +23,20 @@ from __future__ import annotations
 import math
 import sys
 
-import yaml
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import SetParameters
+from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+import yaml
 
-from joint_faults.catalogue import (DEFAULT_LIMITS, FIELDS, FaultError, check_limits,
-                                    limits_from_params, make_spec)
+from joint_faults.catalogue import (
+    DEFAULT_LIMITS, FIELDS, FaultError, check_limits, limits_from_params, make_spec,
+)
 from joint_faults.schedule import Schedule
 from joint_msgs_py import interface as itf
 from joint_msgs_py.node_tools import ReadyAnnouncer, declare_observers, run
@@ -57,11 +60,25 @@ def parameter_value(p) -> object:
                      'integer, double or string)')
 
 
+def _fault_yaml(value: object) -> dict:
+    """The fault fields of the string parameter ``fault`` (YAML); FaultError if it is none."""
+    if not isinstance(value, str):
+        raise FaultError('fault', 'must be a string with the fault as YAML')
+    try:
+        d = yaml.safe_load(value)
+    except yaml.YAMLError as err:
+        raise FaultError('fault', f'not valid YAML: {err}') from None
+    if not isinstance(d, dict):
+        raise FaultError('fault', 'must be a YAML mapping of fault fields')
+    return d
+
+
 class FaultManager(Node):
     """Owns the fault schedule of the running graph."""
 
-    def __init__(self) -> None:
-        super().__init__('joint_faults')
+    def __init__(self, *, context: Context | None = None, node_name: str = itf.NODE_FAULTS,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         scenario = self.declare_parameter('scenario_file', '').value
         self.limits = DEFAULT_LIMITS
         self.schedule = Schedule()
@@ -132,46 +149,47 @@ class FaultManager(Node):
         return spec, self.schedule.add(spec)
 
     # ------------------------------------------------------------------ services
+    @staticmethod
+    def _request_fields(params: list, origin: dict) -> dict:
+        """The fault fields of an inject request (FaultError naming the bad parameter).
+
+        ``origin`` gets, per field, the index of the parameter that gave it.
+        """
+        fields: dict = {}
+        if not params:
+            raise FaultError('parameters', 'empty request: give the fault fields '
+                             f'({", ".join(FIELDS)}) or one string parameter "fault"')
+        for i, p in enumerate(params):
+            name = p.name
+            value = parameter_value(p)
+            if name == 'fault':
+                if len(params) != 1:
+                    raise FaultError('fault', 'give either "fault" alone or the fields')
+                d = _fault_yaml(value)
+                fields.update(d)
+                origin.update({k: i for k in d})
+                continue
+            if name.startswith('aux.'):
+                fields.setdefault('aux', {})[name[4:]] = value
+            elif name in FIELDS and name != 'aux':
+                if name in fields:
+                    raise FaultError(name, 'given twice')
+                fields[name] = value
+            else:
+                raise FaultError(name or '(unnamed)', f'unknown field (known: '
+                                 f'{", ".join(FIELDS)}, aux.<name>, or "fault")')
+            origin[name] = i
+        if fields.get('duration_s') == -1.0:
+            fields['duration_s'] = None     # ros2 CLI friendly "permanent"
+        return fields
+
     def _inject(self, request, response):
         self.requests += 1
         params = list(request.parameters)
         results = [SetParametersResult(successful=True, reason='') for _ in params]
-        fields: dict = {}
         origin: dict = {}           # field -> index of the parameter that gave it
         try:
-            if not params:
-                raise FaultError('parameters', 'empty request: give the fault fields '
-                                 f'({", ".join(FIELDS)}) or one string parameter "fault"')
-            for i, p in enumerate(params):
-                name = p.name
-                value = parameter_value(p)
-                if name == 'fault':
-                    if len(params) != 1:
-                        raise FaultError('fault', 'give either "fault" alone or the fields')
-                    if not isinstance(value, str):
-                        raise FaultError('fault', 'must be a string with the fault as YAML')
-                    try:
-                        d = yaml.safe_load(value)
-                    except yaml.YAMLError as err:
-                        raise FaultError('fault', f'not valid YAML: {err}') from None
-                    if not isinstance(d, dict):
-                        raise FaultError('fault', 'must be a YAML mapping of fault fields')
-                    fields.update(d)
-                    origin.update({k: i for k in d})
-                    continue
-                if name.startswith('aux.'):
-                    fields.setdefault('aux', {})[name[4:]] = value
-                elif name in FIELDS and name != 'aux':
-                    if name in fields:
-                        raise FaultError(name, 'given twice')
-                    fields[name] = value
-                else:
-                    raise FaultError(name or '(unnamed)', f'unknown field (known: '
-                                     f'{", ".join(FIELDS)}, aux.<name>, or "fault")')
-                origin[name] = i
-            if fields.get('duration_s') == -1.0:
-                fields['duration_s'] = None     # ros2 CLI friendly "permanent"
-            spec, sched = self._validated(fields)
+            spec, sched = self._validated(self._request_fields(params, origin))
         except FaultError as err:
             self.refused += 1
             bad = self._index_of(err.field, origin, params)
@@ -269,6 +287,11 @@ class FaultManager(Node):
         response.message = self.schedule.to_yaml()
         return response
 
+    def destroy_node(self) -> None:
+        """Destroy the /clock tap node with this one."""
+        self._taps.destroy_node()
+        super().destroy_node()
+
     def close(self) -> None:
         """Print the figures and the published count (read by the launcher)."""
         print(f'fault_manager: {self.requests} requests, {self.refused} refused, '
@@ -278,7 +301,7 @@ class FaultManager(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``fault_manager``."""
-    return run(FaultManager, argv, (FaultError,))
+    return run(FaultManager, argv, (FaultError,), prog='fault_manager')
 
 
 if __name__ == '__main__':

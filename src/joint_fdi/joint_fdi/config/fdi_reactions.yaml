@@ -1,5 +1,5 @@
 # Fault management (thesis 2.2 step 3): what the joint does when the FDI isolates a component.
-# Read by joint_fdi.management.load_policy (the supervisor node, fdi_reaction_benchmark).
+# Read by joint_fdi.online.fault_management.load_policy (the supervisor node, fdi_reaction_benchmark).
 #
 # action: none | warn | tolerate_motor_encoder | safe_stop   (in order of severity)
 #   warn                    the controller carries on; the supervisor reports the verdict
@@ -8,7 +8,7 @@
 #   safe_stop               controlled braking for safe_stop.brake_s, then the inverter off
 #                           (all switches open); latched until restart
 # confirm_s: the verdict must persist this long (s of plant time) before its action is taken.
-#   The FDI holds a verdict for 0.5 s after its last flag (joint_fdi.isolation.HOLD_S), so a
+#   The FDI holds a verdict for 0.5 s after its last flag (joint_fdi.core.isolation.HOLD_S), so a
 #   confirmation below 0.5 s does not filter a single-sample peak, only a verdict that changes.
 fdi_reactions:
   confirm_s: 0.02               # default confirmation of every rule [s]

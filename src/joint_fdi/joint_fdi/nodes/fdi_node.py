@@ -1,44 +1,40 @@
 """FDI node ``joint_fdi``: measured signals in; residuals, flags, verdict, diagnostics out.
 
 Subscribes (deep, reliable) to the FDI input topics (``inputs``), runs
-:class:`joint_fdi.live.LiveFdi` on every message and publishes, per released sample, the
-residual vector and the method flags, the verdict when it changes (latched) and, every 0.1 s of
-plant time and on every level change, the DiagnosticArrays of ``/joint/fdi/diagnostics/<group>``
-and ``/diagnostics``. Dropped, late, duplicate and NaN messages are counted (communication
-diagnostics); a malformed message is logged (throttled), counted and skipped. On SIGINT/SIGTERM
-it takes what is still queued, flushes the aligner, publishes the rest, waits (bounded) for its
-readers' acks and prints ``published <topic> <n>`` lines and ``fdi: samples=.. latency_p50_ms=..
-p99_ms=.. cpu_s=..``.
+:class:`joint_fdi.online.live_pipeline.LiveFdi` on every message and publishes, per released
+sample, the residual vector and the method flags, the verdict when it changes (latched) and,
+every 0.1 s of plant time and on every level change, the DiagnosticArrays of
+``/joint/fdi/diagnostics/<group>`` and ``/diagnostics``. Dropped, late, duplicate and NaN
+messages are counted (communication diagnostics); a malformed message is logged (throttled),
+counted and skipped. On SIGINT/SIGTERM it takes what is still queued, flushes the aligner,
+publishes the rest (its drain hook of :func:`joint_msgs_py.node_tools.run`), waits (bounded) for
+its readers' acks and prints ``published <topic> <n>`` lines and ``fdi: samples=..
+latency_p50_ms=.. p99_ms=.. cpu_s=..``.
 """
 from __future__ import annotations
 
-import signal
-import sys
 import time
 
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
+from rclpy.context import Context
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 
-from joint_fdi.core import FdiError
-from joint_fdi.live import DIAGNOSTIC_GROUPS, FLAG_NAMES, LiveError, LiveFdi, MalformedMessage
-from joint_fdi.params import FdiParameterError, load_fdi_params
-from joint_fdi.recording import COMM_EVENTS
-from joint_fdi.signals import RESIDUAL_NAMES
-from joint_fdi.thresholds import ThresholdError, Thresholds
-from joint_fdi.topics import FDI_INPUT_TOPICS
+from joint_fdi.core.detector import FdiError
+from joint_fdi.core.params import FdiParameterError, load_fdi_params
+from joint_fdi.core.recording import COMM_EVENTS
+from joint_fdi.core.signals import RESIDUAL_NAMES
+from joint_fdi.core.thresholds import ThresholdError, Thresholds
+from joint_fdi.online.live_pipeline import (
+    DIAGNOSTIC_GROUPS, FLAG_NAMES, LiveError, LiveFdi, MalformedMessage,
+)
+from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import ReadyAnnouncer, declare_observers
+from joint_msgs_py.node_tools import ReadyAnnouncer, declare_observers, run
 
 DRAIN_IDLE_S = 0.3      # at exit: stop taking messages after this long without one [s]
 DRAIN_LIMIT_S = 8.0     # ... and after this long in any case [s]
-ACK_TIMEOUT_S = 5.0     # wait for the readers' acks at most this long per publisher [s]
 
 
 class FdiNodeError(ValueError):
@@ -48,8 +44,9 @@ class FdiNodeError(ValueError):
 class FdiNode(Node):
     """Thin node around :class:`LiveFdi`."""
 
-    def __init__(self) -> None:
-        super().__init__('joint_fdi')
+    def __init__(self, *, context: Context | None = None, node_name: str = itf.NODE_FDI,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
 
         def declare(name, default, text):
             return self.declare_parameter(name, default, ParameterDescriptor(
@@ -138,21 +135,19 @@ class FdiNode(Node):
         self.live.mark_published(outs, time.perf_counter())
         self.cpu1 = time.process_time()
 
-    def finish(self, executor) -> None:
-        """Take what is still queued, flush the aligner, publish, wait for the acks."""
+    def drain(self, executor: Executor) -> None:
+        """The drain hook at shutdown: take what is still queued, flush the aligner, publish."""
         t_stop = time.perf_counter()
-        while rclpy.ok() and time.perf_counter() - t_stop < DRAIN_LIMIT_S and \
+        while self.context.ok() and time.perf_counter() - t_stop < DRAIN_LIMIT_S and \
                 time.perf_counter() - max(self.last_rx, t_stop) < DRAIN_IDLE_S:
             executor.spin_once(timeout_sec=0.05)
-        if not rclpy.ok():
+        if not self.context.ok():
             return
         outs = self.live.flush()
         if outs:
             self._publish(outs)
-        for p in self.pubs:
-            p.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
 
-    def report(self) -> None:
+    def close(self) -> None:
         """Print the published counts and the figures (read by the launcher / benchmark)."""
         for topic in sorted(self.counts):
             print(f'published {topic} {self.counts[topic]}')
@@ -167,32 +162,8 @@ class FdiNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point ``fdi`` (jazzy pattern; SIGINT/SIGTERM end the spin, then drain)."""
-    rclpy.init(args=argv if argv is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
-    stop = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
-    node = None
-    try:
-        try:
-            node = FdiNode()
-        except (ValueError, ParameterException) as err:
-            print(f'fdi: invalid parameters: {err}', file=sys.stderr)
-            return 2
-        executor = EventsExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop:
-            executor.spin_once(timeout_sec=0.1)
-        node.finish(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.report()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Console entry point ``fdi`` (SIGINT/SIGTERM end the spin, then the node drains)."""
+    return run(FdiNode, argv, prog='fdi', drain=FdiNode.drain)
 
 
 if __name__ == '__main__':

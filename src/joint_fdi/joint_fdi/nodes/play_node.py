@@ -7,75 +7,85 @@ Every message goes out unchanged (the recorded CDR bytes) with the topic's QoS o
 without a header; ties in bag order) relative to the first one, divided by ``rate`` (1.0 = real
 time, 0 = as fast as possible). Before the first message the node waits until each publisher is
 matched by ``observers`` readers and the nodes of ``wait_for`` have announced themselves on
-/joint/ready, so nothing is lost. At the end it waits (bounded) for the acks and prints
-``published <topic> <n>`` lines and a ``play:`` line. A missing or unreadable bag exits with 2.
+/joint/ready, so nothing is lost; then a steady timer publishes every message that is due.  At
+the end it waits (bounded) for the acks and prints ``published <topic> <n>`` lines and a
+``play:`` line.  A missing or unreadable bag exits with 2, readers that never come with 1.
 """
 from __future__ import annotations
 
 import argparse
+import functools
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
+from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import declare_observers
+from joint_msgs_py.bag import BagError, BagReader
+from joint_msgs_py.node_tools import declare_observers, run, steady_clock
 
 #: never replayed by default: the live FDI's outputs and the start-up handshake
 NOT_REPLAYED = (itf.TOPIC_READY, itf.TOPIC_DIAGNOSTICS, itf.TOPIC_FDI_RESIDUALS,
                 itf.TOPIC_FDI_FLAGS, itf.TOPIC_FDI_VERDICT, *itf.FDI_DIAGNOSTIC_TOPICS)
+#: period of the publishing timer [s]: each tick publishes every message due by then
+TICK_S = 0.001
+#: messages published per tick at most (``rate`` 0), so that a stop request is seen in time
+BURST = 1000
+#: how long the publishers wait at the end for their readers' acknowledgements [s]
+ACK_TIMEOUT_S = 10.0
 
 
 class PlayError(ValueError):
     """The bag cannot be played as asked (missing, unreadable, topic not in it)."""
 
 
+def _stamp_ns(msg: object, log_ns: int) -> int:
+    """Return the message's header (or /clock) stamp in ns, else its log time ``log_ns``."""
+    st = getattr(getattr(msg, 'header', None), 'stamp', None) or getattr(msg, 'clock', None)
+    return int(st.sec) * itf.NS_PER_S + int(st.nanosec) if st is not None else log_ns
+
+
 def load_bag(path: str, topics=None) -> tuple[list, dict]:
     """``([(time_ns, topic, raw cdr), ...] by time, {topic: type})`` of a bag."""
-    from rosbags.highlevel import AnyReader
     p = Path(path)
     if not p.exists():
         raise PlayError(f'{p}: no such bag')
     try:
-        with AnyReader([p]) as reader:
-            have = {c.topic: c.msgtype for c in reader.connections}
-            wanted = list(topics) if topics else [t for t in have if t in itf.TOPIC_TYPES
-                                                  and t not in NOT_REPLAYED]
-            lacking = [t for t in wanted if t not in have]
-            if lacking:
-                raise PlayError(f'{p}: no topic {lacking[0]} (has {", ".join(sorted(have))})')
-            conns = [c for c in reader.connections if c.topic in wanted]
-            items = []
-            for c, log_ns, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, c.msgtype)
-                st = getattr(getattr(msg, 'header', None), 'stamp', None) or \
-                    getattr(msg, 'clock', None)
-                t_ns = int(st.sec) * itf.NS_PER_S + int(st.nanosec) if st is not None else log_ns
-                items.append((t_ns, c.topic, bytes(raw)))
-        # by time, ties in bag order: the recorder takes its queues in turns, so after a stall
-        # its bag order can lag one topic behind the others; the graph sent them by stamp
-        items.sort(key=lambda x: x[0])
-    except PlayError:
-        raise
-    except Exception as err:            # rosbags raises its own error types per storage
+        reader = BagReader(p)
+        have = reader.topics
+        wanted = list(topics) if topics else [t for t in have if t in itf.TOPIC_TYPES
+                                              and t not in NOT_REPLAYED]
+        lacking = [t for t in wanted if t not in have]
+        if lacking:
+            raise PlayError(f'{p}: no topic {lacking[0]} (has {", ".join(sorted(have))})')
+        items = [(_stamp_ns(m.msg, m.log_time_ns), m.topic, bytes(m.raw))
+                 for m in reader.messages(wanted)]
+    except BagError as err:
         raise PlayError(f'{p}: cannot read the bag: {err}') from err
+    # by time, ties in bag order: the recorder takes its queues in turns, so after a stall
+    # its bag order can lag one topic behind the others; the graph sent them by stamp
+    items.sort(key=lambda x: x[0])
     return items, {t: have[t] for t in wanted}
 
 
 class PlayNode(Node):
-    """Publishers for the recorded topics and the start-up wait."""
+    """Publishers for the recorded topics, the start-up wait and the timed publishing.
 
-    def __init__(self, types: dict, rate: float) -> None:
-        super().__init__('joint_play')
+    ``items`` are the messages ``(time_ns, topic, raw cdr)`` by time, ``types`` the type of each
+    topic; the node plays them once its readers are there (at most ``start_timeout_s`` of wall
+    time after it was built; later it ends with ``exit_code`` 1) and sets ``finished`` after
+    the last one.
+    """
+
+    def __init__(self, items: list, types: dict, rate: float, start_timeout_s: float = 60.0, *,
+                 context: Context | None = None, node_name: str = itf.NODE_PLAY,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         self.rate = self.declare_parameter('rate', float(rate), ParameterDescriptor(
             description='playback speed factor [-]: 1.0 real time, 0 as fast as possible',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e4)])).value
@@ -90,28 +100,63 @@ class PlayNode(Node):
         self.ready_nodes: set[str] = set()
         self.create_subscription(itf.String, itf.TOPIC_READY,
                                  lambda m: self.ready_nodes.add(m.data), itf.QOS_LATCHED)
+        self.items = items
+        self.start_timeout_s = start_timeout_s
         self.wall_s = 0.0
+        self.finished = False
+        self.exit_code = 0
+        self._next = 0                  # index of the next item to publish
+        self._t0 = 0.0
+        self._deadline = time.monotonic() + start_timeout_s
+        self._timer = self.create_timer(0.05, self._wait_for_readers, clock=steady_clock())
 
     def matched(self) -> bool:
         """Every publisher has its readers and the awaited nodes have announced themselves."""
         return self.wait_for <= self.ready_nodes and all(
             p.get_subscription_count() >= self.observers for p in self.pubs.values())
 
-    def play(self, items: list) -> None:
-        """Publish every message at its time (scaled by ``rate``)."""
-        if not items:
-            return
-        t0, s0 = time.perf_counter(), items[0][0]
-        for t_ns, topic, raw in items:
-            if self.rate > 0.0:
-                delay = t0 + (t_ns - s0) * 1e-9 / self.rate - time.perf_counter()
-                if delay > 0.0:
-                    time.sleep(delay)
+    def _wait_for_readers(self) -> None:
+        if self.matched():
+            self._timer.cancel()
+            self._t0 = time.perf_counter()
+            self._timer = self.create_timer(TICK_S, self._tick, clock=steady_clock())
+            self._tick()
+        elif time.monotonic() > self._deadline:
+            self._timer.cancel()
+            print(f'play: readers not matched within {self.start_timeout_s} s '
+                  f'(observers {self.observers}, wait_for {sorted(self.wait_for)})',
+                  file=sys.stderr)
+            self.exit_code = 1
+            self.finished = True
+
+    def due_until(self, elapsed_s: float) -> int:
+        """Index after the last item due ``elapsed_s`` of wall time after the first one."""
+        if self.rate <= 0.0:
+            return min(self._next + BURST, len(self.items))
+        s0 = self.items[0][0]
+        n = self._next
+        while n < len(self.items) and (self.items[n][0] - s0) * 1e-9 / self.rate <= elapsed_s:
+            n += 1
+        return n
+
+    def _tick(self) -> None:
+        """Publish every message that is due now (scaled by ``rate``)."""
+        end = self.due_until(time.perf_counter() - self._t0) if self.items else 0
+        for _, topic, raw in self.items[self._next:end]:
             self.pubs[topic].publish(raw)
             self.counts[topic] += 1
-        self.wall_s = time.perf_counter() - t0
-        for p in self.pubs.values():
-            p.wait_for_all_acked(Duration(seconds=10.0))
+        self._next = end
+        if end >= len(self.items):
+            self._timer.cancel()
+            self.wall_s = time.perf_counter() - self._t0
+            self.finished = True
+
+    def close(self) -> None:
+        """Print the published counts and the ``play:`` line (read by the benchmark, tests)."""
+        for topic in sorted(self.counts):
+            print(f'published {topic} {self.counts[topic]}')
+        print(f'play: messages={sum(self.counts.values())} of {len(self.items)} '
+              f'wall_s={self.wall_s:.3f} rate={self.rate:g}', flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -134,38 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     except PlayError as err:
         print(f'play: {err}', file=sys.stderr)
         return 2
-    rclpy.init(args=argv)
-    node = None
-    code = 0
-    try:
-        try:
-            node = PlayNode(types, args.rate)
-        except (ValueError, ParameterException) as err:
-            print(f'play: invalid parameters: {err}', file=sys.stderr)
-            return 2
-        executor = EventsExecutor()
-        executor.add_node(node)
-        deadline = time.monotonic() + args.start_timeout
-        while rclpy.ok() and not node.matched() and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        if node.matched():
-            node.play(items)
-        else:
-            print(f'play: readers not matched within {args.start_timeout} s '
-                  f'(observers {node.observers}, wait_for {sorted(node.wait_for)})',
-                  file=sys.stderr)
-            code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            for topic in sorted(node.counts):
-                print(f'published {topic} {node.counts[topic]}')
-            print(f'play: messages={sum(node.counts.values())} of {len(items)} '
-                  f'wall_s={node.wall_s:.3f} rate={node.rate:g}', flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    make_node = functools.partial(PlayNode, items, types, args.rate, args.start_timeout)
+    return run(make_node, argv, prog='play', ack_timeout_s=ACK_TIMEOUT_S)
 
 
 if __name__ == '__main__':

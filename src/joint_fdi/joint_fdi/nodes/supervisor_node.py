@@ -1,13 +1,13 @@
 """Supervisor node ``joint_supervisor``: the FDI verdict in, the fault-management action out.
 
-Runs :class:`joint_fdi.management.Supervisor` (policy: ``reactions_file``, '' = the shipped
-``config/fdi_reactions.yaml``) on the FDI's verdicts (``/joint/fdi/verdict``, latched, published
-on change).  Its time is the FDI's sample time: every FDI flags message (``/joint/fdi/flags``,
-one per evaluated sample) steps the supervisor at that sample's stamp with the newest verdict
-stamped at or before it, so a confirmation time is counted in plant time, as offline
-(:mod:`joint_fdi.closed_loop`).  When the action changes (and once at the first sample) it
-publishes it latched on ``/joint/fdi/action`` (``stamp_ns``, ``action``, ``verdict``,
-``since_ns`` and the safe-stop values) -- the controller carries it out -- and a
+Runs :class:`joint_fdi.online.fault_management.Supervisor` (policy: ``reactions_file``, '' = the
+shipped ``config/fdi_reactions.yaml``) on the FDI's verdicts (``/joint/fdi/verdict``, latched,
+published on change).  Its time is the FDI's sample time: every FDI flags message
+(``/joint/fdi/flags``, one per evaluated sample) steps the supervisor at that sample's stamp with
+the newest verdict stamped at or before it, so a confirmation time is counted in plant time, as
+offline (:mod:`joint_fdi.evaluation.closed_loop`).  When the action changes (and once at the
+first sample) it publishes it latched on ``/joint/fdi/action`` (``stamp_ns``, ``action``,
+``verdict``, ``since_ns`` and the safe-stop values) -- the controller carries it out -- and a
 ``joint_fdi/supervisor`` status on ``/diagnostics`` (OK none, WARN warn / tolerate, ERROR safe
 stop), also every ``diagnostics_period_s`` of plant time.  At exit it prints ``published <topic>
 <n>`` and ``supervisor: action=.. verdict=.. changes=..``.
@@ -17,22 +17,25 @@ from __future__ import annotations
 import bisect
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from joint_fdi.management import ReactionError, Supervisor, load_policy
+from joint_fdi.online.fault_management import ReactionError, Supervisor, load_policy
 from joint_msgs_py import interface as itf
 from joint_msgs_py.node_tools import ReadyAnnouncer, declare_observers, run
 
 #: diagnostic level of each action (OK, WARN, WARN, ERROR)
-LEVELS = {'none': 0, 'warn': 1, 'tolerate_motor_encoder': 1, 'safe_stop': 2}
+LEVELS = {itf.ACTION_NONE: 0, itf.ACTION_WARN: 1, itf.ACTION_TOLERATE_MOTOR_ENCODER: 1,
+          itf.ACTION_SAFE_STOP: 2}
 
 
 class SupervisorNode(Node):
     """Thin node around :class:`Supervisor`."""
 
-    def __init__(self) -> None:
-        super().__init__('joint_supervisor')
+    def __init__(self, *, context: Context | None = None, node_name: str = itf.NODE_SUPERVISOR,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
 
         def declare(name, default, text, **kw):
             return self.declare_parameter(name, default, ParameterDescriptor(
@@ -94,7 +97,7 @@ class SupervisorNode(Node):
         action = self.supervisor.step(t_ns * 1e-9, self.verdict)
         d = self.supervisor.decision
         if action != self.published_action:
-            since = d.since_s if d.action != 'none' else t_ns * 1e-9
+            since = d.since_s if d.action != itf.ACTION_NONE else t_ns * 1e-9
             self._send(self.pub_action, itf.fdi_action_msg(
                 t_ns, action, d.verdict, int(round(since * 1e9)), self.policy.safe_stop.values()))
             if self.published_action is not None:
@@ -113,7 +116,7 @@ class SupervisorNode(Node):
                   'verdict since (s)': f'{d.since_s:.3f}', 'action at (s)': f'{d.at_s:.3f}'}
         self._send(self.pub_diag, itf.diagnostics_msg(t_ns, [(
             'joint_fdi/supervisor', LEVELS[d.action],
-            d.action if d.action == 'none' else f'{d.action} ({d.verdict})', values)]))
+            d.action if d.action == itf.ACTION_NONE else f'{d.action} ({d.verdict})', values)]))
 
     def _send(self, pub, msg) -> None:
         pub.publish(msg)
@@ -130,7 +133,7 @@ class SupervisorNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``supervisor``."""
-    return run(SupervisorNode, argv, (ReactionError, ValueError))
+    return run(SupervisorNode, argv, (ReactionError, ValueError), prog='supervisor')
 
 
 if __name__ == '__main__':

@@ -1,11 +1,11 @@
 """The joint nodes' plumbing (:mod:`joint_msgs_py.node_tools`), joint_sim's parameter errors."""
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any
 
 from rclpy.node import Node
 
-from joint_msgs_py.node_tools import REPEAT_S, ReadyAnnouncer, declare, steady_clock
+from joint_msgs_py.node_tools import REPEAT_S, NodeFactory, ReadyAnnouncer, declare, steady_clock
 from joint_msgs_py.node_tools import declare_observers as _declare_observers
 from joint_msgs_py.node_tools import run as _run
 from joint_sim.params import ParameterError
@@ -51,6 +51,6 @@ def follow_faults(node: Node, layers) -> None:
     node.create_subscription(String, itf.TOPIC_FAULTS, on_faults, itf.QOS_LATCHED)
 
 
-def run(make_node: Callable[[], Node], argv: list[str] | None = None) -> int:
-    """Jazzy main pattern; a ParameterError while building the node exits with code 2."""
-    return _run(make_node, argv, (ParameterError,))
+def run(make_node: NodeFactory, argv: list[str] | None = None, **options: Any) -> int:
+    """:func:`joint_msgs_py.node_tools.run`; a ParameterError while building exits with code 2."""
+    return _run(make_node, argv, (ParameterError,), **options)

@@ -21,17 +21,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from joint_msgs_py import interface as itf
-from joint_sim.controller import C_DDQ_D, C_DQ_D, C_LEN, C_Q_D, C_TAU_M_DES, MODE_NAMES, \
-    MS_MODE, ControllerModeError, controller_kernel, controller_mode_step, controller_step, \
-    new_mode_state, request_action
+from joint_sim.controller import (
+    C_DDQ_D, C_DQ_D, C_LEN, C_Q_D, C_TAU_M_DES, MODE_NAMES, MS_MODE, ControllerModeError,
+    controller_kernel, controller_mode_step, controller_step, new_mode_state, request_action,
+)
 from joint_sim.nodes.common import ReadyAnnouncer, declare, declare_observers, run
 from joint_sim.params import ParameterError
 from joint_sim.ros_params import declare_joint_params
-from joint_sim.sensors import (M_DQ, M_DTHETA_M, M_I1, M_I2, M_I3, M_Q, M_TAU_J, M_THETA_M,
-                               M_UDC, N_MEAS)
+from joint_sim.sensors import (
+    M_DQ, M_DTHETA_M, M_I1, M_I2, M_I3, M_Q, M_TAU_J, M_THETA_M, M_UDC, N_MEAS,
+)
 
 _SLOTS = {
     itf.TOPIC_LINK_ENCODER: (M_Q, M_DQ),
@@ -54,8 +58,9 @@ _MODE_LEVEL = (0, 1, 2, 2)
 class ControllerNode(Node):
     """The outer torque-control loop as a node."""
 
-    def __init__(self) -> None:
-        super().__init__('joint_controller')
+    def __init__(self, *, context: Context | None = None, node_name: str = itf.NODE_CONTROLLER,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         self.jp = declare_joint_params(self)
         observers = declare_observers(self)
         self.reaction = declare(self, 'reaction', False, 'follow the fault-management action '
@@ -190,7 +195,7 @@ class ControllerNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``controller``."""
-    return run(ControllerNode, argv)
+    return run(ControllerNode, argv, prog='controller')
 
 
 if __name__ == '__main__':

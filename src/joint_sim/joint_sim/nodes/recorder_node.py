@@ -12,29 +12,30 @@ most one poll period after it arrived).  With ``use_sim_time:=true`` that is the
 time from /clock (0 before the first /clock message), otherwise the system time; the signal's own
 time is its ``header.stamp``.  The bag layer (``joint_msgs_py.bag``) writes a chunk out at least
 every 0.25 s, so a killed recorder leaves a bag that ``bag_reindex`` repairs.  On SIGINT/SIGTERM
-the node takes what the middleware already holds, closes the bag, prints ``recorded <topic>
-<count>`` per topic and writes ``<bag>/record_summary.yaml``.
+the node takes what the middleware already holds (the drain hook of
+:func:`joint_msgs_py.node_tools.run`), closes the bag, prints ``recorded <topic> <count>`` per
+topic and writes ``<bag>/record_summary.yaml``.
 """
 from __future__ import annotations
 
 import importlib
 from pathlib import Path
-import signal
 import sys
 
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.context import Context
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 import yaml
 
 from joint_msgs_py import interface
 from joint_msgs_py.bag import BagError, BagWriter
+from joint_msgs_py.node_tools import run
 
 DISCOVERY_PERIOD_S = 0.5
 #: never picked up by discovery (name them in ``topics`` to record them anyway)
@@ -51,8 +52,10 @@ def _msg_class(msgtype: str) -> type:
 class RecorderNode(Node):
     """Record the interface topics, and discovered ones, into a bag."""
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__('recorder', **kwargs)
+    def __init__(self, *, context: Context | None = None,
+                 node_name: str = interface.NODE_RECORDER,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
 
         def declare(name: str, default, text: str, **extra):
             return self.declare_parameter(name, default, ParameterDescriptor(
@@ -80,6 +83,7 @@ class RecorderNode(Node):
         self._subs: list = []
         self._wanted = set(topics)
         self._skipped: set[str] = set()
+        self._drained = 0               # messages taken by the drain hook at shutdown
         for topic in topics:
             if topic in interface.TOPIC_TYPES:      # others wait for discovery to know the type
                 self._subscribe(topic, interface.TOPIC_TYPES[topic], interface.recorder_qos(topic),
@@ -122,10 +126,14 @@ class RecorderNode(Node):
             self._subscribe(topic, types[0], qos, offered)
 
     def _poll(self) -> None:
-        self.drain()
+        self.take_all()
         self._bag.flush_if_due()    # an idle bag still gets its last chunk out in time
 
-    def drain(self) -> int:
+    def drain(self, executor: Executor | None = None) -> None:
+        """The drain hook at shutdown: write what the subscriptions still hold."""
+        self._drained += self.take_all()
+
+    def take_all(self) -> int:
         """Take and write whatever the subscriptions hold now (works after rclpy shut down)."""
         write, clock, taken_n, busy = self._bag.write, self.get_clock(), 0, True
         while busy and taken_n < DRAIN_LIMIT:
@@ -139,17 +147,21 @@ class RecorderNode(Node):
                     busy = True
         return taken_n
 
+    def destroy_node(self) -> None:
+        """Destroy the taps with this node."""
+        self._taps.destroy_node()
+        super().destroy_node()
+
     def close(self) -> None:
         """Drain, close the bag, print one line per topic and write record_summary.yaml."""
         if self._bag.closed:
             return
         try:
-            drained = self.drain()
+            drained = self._drained + self.take_all()
         finally:
             self._bag.close()
-            self._taps.destroy_node()
         counts = self._bag.counts
-        # after a signal the context is gone: log without the node's /rosout publisher
+        # after an external shutdown the context is gone: log without the node's /rosout
         logger = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(
             f'{self.get_name()}.shutdown')
         logger.info(f'closed {self._bag.path}: {sum(counts.values())} messages '
@@ -163,38 +175,10 @@ class RecorderNode(Node):
             yaml.safe_dump(summary, sort_keys=False))
 
 
-def _after_rclpy_sigint(signum: int, frame) -> None:
-    """Do nothing: the Python SIGINT handler below rclpy's.
-
-    rclpy's handler shuts the context down, then calls this one instead of raising
-    KeyboardInterrupt, which could otherwise cut a bag write in half.
-    """
-
-
-def main(args: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM; returns the exit code (2: bad parameters or bag path)."""
-    signal.signal(signal.SIGINT, _after_rclpy_sigint)   # before rclpy.init, which chains to it
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = RecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        if rclpy.ok():
-            raise       # otherwise the shutdown raced the executor building its wait set
-    except (BagError, ParameterException) as err:
-        print(f'recorder: {err}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run(RecorderNode, argv, (BagError,), prog='recorder', executor=SingleThreadedExecutor,
+               drain=RecorderNode.drain)
 
 
 if __name__ == '__main__':

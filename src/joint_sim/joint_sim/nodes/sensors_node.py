@@ -12,23 +12,25 @@ this frame carried), which is the controller's cycle trigger.
 from __future__ import annotations
 
 import numpy as np
+from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from joint_msgs_py import interface as itf
 from joint_sim.faults import TOPIC_SLOTS, CommFaults, SensorFaults
-from joint_sim.nodes.common import (ReadyAnnouncer, declare, declare_observers, follow_faults,
-                                    run)
+from joint_sim.nodes.common import ReadyAnnouncer, declare, declare_observers, follow_faults, run
 from joint_sim.plant.core import TR_Q, TR_THETA_M, TRUE_NAMES
 from joint_sim.ros_params import declare_joint_params
-from joint_sim.sensors import (N_MEAS, N_TRUE, bank_sample, draw_sensor_noise, new_bank_state)
+from joint_sim.sensors import N_MEAS, N_TRUE, bank_sample, draw_sensor_noise, new_bank_state
 from joint_sim.simulate import noise_generators, true_to_sensor_input
 
 
 class SensorsNode(Node):
     """Measured signals from true ones, one message per sensor and sample."""
 
-    def __init__(self) -> None:
-        super().__init__('joint_sensors')
+    def __init__(self, *, context: Context | None = None, node_name: str = itf.NODE_SENSORS,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         self.jp = declare_joint_params(self)
         observers = declare_observers(self)
         p = self.jp.params
@@ -114,7 +116,7 @@ class SensorsNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``sensors``."""
-    return run(SensorsNode, argv)
+    return run(SensorsNode, argv, prog='sensors')
 
 
 if __name__ == '__main__':

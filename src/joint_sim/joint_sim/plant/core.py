@@ -24,20 +24,20 @@ from typing import NamedTuple
 import numba
 import numpy as np
 from numpy.typing import NDArray
-
-from joint_sim.drive import (DRV_DUTY_A, DRV_IQ, DRV_IQ_REF, DRV_LEN, drive_init,
-                             drive_step, speed_filter_coefficient)
-from joint_sim.params import JointParams
-from joint_sim.plant.inverter import (LEG_DIODE_HIGH, LEG_DIODE_LOW, LEG_DRIVEN,
-                                      LEG_FLOATING, SW_OK, project_zero_line_currents,
-                                      terminal_voltages)
-from joint_sim.plant.mechanics import (hysteresis_step, lugre_g, lugre_step, rigid_rhs,
-                                       spring_torque)
-from joint_sim.plant.motor import discretize
-from joint_sim.plant.tables import (bemf_tables, cogging_table, periodic_lookup,
-                                    periodic_lookup_row)
-from joint_sim.sensors import analog_measure
 from scipy.linalg import expm
+
+from joint_sim.drive import (
+    DRV_DUTY_A, DRV_IQ, DRV_IQ_REF, DRV_LEN, drive_init, drive_step, speed_filter_coefficient,
+)
+from joint_sim.params import JointParams
+from joint_sim.plant.inverter import (
+    LEG_DIODE_HIGH, LEG_DIODE_LOW, LEG_DRIVEN, LEG_FLOATING, SW_OK, project_zero_line_currents,
+    terminal_voltages,
+)
+from joint_sim.plant.mechanics import hysteresis_step, lugre_g, lugre_step, rigid_rhs, spring_torque
+from joint_sim.plant.motor import discretize
+from joint_sim.plant.tables import bemf_tables, cogging_table, periodic_lookup, periodic_lookup_row
+from joint_sim.sensors import analog_measure
 
 X_TH, X_W, X_Q, X_DQ, X_TAU_H, X_ZM, X_ZL, X_IAB, X_IBC, X_ICA = range(10)
 X_LEN = 10

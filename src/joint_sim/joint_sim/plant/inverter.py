@@ -101,7 +101,7 @@ def _g_and_r(l_inv, r_ohm, i_ph, e, g, r):
 
 
 @numba.njit(cache=True, error_model='numpy')
-def terminal_voltages(duty: NDArray[np.float64], enabled: NDArray[np.bool_],
+def terminal_voltages(duty: NDArray[np.float64], enabled: NDArray[np.bool_],  # noqa: C901,PLR0915 -- compiled kernel
                       health: NDArray[np.int64], i_ph: NDArray[np.float64],
                       e: NDArray[np.float64], u_dc: float, v_f: float, r_ohm: float,
                       l_inv: NDArray[np.float64], v_out: NDArray[np.float64],

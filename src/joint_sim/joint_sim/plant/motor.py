@@ -52,7 +52,7 @@ SQRT3_2 = math.sqrt(3.0) / 2.0
 
 @numba.njit(cache=True, error_model='numpy')
 def park(x0: float, x1: float, x2: float, theta_e: float):
-    """dq components of a phase quantity: ``x_k = x_d cos(theta_e - phi_k) + x_q sin(...)``.
+    """Dq components of a phase quantity: ``x_k = x_d cos(theta_e - phi_k) + x_q sin(...)``.
 
     ``phi = (0, 2 pi/3, -2 pi/3)`` for (ab, bc, ca), matching the BEMF shapes
     ``lambda_ab = sin(theta_e)``, ``lambda_bc = sin(theta_e - 2 pi/3)``,

@@ -31,10 +31,10 @@ ADC model (ideal ``bits``-bit converter over ``[range_min, range_max]``)
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import numbers
 import typing
-from dataclasses import dataclass
 
 import numba
 import numpy as np

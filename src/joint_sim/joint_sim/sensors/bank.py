@@ -24,30 +24,19 @@ State ``state`` (length ``BANK_STATE_LEN``): link decoder in
 
 from __future__ import annotations
 
-import typing
 from dataclasses import dataclass
+import typing
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from .analog import (
-    AnalogKernelParams,
-    AnalogSensorParams,
-    SensorParameterError,
-    TorqueKernelParams,
-    TorqueSensorParams,
-    analog_measure,
-    torque_measure,
+    AnalogKernelParams, AnalogSensorParams, SensorParameterError, TorqueKernelParams,
+    TorqueSensorParams, analog_measure, torque_measure,
 )
 from .encoder import (
-    ENC_POS,
-    ENC_STATE_LEN,
-    ENC_VEL,
-    LINE_NORMAL,
-    EncoderKernelParams,
-    EncoderParams,
-    encoder_init,
+    ENC_POS, ENC_STATE_LEN, ENC_VEL, LINE_NORMAL, EncoderKernelParams, EncoderParams, encoder_init,
     encoder_update,
 )
 

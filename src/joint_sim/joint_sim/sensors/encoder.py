@@ -48,9 +48,9 @@ below 2**53): see the ``ENC_*`` slot constants.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import typing
-from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -298,7 +298,7 @@ def encoder_init(state: NDArray[np.float64], p: EncoderKernelParams, theta0_rad:
 
 
 @numba.njit(cache=True)
-def encoder_update(
+def encoder_update(  # noqa: C901,PLR0915 -- compiled kernel
     state: NDArray[np.float64],
     p: EncoderKernelParams,
     theta_true_rad: float,

@@ -1,0 +1,78 @@
+"""ROS 2 launch file of the joint graph (for users with a ROS 2 install and launch_ros).
+
+    ros2 launch joint_bringup joint_graph.launch.py mode:=lockstep duration_s:=3.0 bag:=bags/run1
+    ros2 launch joint_bringup joint_graph.launch.py reaction:=true     # with fault management
+
+Starts the recorder (unless ``record:=false``), the FDI node (joint_fdi ``fdi``), the sensor
+publishers, the torque controller and the plant, all with the same parameter file; the plant
+ends the run after ``duration_s`` and the launch shuts the rest down (SIGINT). Without ``ros2
+launch`` use the ``run_graph`` console script, which does the same and also checks the recording
+and writes the plots.  With ``reaction:=true`` the fault-management ``supervisor`` (joint_fdi)
+maps the FDI's verdict to an action that the controller carries out (the plant does not wait for
+the supervisor here; its action topic is latched, ``run_graph --reaction on`` waits for it).
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.conditions import IfCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from joint_msgs_py import names
+
+
+def generate_launch_description():
+    params = os.path.join(get_package_share_directory('joint_sim'), 'config',
+                          'joint_params.yaml')
+    params_file = LaunchConfiguration('params_file')
+    record = LaunchConfiguration('record')
+    observers = LaunchConfiguration('observers')
+    reaction = LaunchConfiguration('reaction')
+    common = [params_file, {'observers': observers}]
+    plant = Node(package='joint_sim', executable='plant', name=names.NODE_PLANT, output='screen',
+                 parameters=common + [{'mode': LaunchConfiguration('mode'),
+                                       'duration_s': LaunchConfiguration('duration_s'),
+                                       'wait_faults': True,
+                                       'wait_for': [names.NODE_SENSORS,
+                                                    names.NODE_CONTROLLER, names.NODE_FAULTS,
+                                                    names.NODE_FDI]}])
+    return LaunchDescription([
+        DeclareLaunchArgument('params_file', default_value=params),
+        DeclareLaunchArgument('mode', default_value='lockstep',
+                              description="'lockstep' or 'realtime'"),
+        DeclareLaunchArgument('duration_s', default_value='3.0'),
+        DeclareLaunchArgument('record', default_value='true'),
+        DeclareLaunchArgument('observers', default_value='1',
+                              description='monitor nodes every publisher waits for (recorder)'),
+        DeclareLaunchArgument('bag', default_value='bags/launch_run'),
+        DeclareLaunchArgument('scenario_file', default_value='',
+                              description='fault scenario YAML ("" = none)'),
+        DeclareLaunchArgument('reaction', default_value='false',
+                              description='fault management: supervisor + controller reaction'),
+        Node(package='joint_faults', executable='fault_manager', name=names.NODE_FAULTS,
+             output='screen', parameters=[{'observers': observers,
+                                           'scenario_file': LaunchConfiguration(
+                                               'scenario_file')}]),
+        Node(package='joint_sim', executable='recorder', name='joint_recorder', output='screen',
+             condition=IfCondition(record),
+             parameters=[{'bag_path': LaunchConfiguration('bag'), 'params_file': params_file,
+                          'use_sim_time': True}]),
+        # the FDI: shipped FDI parameters and thresholds, times from the message stamps
+        Node(package='joint_fdi', executable='fdi', name=names.NODE_FDI, output='screen',
+             parameters=[{'observers': observers}]),
+        # sensors and controller take their times from the message stamps (no /clock needed)
+        Node(package='joint_sim', executable='sensors', name=names.NODE_SENSORS, output='screen',
+             parameters=common + [{'wait_faults': True}]),
+        Node(package='joint_fdi', executable='supervisor', name=names.NODE_SUPERVISOR,
+             output='screen', condition=IfCondition(reaction),
+             parameters=[{'observers': observers}]),
+        Node(package='joint_sim', executable='controller', name=names.NODE_CONTROLLER,
+             output='screen', parameters=common + [{'reaction': reaction}]),
+        plant,
+        RegisterEventHandler(OnProcessExit(target_action=plant,
+                                           on_exit=[EmitEvent(event=Shutdown())])),
+    ])

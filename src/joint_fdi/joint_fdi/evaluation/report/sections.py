@@ -1,0 +1,428 @@
+"""Sections of the campaign report beyond the detection matrices.
+
+The report is :mod:`joint_fdi.evaluation.report.document`; these are its sections:
+
+- the issue's targets (achieved, met / not met);
+- the faults no method can see and the observable faults the FDI misses, with reasons;
+- thesis Tables 5.2, 5.3, 6.3-6.5 beside ours, every differing cell with its reason;
+- fault identification, fault management (``fdi_reaction_benchmark`` JSON), wall time.
+
+Every function returns Markdown lines; none of them runs a simulation.
+"""
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from collections.abc import Sequence
+import math
+
+import numpy as np
+
+from joint_fdi.core.signals import RESIDUAL_NAMES
+from joint_fdi.evaluation.detection_tables import NONE
+from joint_fdi.evaluation.fault_cases import PROTOTYPE_ROWS
+from joint_fdi.evaluation.report import explanations as explain
+from joint_fdi.evaluation.report.scenario_summary import (
+    detected_as_asked, fault_key, lasting_change, magnitude, mark_of, observable, variant,
+)
+from joint_fdi.evaluation.thesis_reference import (
+    ALTERNATIVES, INTERPRETED, SIMULATED_KEYS, TABLES, ThesisTable, compare, row_name,
+)
+
+
+def cell(text: str) -> str:
+    """Text for a Markdown table cell (``|`` escaped)."""
+    return str(text).replace('|', '\\|')
+
+
+def _fmt_mag(m) -> str:
+    return '-' if m is None else f'{m:g}' if isinstance(m, (int, float)) else str(m)
+
+
+def _met(m) -> str:
+    return {True: 'met', False: '**not met**', None: 'no data'}[m]
+
+
+def targets_section(targets: Sequence[dict]) -> list[str]:
+    """The targets table."""
+    out = ['## Targets', '', '| target | required | achieved | |', '|---|---|---|---|']
+    for t in targets:
+        note = f" ({t['note']})" if t.get('note') else ''
+        out.append(f"| {t['name']} | {t['target']} | {t['achieved']}{note} | "
+                   f"{_met(t['met'])} |")
+    return out + ['', 'A fault is *observable* when it moves a measured signal (q, theta_m, '
+                  'tau_J, the line currents, i_q, U_dc) by more than 5 x its noise / '
+                  'resolution level against the same run without the fault (same seed), or '
+                  'changes what the communication checks see; a change that lasts asks for a '
+                  'steady flag, a transient one (a single-sample peak) for at least a short '
+                  'peak.', '']
+
+
+# ----------------------------------------------------------------------------- observability
+def _groups(runs: Sequence[dict]) -> dict[tuple, list]:
+    g: dict[tuple, list] = defaultdict(list)
+    for s in runs:
+        g[(variant(s),) + fault_key(s) + (magnitude(s),)].append(s)
+    return g
+
+
+def observability_sections(a: dict) -> list[str]:
+    """Unobservable faults and observable-but-undetected faults, with reasons."""
+    runs = [s for s in a['runs'] if observable(s) is not None]
+    if not runs:
+        return ['## Observability', '', 'The summaries carry no observability (a campaign '
+                'run before the fault-free twins were recorded): rerun the campaign.', '']
+    ctx = explain.physics_context((a.get('meta') or {}).get('levels'))
+    out = ['## Faults no method can see', '',
+           'Fault runs whose measured signals stayed within 5 noise levels of the fault-free '
+           'twin (and whose messages arrived as without the fault): no method can detect them '
+           'from these signals.', '',
+           '| variant | fault | target | magnitude | runs | largest change | reason |',
+           '|---|---|---|---|---|---|---|']
+    unobs = 0
+    for (var, kind, target, mag), rs in sorted(_groups(runs).items(), key=str):
+        bad = [s for s in rs if not observable(s)]
+        if not bad:
+            continue
+        unobs += len(bad)
+        ev = explain.evidence(bad, ())
+        s = ev['strongest']
+        big = (f"`{s}` {explain.format_or_dash(ev['signal'].get(s, (None, None))[1], '.2g')} x"
+               if s else '-')
+        why = explain.unobservable_reason((kind, target), ev, ctx)
+        out.append(f'| {var} | `{kind}` | `{target}` | {_fmt_mag(mag)} | {len(bad)}/{len(rs)} '
+                   f'| {big} | {cell(why)} |')
+    if not unobs:
+        out.append('| - | none | | | | | |')
+    out += ['', '## Observable faults the FDI misses', '',
+            'Fault runs that are observable but were not detected as asked (no steady flag '
+            'where the change lasts, no flag at all where it is transient), with the evidence '
+            'and the physics.', '',
+            '| variant | fault | target | magnitude | missed | largest change | closest '
+            'residual (max \\|r\\|/thr) | reason |', '|---|---|---|---|---|---|---|---|']
+    missed = 0
+    for (var, kind, target, mag), rs in sorted(_groups(runs).items(), key=str):
+        bad = [s for s in rs if observable(s) and not detected_as_asked(s)]
+        if not bad:
+            continue
+        missed += len(bad)
+        ev = explain.evidence(bad, RESIDUAL_NAMES)
+        best = _closest(bad)
+        s = ev['strongest']
+        big = (f"`{s}` {explain.format_or_dash(ev['signal'].get(s, (None, None))[1], '.3g')} x"
+               if s else 'comm')
+        why = explain.undetected_reason((kind, target), ev, ctx)
+        trans = '' if all(lasting_change(x) for x in bad) else ' (transient change)'
+        out.append(f'| {var} | `{kind}` | `{target}` | {_fmt_mag(mag)} | {len(bad)}/{len(rs)}'
+                   f'{trans} | {big} | {best} | '
+                   f'{cell(why)} |')
+    if not missed:
+        out.append('| - | none | | | | | | |')
+    return out + ['', '![observability against detection](observability.png)', '']
+
+
+def _closest(runs: Sequence[dict]) -> str:
+    """The residual that came closest to its threshold (median over the runs of its peak)."""
+    per: dict[str, list] = defaultdict(list)
+    for s in runs:
+        for name, v in (s.get('peak_ratio') or {}).items():
+            if v and v[0] is not None:
+                per[name].append(v[0])
+    if not per:
+        return '-'
+    name, vals = max(per.items(), key=lambda kv: float(np.median(kv[1])))
+    return f'`{name}` {float(np.median(vals)):.2f}'
+
+
+# ----------------------------------------------------------------------------- thesis tables
+def _table_rows(table: ThesisTable, faults: dict[tuple, list]) -> list[tuple]:
+    """``(thesis row name, our key, runs, thesis marks, note)`` in the thesis's order."""
+    rows = []
+    if table.number.startswith('6'):
+        for label, key, *_ in PROTOTYPE_ROWS:
+            note = ''
+            use = key if key in faults else next((k for k in ALTERNATIVES.get(key, ())
+                                                  if k in faults), None)
+            if use is None:
+                continue
+            if use != key:
+                note = f'ran as `{use[0]}` (in the sensor, fed back to the controller)'
+            rows.append((label, use, faults[use], table.marks[key], note))
+        return rows
+    order = {k: i for i, k in enumerate(SIMULATED_KEYS)}
+    for key in sorted(faults, key=lambda k: (order.get(k, order.get((k[0], '*'), 1e9)), k)):
+        marks = table.thesis_mark(key)
+        if marks is not None:
+            rows.append((row_name(key), key, faults[key], marks, ''))
+    return rows
+
+
+def thesis_table_section(table: ThesisTable, faults: dict[tuple, list], ctx: dict) -> list[str]:
+    """One thesis table beside ours: cells ``ours / thesis``, reasons for every difference."""
+    rows = _table_rows(table, faults)
+    if not rows:
+        return []
+    cols = [c for c, _ in table.columns]
+    out = [f'### Thesis Table {table.number}: {table.title}', '',
+           f'Our {table.variant}-variant runs; columns: the thesis\'s ('
+           + ', '.join(f'{c} = ' + ' / '.join(f'`{r}`' for r in table.residuals(c))
+                       for c in cols) + '). Cell: ours / thesis; **bold**: they differ '
+           '(reasons below).' + (' The thesis lists detected faults only (no ✓*): ours '
+                                  '✓ or ✓* against its ✓ agrees.' if table.binary else ''),
+           '', '| thesis fault | ours | runs | ' + ' | '.join(cols) + ' |',
+           '|---|---|---|' + '---|' * len(cols)]
+    cells_out: list[tuple] = []          # (row label, key, column, ours, thesis, evidence, why)
+    counts: dict[str, int] = defaultdict(int)
+    interp = INTERPRETED.get(table.number, set())
+    for label, key, runs, marks, note in rows:
+        cells = []
+        for c in cols:
+            names = table.residuals(c)
+            cls = [explain.column_class(s, names) for s in runs]
+            ours = 'n/a' if all(x == 'n/a' for x in cls) else mark_of(cls)[0]
+            thesis = marks[c]
+            status = compare(ours if ours != 'n/a' else NONE, thesis, table.binary)
+            counts[status] += 1
+            star = '†' if (key, c) in interp else ''
+            cell = f'{ours} / {thesis}{star}'
+            if status != 'agree':
+                cell = f'**{cell}**'
+                ev = explain.evidence(runs, names)
+                text, why = explain.cell_reasons(table.number, c, key, status, ev, ctx)
+                cells_out.append((label, key, c, ours, thesis, text, why))
+            cells.append(cell)
+        lead = f'{label}' + (f' ({note})' if note else '')
+        out.append(f'| {lead} | `{key[0]} {key[1]}` | {len(runs)} | ' + ' | '.join(cells) + ' |')
+    n = sum(counts.values())
+    out += ['', f"{counts['agree']} of {n} cells agree; {counts['ours_detects']} ours detects "
+            f"where the thesis did not, {counts['ours_misses']} ours misses what the thesis "
+            f"detected, {counts['partial']} both detect but one only as a short peak."
+            + (' † the thesis\'s wording interpreted (see joint_fdi.evaluation.thesis_reference).'
+               if interp else ''), '']
+    # a curated reason that several cells share is written once, below, and cited as [k]
+    uses = Counter(w for *_, why in cells_out for w in why)
+    legend = {w: i + 1 for i, w in enumerate(w for w in dict.fromkeys(
+        w for *_, why in cells_out for w in why) if uses[w] > 1)}
+    for label, key, c, ours, thesis, text, why in cells_out:
+        refs = ''.join(f' [{legend[w]}]' for w in why if w in legend)
+        inline = ' '.join(w for w in why if w not in legend)
+        out.append(f'- {label} (`{key[0]} {key[1]}`), {c}: ours {ours} / thesis {thesis} -- '
+                   f'{text}{refs}' + (f' {inline}' if inline else ''))
+    if legend:
+        out += ['', f'Reasons shared by several cells of Table {table.number}:', '']
+        out += [f'{k}. {w}' for w, k in legend.items()]
+    return out + ['']
+
+
+def thesis_sections(a: dict) -> list[str]:
+    """Every thesis table for which the campaign has runs of the right variant."""
+    ctx = explain.physics_context((a.get('meta') or {}).get('levels'))
+    by_var: dict[str, dict] = defaultdict(lambda: defaultdict(list))
+    for s in a['runs']:
+        by_var[variant(s)][fault_key(s)].append(s)
+    body = []
+    for table in TABLES:
+        body += thesis_table_section(table, by_var.get(table.variant, {}), ctx)
+    if not body:
+        return []
+    return ['## Thesis tables beside ours', '',
+            'Ours: the campaign\'s mark over all runs of the fault (every magnitude, onset, '
+            'seed, load): `✓` a steady flag in at least half of them, `✓*` detected in at '
+            'least half but mostly a short peak, `-` otherwise, `n/a` not evaluated on these '
+            'signals. Thesis: its table, transcribed in joint_fdi.evaluation.thesis_reference. '
+            'Each reason gives the evidence of our runs, then the physical cause where it is '
+            'known.', ''] \
+        + body
+
+
+# ----------------------------------------------------------------------------- the rest
+def _num(x) -> str:
+    if isinstance(x, bool) or x is None:
+        return str(x)
+    if isinstance(x, (int, float)):
+        return f'{x:.4g}' if math.isfinite(x) else str(x)
+    return str(x)
+
+
+def _ms(x) -> str:
+    return '-' if not isinstance(x, (int, float)) else f'{1e3 * x:.0f}'
+
+
+def _estimate_text(est: dict) -> str:
+    """'target: class size unit' of an identification estimate."""
+    size = '' if est.get('size') is None else f" {_num(est['size'])}"
+    unit = est.get('size_unit') or ''
+    size += f' {unit}' if size and unit not in ('', '-') else ''
+    bound = ' (lower bound)' if est.get('bound') == 'lower' else ''
+    return f"{est.get('target') or est.get('component')}: {est.get('fault_class')}{size}{bound}"
+
+
+def identification_section(runs: Sequence[dict]) -> list[str]:
+    """Estimated against injected class, target, size and onset, where the summaries carry it.
+
+    The summaries' ``identification`` entry
+    (:func:`joint_fdi.evaluation.campaign.records.summarize_identification`: ``estimate`` -- the
+    FaultEstimate --, ``truth``, ``onset_error_s``, ``size_error_rel``, ``class_match``,
+    ``target_match``); an entry of another layout as its flattened fields.
+    """
+    ident = [(s, s['identification']) for s in runs if isinstance(s.get('identification'), dict)]
+    if not ident:
+        return []
+    out = ['## Fault identification', '',
+           'What the identification (onset, class and size from the FDI\'s own '
+           'view) estimated, beside the injected fault. Size error: relative to the fault\'s '
+           'deviation from healthy; software faults of the prototype are scored as the sensor '
+           'fault they imitate.', '']
+    scored = [(s, d) for s, d in ident if 'estimate' in d or 'truth' in d]
+    other = [(s, d) for s, d in ident if (s, d) not in scored]
+    failed = sum('error' in d for _, d in other)
+    if scored:
+        cm = [d.get('class_match') for _, d in scored if d.get('class_match') is not None]
+        tm = [d.get('target_match') for _, d in scored if d.get('target_match') is not None]
+        oe = [abs(d['onset_error_s']) for _, d in scored
+              if isinstance(d.get('onset_error_s'), (int, float))]
+        se = [abs(d['size_error_rel']) for _, d in scored
+              if isinstance(d.get('size_error_rel'), (int, float))]
+        none = sum(d.get('estimate') is None for _, d in scored)
+        out += [f'{len(scored)} runs: no estimate in {none}; class right in '
+                f'{sum(map(bool, cm))} of {len(cm)} with a known class; target exact in '
+                f'{tm.count("exact")}, ambiguous (among equally good alternatives) in '
+                f'{tm.count("ambiguous")}, wrong in {tm.count("wrong")}; median |onset error| '
+                f'{_ms(float(np.median(oe))) if oe else "-"} ms; median |size error| '
+                + (f'{100 * float(np.median(se)):.1f} %' if se else '-') + '.', '',
+                'Per fault case (all onsets, seeds and loads together): the runs, how many got '
+                'an estimate, the most frequent estimate, the shares with the right class and '
+                'the exact target, the median |size error| and |onset error|; each run is in '
+                '`summaries.jsonl` (`identification`).', '',
+                '| fault | target | variant | magnitude | runs | estimated | most frequent '
+                'estimate | class right | target exact | median \\|size error\\| | '
+                'median \\|onset error\\| (ms) |',
+                '|---|---|---|---|---|---|---|---|---|---|---|']
+        groups: dict = {}
+        for s, d in scored:
+            kind, target = fault_key(s) or ('fault_free', '-')
+            groups.setdefault((kind, target, variant(s), str(magnitude(s))), []).append((s, d))
+        for (kind, target, var, _m), items in sorted(groups.items()):
+            ests = [d.get('estimate') for _, d in items if d.get('estimate')]
+            texts = Counter(_estimate_text(e) for e in ests)
+            top = texts.most_common(1)[0][0] if texts else '-'
+            cls = [d.get('class_match') for _, d in items if d.get('class_match') is not None]
+            tgt = [d.get('target_match') for _, d in items if d.get('target_match') is not None]
+            ser = [abs(d['size_error_rel']) for _, d in items
+                   if isinstance(d.get('size_error_rel'), (int, float))]
+            oer = [abs(d['onset_error_s']) for _, d in items
+                   if isinstance(d.get('onset_error_s'), (int, float))]
+            exact = tgt.count('exact')
+            out.append(
+                f"| `{kind}` | `{target}` | {var} | {_fmt_mag(magnitude(items[0][0]))} | "
+                f"{len(items)} | {len(ests)} | {cell(top)} | "
+                f"{f'{sum(map(bool, cls))}/{len(cls)}' if cls else '-'} | "
+                f"{f'{exact}/{len(tgt)}' if tgt else '-'} | "
+                f"{f'{100 * float(np.median(ser)):.1f} %' if ser else '-'} | "
+                f"{_ms(float(np.median(oer))) if oer else '-'} |")
+        out.append('')
+    if other and len(other) > failed:
+        out += ['| fault | target | variant | fields |', '|---|---|---|---|']
+        for s, d in other:
+            if 'error' in d:
+                continue
+            kind, target = fault_key(s) or ('fault_free', '-')
+            flat = _flatten(d, limit=0)
+            out.append(f'| `{kind}` | `{target}` | {variant(s)} | '
+                       + cell(', '.join(f'{k} = {_num(v)}' for k, v in flat.items()
+                                        if not isinstance(v, (dict, list)))) + ' |')
+        out.append('')
+    if failed:
+        out += [f'{failed} identification(s) failed (their `error` is in the summaries).', '']
+    return out
+
+
+def _flatten(d, prefix: str = '', limit: int = 60) -> dict:
+    """Nested mappings as ``a.b`` keys.
+
+    Lists and mappings of up to ``limit`` characters of text are kept whole.
+    """
+    out = {}
+    for k, v in (d.items() if isinstance(d, dict) else enumerate(d)):
+        name = f'{prefix}{k}'
+        if isinstance(v, dict) or (isinstance(v, list) and v and len(str(v)) > limit):
+            out.update(_flatten(v, name + '.', limit))
+        else:
+            out[name] = v
+    return out
+
+
+def reactions_section(doc: dict | None) -> list[str]:
+    """The fault-management benchmark (``fdi_reaction_benchmark --json``).
+
+    Its rows (``fault``, ``trajectory``, figures without (``off``) and with (``on``) the
+    reaction) as the benchmark's own table (:func:`joint_fdi.evaluation.closed_loop.markdown`);
+    a JSON of another layout as a table of its rows' flattened scalar fields; the rest (policy,
+    wall time) as field / value.
+    """
+    if doc is None:
+        return []
+    out = ['## Fault management', '', 'From `fdi_reaction_benchmark --json`: each fault '
+           'without (off) and with (on) the fault reaction, on the plant\'s true signals.', '']
+    rows_key = next((k for k in ('rows', 'results', 'reactions', 'scenarios')
+                     if isinstance(doc.get(k), list)
+                     and all(isinstance(r, dict) for r in doc[k])), None)
+    rows = doc.get(rows_key) if rows_key else None
+    table = None
+    if rows:
+        try:
+            from joint_fdi.evaluation.closed_loop import markdown as bench_markdown
+            table = bench_markdown({'rows': rows}).splitlines()
+        except (ImportError, KeyError, TypeError, ValueError):
+            table = None
+        if table is None:
+            flat_rows = [{k: v for k, v in _flatten(r, limit=0).items()
+                          if not isinstance(v, (dict, list))} for r in rows]
+            cols: list[str] = []
+            for r in flat_rows:
+                cols += [k for k in r if k not in cols]
+            table = ['| ' + ' | '.join(cols) + ' |', '|' + '---|' * len(cols)]
+            table += ['| ' + ' | '.join(_num(r.get(c, '')) for c in cols) + ' |'
+                      for r in flat_rows]
+        out += table + ['']
+    flat = _flatten({k: v for k, v in doc.items() if k != rows_key}, limit=60)
+    if flat:
+        out += ['| field | value |', '|---|---|']
+        out += [f'| {k} | {_num(v)} |' for k, v in flat.items()]
+        out.append('')
+    return out
+
+
+def wall_section(w: dict) -> list[str]:
+    """The campaign's runs (campaign.json) and the projection to the wall-time target."""
+    out = ['## Campaign wall time', '']
+    runs = w.get('runs') or []
+    if runs:
+        out += ['| started (UTC) | scenarios | run | already done | failed | jobs | wall (s) | '
+                'scenarios/s | worker s per scenario | CPU (s) | load avg (start / end) |',
+                '|---|---|---|---|---|---|---|---|---|---|---|']
+        for r in runs:
+            n = r.get('n_run') or 0
+            wall = float(r.get('wall_s') or 0.0)
+            rate = f'{n / wall:.2f}' if n and wall else '-'
+            per = f"{float(r.get('worker_s_run', 0.0)) / n:.2f}" if n else '-'
+            la = r.get('load_avg_start'), r.get('load_avg_end')
+            load = ' / '.join('-' if x is None else f'{x[0]:.1f}' for x in la)
+            out.append(f"| {r.get('started_utc', '-')} | {r.get('n_scenarios', '-')} | {n} | "
+                       f"{r.get('n_already_done', '-')} | {r.get('n_failed', '-')} | "
+                       f"{r.get('jobs') or r.get('scheduler')} | {wall:.1f} | {rate} | {per} | "
+                       f"{_num(r.get('cpu_s', '-'))} | {load} |")
+        out.append('')
+    else:
+        out += ['No campaign.json (a campaign run before it was recorded).', '']
+    if 'mean_cpu_s' in w:
+        out += [f"Projection: 500 scenarios x 3 s = 500 x {w['mean_cpu_s']:.2f} s (mean CPU time "
+                f"of the {w['n_cpu']} 3 s runs here: simulation, fault-free twin, FDI, record) / "
+                f"2 cores = {w['projected_s']:.0f} s (target < 180 s). From their wall time "
+                f"(mean {w['mean_worker_s']:.2f} s, which on a shared machine includes waiting "
+                f"for the CPU): {w['projected_wall_s']:.0f} s. The load average shows how much "
+                'of the machine the campaign had.', '']
+    elif 'projected_s' in w:
+        out += [f"Projection: 500 scenarios x 3 s = 500 x {w['mean_worker_s']:.2f} s (mean "
+                f"worker wall time of the {w['n_worker']} 3 s runs here) / 2 workers = "
+                f"{w['projected_s']:.0f} s (target < 180 s).", '']
+    return out

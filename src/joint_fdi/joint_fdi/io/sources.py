@@ -1,0 +1,439 @@
+"""Recordings of any kind as FDI input: graph bags, foreign bags through a mapping, CSV logs.
+
+Three kinds of source become one :class:`joint_fdi.core.recording.Recording`, always through
+the same path as the live FDI node: messages in bag order -> ``(group, stamp_ns, values)`` ->
+:class:`joint_fdi.core.alignment.Aligner` -> aligned samples.  Bags are read by
+:class:`joint_msgs_py.bag.BagReader` (every MCAP chunk CRC-checked).
+
+- **Graph bags** (a rosbag2 folder, ``.mcap`` or ``.db3``, with the joint graph's topics):
+  :func:`joint_fdi.online.topic_decoding.decode` on the messages as rosbags decodes them (same
+  field values as the rclpy messages the node receives; with the drive's per-PWM duty trace,
+  ``Recording.trace``, when the drive-state messages carry it); the groups are the union of
+  :data:`joint_fdi.online.topic_decoding.TOPIC_GROUPS` over the input topics the bag has.
+- **Foreign bags** (a prototype's ``/joint_states`` etc.) through a topic-mapping YAML (see
+  ``config/mapping_prototype_joint_states.yaml``): per FDI input a topic, a field path
+  (``position[1]``, ``vector.x``, ``data``, ``position[name=motor]``), ``scale``/``offset`` to
+  SI and the stamp source (``header`` or ``log_time``).  **All inputs of one signal group must
+  come from one topic** (and one stamp source): a group is one message stream, as in the graph,
+  so a group is valid exactly when its message is (checked when the mapping is loaded).
+- **CSV logs** (``.csv``) through a column mapping (``config/mapping_csv_example.yaml``): a
+  ``time_column`` (times ``time_scale`` gives s) or a ``sample_rate_hz``, per input a
+  ``column`` with ``scale``/``offset``.  Each row is one message per group stamped with the row
+  time; a NaN or empty cell makes that group's sample invalid.
+
+Foreign bags and CSV logs carry the period-mean duties only (no per-PWM trace): the line-current
+observer then uses the mean duties, as the core does for any sample without a trace.
+
+A graph bag that is a complete, indexed MCAP file is read by the vectorized path of
+:mod:`joint_fdi.io.fast_bag` (the same recording, bit for bit, ~15x faster); any other bag, and
+any bag that path has a doubt about, goes message by message as described above.
+
+Bad input raises :class:`SourceError` (the bag reader's :class:`joint_msgs_py.bag.BagError`
+turned into one) naming the file and the problem.  A bag that breaks off (truncated or corrupt
+MCAP) still yields every message before the break, then raises :class:`SourceError` with
+``partial`` set: :func:`load_recording` attaches the recording of what
+was read so far (``err.recording``).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Mapping
+import csv
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from joint_fdi.core.alignment import Aligner, AlignError, stack_samples
+from joint_fdi.core.params import FdiParams, load_fdi_params
+from joint_fdi.core.recording import COMM_OK, Recording
+from joint_fdi.core.signals import GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES, N_GROUPS
+from joint_fdi.io.errors import SourceError
+from joint_fdi.io.mapping import ForeignDecoder, InputMap, SourceMapping, load_mapping
+from joint_fdi.online import topic_decoding as fdi_topics
+from joint_msgs_py import interface as itf
+from joint_msgs_py.bag import BagError, BagMessage, BagReader
+
+#: rate mismatch (relative) between a CSV log and the FDI sample period that is refused
+RATE_TOLERANCE = 0.01
+_MALFORMED = (itf.InterfaceError, AttributeError, TypeError, ValueError, IndexError,
+              OverflowError)
+
+__all__ = ['ForeignDecoder', 'InputMap', 'SourceData', 'SourceError', 'SourceMapping',
+           'comm_invalid', 'load_mapping', 'load_messages', 'load_recording', 'read_source']
+
+
+# ============================================================================== bags
+def _open_bag(path: Path) -> BagReader:
+    """The reader of a bag path; :class:`SourceError` if it is none."""
+    if not path.exists():
+        raise SourceError(f'{path}: no such recording')
+    if path.is_file() and path.suffix not in ('.mcap', '.db3'):
+        raise SourceError(f'{path}: unknown recording kind (want a bag folder, .mcap, .db3 or '
+                          '.csv)')
+    try:
+        return BagReader(path)
+    except BagError as err:
+        raise SourceError.from_bag_error(err) from err
+
+
+def _bag_messages(reader: BagReader, topics: Iterable[str] | None) -> Iterator[BagMessage]:
+    """``reader.messages(topics)``, a :class:`BagError` raised as :class:`SourceError`."""
+    try:
+        yield from reader.messages(topics)
+    except BagError as err:
+        raise SourceError.from_bag_error(err) from err
+
+
+def load_messages(path: str | Path, mapping: SourceMapping | str | Path | None = None
+                  ) -> Iterator[tuple[str, int, Any]]:
+    """Yield ``(topic, log_time_ns, msg)`` of a rosbag2 bag (MCAP or sqlite3) in bag order.
+
+    Parameters
+    ----------
+    path
+        Bag folder, its ``.mcap``/``.db3`` file, or a bare ``.mcap`` file.
+    mapping
+        Optional topic mapping (:class:`SourceMapping` or its YAML file): only its topics are
+        read, and a topic the bag lacks raises :class:`SourceError` listing the bag's topics.
+
+    Raises
+    ------
+    SourceError
+        Missing path, unreadable bag; a bag that breaks off raises after yielding every message
+        before the break, with ``partial=True``.
+    """
+    reader = _open_bag(Path(path))
+    topics = None
+    if mapping is not None:
+        topics = sorted(load_mapping(mapping).topics)
+    for m in _bag_messages(reader, topics):
+        yield m.topic, m.log_time_ns, m.msg
+
+
+@dataclass
+class SourceData:
+    """What a source gave: the recording, its kind, the raw bag messages kept, the break."""
+
+    recording: Recording
+    kind: str                      # 'graph', 'foreign' or 'csv'
+    #: the FDI input messages of a graph bag in bag order (BagMessage, or fast_bag.RawMessage
+    #: with the same fields; ``msg`` decoded on access), when asked for with ``keep_raw``
+    raw: list = field(default_factory=list)
+    error: SourceError | None = None
+
+
+class _Collector:
+    """Aligner + the released samples stacked into arrays."""
+
+    def __init__(self, params: FdiParams, groups: Iterable[str]) -> None:
+        self.groups = tuple(g for g in GROUP_NAMES if g in set(groups))
+        self.aligner = Aligner(period_s=params.processing.sample_period_s,
+                               window_s=params.processing.align_window_s, expected=self.groups)
+        self.samples: list = []
+
+    def push(self, group: int, stamp_ns: int, values) -> None:
+        if GROUP_NAMES[group] in self.groups:
+            self.samples.extend(self.aligner.push(group, stamp_ns, values))
+
+    def recording(self, source: str) -> Recording:
+        self.samples.extend(self.aligner.flush())
+        a = stack_samples(self.samples)
+        return Recording(t=a['t'], u=a['u'], valid=a['valid'], groups=self.groups,
+                         source=source, comm=self.aligner.summary(), comm_code=a['code'],
+                         extra={'stamp_ns': a['k'] * self.aligner.period_ns},
+                         trace=a['trace'])
+
+
+def _restrict(groups: Iterable[str], inputs: Iterable[str] | None) -> tuple:
+    groups = tuple(groups)
+    if inputs is None:
+        return groups
+    inputs = [s.strip() for s in inputs if s.strip()]
+    unknown = sorted(set(inputs) - set(INPUT_NAMES))
+    if unknown:
+        raise SourceError(f'--inputs: unknown input {unknown[0]!r} '
+                          f'(known: {", ".join(INPUT_NAMES)})')
+    keep = []
+    for g, ins in GROUP_INPUTS.items():
+        names = [INPUT_NAMES[i] for i in ins]
+        chosen = [n for n in names if n in inputs]
+        if chosen and len(chosen) != len(names):
+            raise SourceError(f'--inputs: group {GROUP_NAMES[g]} needs all of {names}, got '
+                              f'{chosen}')
+        if chosen:
+            if GROUP_NAMES[g] not in groups:
+                raise SourceError(f'--inputs: the recording has no {", ".join(names)} '
+                                  f'(its signal groups: {", ".join(groups) or "none"})')
+            keep.append(GROUP_NAMES[g])
+    return tuple(keep)
+
+
+@dataclass
+class _BagPlan:
+    """What to read from a bag and how: its kind, topics, groups and message decoder."""
+
+    kind: str                                        # 'graph' or 'foreign'
+    topics: list[str]
+    groups: tuple
+    decode: Any                                      # BagMessage -> [(group, stamp, values)]
+    malformed: dict[str, int] = field(default_factory=dict)   # group -> messages skipped
+
+
+def _graph_plan(reader: BagReader, path: Path, inputs: Iterable[str] | None) -> _BagPlan:
+    in_topics = [t for t in fdi_topics.FDI_INPUT_TOPICS if t in reader.topics]
+    if not in_topics:
+        raise SourceError(f'{path}: no FDI input topic of the joint graph '
+                          f'({", ".join(fdi_topics.FDI_INPUT_TOPICS)}); the bag has '
+                          f'{sorted(reader.topics)} -- give a --mapping for a foreign bag')
+    groups = _restrict({g for t in in_topics for g in fdi_topics.TOPIC_GROUPS[t]}, inputs)
+    in_topics = [t for t in in_topics if set(fdi_topics.TOPIC_GROUPS[t]) & set(groups)]
+    plan = _BagPlan('graph', in_topics, groups, None)
+
+    def decode(m: BagMessage) -> list:
+        try:
+            return fdi_topics.decode(m.topic, m.msg)
+        except _MALFORMED:
+            # as the FDI node does: count the malformed message and skip it
+            for g in fdi_topics.TOPIC_GROUPS[m.topic]:
+                plan.malformed[g] = plan.malformed.get(g, 0) + 1
+            return []
+    plan.decode = decode
+    return plan
+
+
+def _foreign_plan(reader: BagReader, path: Path, mapping: SourceMapping,
+                  inputs: Iterable[str] | None) -> _BagPlan:
+    if mapping.kind != 'bag':
+        raise SourceError(f'{mapping.source}: a CSV mapping cannot read the bag {path}')
+    try:
+        reader.check_topics(mapping.topics)
+    except BagError as err:
+        raise SourceError.from_bag_error(err) from err
+    groups = _restrict(mapping.groups, inputs)
+    fdec = ForeignDecoder(mapping, reader.topics, groups)
+    return _BagPlan('foreign', sorted(fdec.plan), groups,
+                    lambda m: fdec(m.topic, m.log_time_ns, m.msg))
+
+
+def _with_malformed(rec: Recording, malformed: dict[str, int]) -> Recording:
+    for g in rec.comm:
+        rec.comm[g]['malformed'] = malformed.get(g, 0)
+    return rec
+
+
+def _read_fast(reader: BagReader, plan: _BagPlan, params: FdiParams, keep_raw: bool,
+               path: Path) -> SourceData | None:
+    """The vectorized read of a complete indexed graph MCAP (bit-identical), or None."""
+    from joint_fdi.io import fast_bag
+    fast = fast_bag.read_graph_bag(reader, plan.topics,
+                                   tuple(g for g in GROUP_NAMES if g in set(plan.groups)),
+                                   params, keep_raw, str(path))
+    if fast is None:
+        return None
+    rec, raw, malformed = fast
+    return SourceData(_with_malformed(rec, malformed), plan.kind, raw)
+
+
+def _read_bag(path: Path, mapping: SourceMapping | None, params: FdiParams,
+              inputs: Iterable[str] | None, keep_raw: bool) -> SourceData:
+    reader = _open_bag(path)
+    plan = (_graph_plan(reader, path, inputs) if mapping is None
+            else _foreign_plan(reader, path, mapping, inputs))
+    if plan.kind == 'graph' and reader.indexed:
+        fast = _read_fast(reader, plan, params, keep_raw, path)
+        if fast is not None:
+            return fast
+    col = _Collector(params, plan.groups)
+    keep = keep_raw and plan.kind == 'graph'
+    raw, error, pending = [], None, []
+    try:
+        for m in _bag_messages(reader, plan.topics):
+            if keep:
+                raw.append(m)
+            for g, stamp, vals in plan.decode(m):
+                pending.append((stamp, g, vals, m.topic, m.log_time_ns))
+    except SourceError as err:
+        if not err.partial:
+            raise
+        error = err
+    # in stamp order (stable): a recorder takes its topics' queues in turns, so the bag's
+    # interleaving of topics is not the order in which the FDI node received them; within one
+    # stamp the bag order is kept.  A message the node got later than the alignment window (a
+    # delay fault) is therefore counted 'late' live but used here -- the only difference.
+    pending.sort(key=lambda item: item[0])
+    for stamp, g, vals, topic, log_ns in pending:
+        try:
+            col.push(g, stamp, vals)
+        except AlignError as err:
+            raise SourceError(f'{path}: message on {topic} at log time {log_ns} ns: '
+                              f'{err}') from err
+    return SourceData(_with_malformed(col.recording(str(path)), plan.malformed), plan.kind,
+                      raw, error)
+
+
+# ============================================================================== CSV logs
+def _cell(text: str, row: int, column: str, path: Path) -> float:
+    s = text.strip()
+    if not s or s.lower() in ('nan', 'na', 'null'):
+        return math.nan
+    try:
+        return float(s)
+    except ValueError:
+        raise SourceError(f'{path}: row {row}, column {column!r}: not a number: '
+                          f'{text!r}') from None
+
+
+def _csv_table(path: Path, mapping: SourceMapping) -> tuple[list[str], Iterator, dict]:
+    """The header, the remaining rows and the index of every column the mapping names."""
+    try:
+        with path.open(newline='') as f:
+            text = f.read()
+    except (OSError, UnicodeDecodeError) as err:
+        raise SourceError(f'{path}: cannot read: {err}') from err
+    rows = csv.reader(text.splitlines(), delimiter=mapping.delimiter)
+    header = next(rows, None)
+    if not header:
+        raise SourceError(f'{path}: empty CSV (no header row)')
+    header = [h.strip() for h in header]
+    want = [e.column for e in mapping.inputs.values()]
+    if mapping.time_column:
+        want.insert(0, mapping.time_column)
+    missing = [c for c in want if c not in header]
+    if missing:
+        raise SourceError(f'{path}: no column {", ".join(repr(c) for c in missing)}; the file '
+                          f'has {header}')
+    return header, rows, {c: header.index(c) for c in want}
+
+
+class _RowTimes:
+    """Row times (s) of a CSV log, checked to rise and to match the FDI sample period."""
+
+    def __init__(self, path: Path, mapping: SourceMapping, period_s: float,
+                 index: dict[str, int]) -> None:
+        self.path, self.mapping, self.period_s, self.index = path, mapping, period_s, index
+        self.t_prev: float | None = None
+        self.dts: list[float] = []
+
+    def _read(self, r: int, row: list[str], line: int) -> float:
+        column = self.mapping.time_column
+        if not column:
+            return r / self.mapping.sample_rate_hz
+        t = _cell(row[self.index[column]], line, column, self.path)
+        if not math.isfinite(t):
+            raise SourceError(f'{self.path}: row {line}: time {column!r} is not finite')
+        return t * self.mapping.time_scale
+
+    def time_s(self, r: int, row: list[str], line: int) -> float:
+        """Time of data row ``r`` (file line ``line``)."""
+        t = self._read(r, row, line)
+        if self.t_prev is not None:
+            if not t > self.t_prev:
+                raise SourceError(f'{self.path}: row {line}: time {t!r} s does not increase '
+                                  f'(previous row {self.t_prev!r} s)')
+            if len(self.dts) < 1000:
+                self.dts.append(t - self.t_prev)
+            if len(self.dts) == 20:
+                _check_rate(self.path, float(np.median(self.dts)), self.period_s)
+        self.t_prev = t
+        return t
+
+    def finish(self) -> None:
+        """Check the rate of a log too short to have been checked while reading."""
+        if 1 <= len(self.dts) < 20:
+            _check_rate(self.path, float(np.median(self.dts)), self.period_s)
+
+
+def _read_csv(path: Path, mapping: SourceMapping, params: FdiParams,
+              inputs: Iterable[str] | None) -> SourceData:
+    if mapping.kind != 'csv':
+        raise SourceError(f'{mapping.source}: a topic mapping cannot read the CSV log {path}; '
+                          'give time_column or sample_rate_hz and columns')
+    header, rows, idx = _csv_table(path, mapping)
+    groups = _restrict(mapping.groups, inputs)
+    plan = [(g, [mapping.inputs[INPUT_NAMES[i]] for i in GROUP_INPUTS[g]])
+            for g in range(N_GROUPS) if GROUP_NAMES[g] in groups]
+    col = _Collector(params, groups)
+    times = _RowTimes(path, mapping, params.processing.sample_period_s, idx)
+    for r, row in enumerate(rows):
+        line = r + 2                                     # 1-based, after the header
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) < len(header):
+            raise SourceError(f'{path}: row {line} has {len(row)} cells, the header '
+                              f'{len(header)}')
+        stamp = int(round(times.time_s(r, row, line) * 1e9))
+        for g, ents in plan:
+            vals = tuple(e.scale * _cell(row[idx[e.column]], line, e.column, path) + e.offset
+                         for e in ents)
+            col.push(g, stamp, vals)
+    times.finish()
+    return SourceData(col.recording(str(path)), 'csv')
+
+
+def _check_rate(path: Path, dt: float, period: float) -> None:
+    if abs(dt - period) > RATE_TOLERANCE * period:
+        raise SourceError(f'{path}: the log is sampled every {dt:.6g} s but the FDI runs every '
+                          f'{period:.6g} s (processing.sample_period_s); use FDI parameters '
+                          'with the log\'s period')
+
+
+def read_source(path: str | Path, mapping: SourceMapping | str | Path | Mapping | None = None,
+                params: FdiParams | None = None, inputs: Iterable[str] | None = None,
+                keep_raw: bool = False) -> SourceData:
+    """Read any recording into a :class:`SourceData` (see :func:`load_recording`).
+
+    A bag that breaks off does not raise here: ``SourceData.error`` holds the
+    :class:`SourceError` and ``recording`` what was read before.  ``keep_raw`` keeps the input
+    messages of a graph bag (for re-writing them unchanged).
+    """
+    p = Path(path)
+    params = params if params is not None else load_fdi_params()
+    m = None if mapping is None else load_mapping(mapping)
+    if p.suffix.lower() == '.csv':
+        if not p.is_file():
+            raise SourceError(f'{p}: no such recording')
+        if m is None:
+            raise SourceError(f'{p}: a CSV log needs a column mapping (--mapping, see '
+                              'config/mapping_csv_example.yaml)')
+        return _read_csv(p, m, params, inputs)
+    return _read_bag(p, m, params, inputs, keep_raw)
+
+
+def load_recording(path: str | Path, mapping: SourceMapping | str | Path | Mapping | None = None,
+                   params: FdiParams | None = None, inputs: Iterable[str] | None = None
+                   ) -> Recording:
+    """Any recording as a :class:`Recording` on the FDI's sample grid, with comm counts.
+
+    Parameters
+    ----------
+    path
+        A bag folder, ``.mcap`` or ``.db3`` (a bag; graph topics unless ``mapping`` is given)
+        or a ``.csv`` log (needs ``mapping``).
+    mapping
+        Topic or column mapping: a YAML file, its parsed mapping or a :class:`SourceMapping`.
+    params
+        FDI parameters (sample period and alignment window); default: the shipped file.
+    inputs
+        Restrict to these FDI inputs (whole groups, e.g. ``q, theta_m, tau_j, i_q``).
+
+    Raises
+    ------
+    SourceError
+        Names the file and the problem.  For a bag that breaks off, ``err.partial`` is True and
+        ``err.recording`` holds the recording of everything read before the break.
+    """
+    data = read_source(path, mapping, params, inputs)
+    if data.error is not None:
+        data.error.recording = data.recording
+        raise data.error
+    return data.recording
+
+
+def comm_invalid(rec: Recording) -> np.ndarray:
+    """Per sample: whether any available group was not valid (a communication flag)."""
+    av = [GROUP_NAMES.index(g) for g in rec.groups]
+    if not av:
+        return np.zeros(rec.n, dtype=bool)
+    return np.any(rec.comm_code[:, av] != COMM_OK, axis=1)

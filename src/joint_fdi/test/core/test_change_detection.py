@@ -1,0 +1,200 @@
+"""Change detection (CUSUM, GLR), dynamic thresholds and the momentum observer: closed forms."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from joint_fdi.core.change_detection import CAP_FACTOR, ChangeDetector, change_parameters
+from joint_fdi.core.detector import FdiCore
+from joint_fdi.core.isolation import Isolator
+from joint_fdi.core.params import load_fdi_params, replace_model
+from joint_fdi.core.recording import from_signals
+from joint_fdi.core.signals import (
+    CHANGE_BASES, GROUP_NAMES, N_CHANGE, N_KERNEL, N_RES, R_CUSUM0, R_GLR0, RESIDUAL_INDEX,
+    availability,
+)
+from joint_fdi.core.thresholds import (
+    N_OP, ThresholdError, Thresholds, block_maxima, calibrate_dynamic, fit_envelope,
+)
+
+FP = load_fdi_params()
+B = CHANGE_BASES.index('obs_q')          # a signed base
+L = CHANGE_BASES.index('lim_i_sum')      # a magnitude: one-sided
+IQ, ISUM = RESIDUAL_INDEX['obs_q'], RESIDUAL_INDEX['lim_i_sum']
+
+
+def _rows(n: int, z_q: float, z_sum: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    r = np.full((n, N_RES), np.nan)
+    thr = np.full((n, N_RES), 2.0)
+    r[:, IQ] = 2.0 * z_q
+    r[:, ISUM] = 2.0 * z_sum
+    return r, thr
+
+
+def test_cusum_accumulates_the_excess_over_the_drift():
+    drift = FP.processing.cusum_drift
+    r, thr = _rows(40, 1.0, 1.0)
+    ChangeDetector(FP).run(r, thr)
+    k = np.arange(1, 41)
+    np.testing.assert_allclose(r[:, R_CUSUM0 + B], (1.0 - drift) * k, rtol=1e-12)
+    np.testing.assert_allclose(r[:, R_CUSUM0 + L], (1.0 - drift) * k, rtol=1e-12)
+    # a negative shift: the two-sided test sees it, the one-sided magnitude test does not
+    r, thr = _rows(40, -1.0, -1.0)
+    ChangeDetector(FP).run(r, thr)
+    np.testing.assert_allclose(r[:, R_CUSUM0 + B], (1.0 - drift) * k, rtol=1e-12)
+    assert np.all(r[:, R_CUSUM0 + L] == 0.0)
+    # other bases are not evaluated: NaN
+    other = [R_CUSUM0 + b for b in range(N_CHANGE) if b not in (B, L)]
+    assert np.all(np.isnan(r[:, other]))
+
+
+def test_glr_is_the_largest_window_mean_shift():
+    _, windows, _, _ = change_parameters(FP)
+    assert windows[0] == 4 and np.all(windows[1:] == 2 * windows[:-1])
+    a = 0.5
+    r, thr = _rows(100, a)
+    ChangeDetector(FP).run(r, thr)
+    for k in (10, 50, 99):
+        # sample k has k earlier samples: the longest window that fits is <= k
+        w = max(x for x in windows if x <= k)
+        assert r[k, R_GLR0 + B] == pytest.approx(a * a * w / 2.0, rel=1e-12)
+    # the GLR of a zero-mean alternation stays small
+    r, thr = _rows(200, 0.0)
+    r[:, IQ] = 2.0 * 0.5 * (-1.0) ** np.arange(200)
+    ChangeDetector(FP).run(r, thr)
+    assert np.max(r[:, R_GLR0 + B]) <= 0.5 ** 2 / 8 + 1e-12
+
+
+def test_clip_cap_and_restart():
+    clip = FP.processing.change_clip
+    drift = FP.processing.cusum_drift
+    r, thr = _rows(3, 0.0)
+    r[1, IQ] = 2.0 * 1e6                       # one huge sample counts as `clip` thresholds
+    ChangeDetector(FP).run(r, thr)
+    assert r[1, R_CUSUM0 + B] == pytest.approx(clip - drift)
+    # the cap: at most CAP_FACTOR x the CUSUM threshold
+    h = np.full(N_CHANGE, 4.0)
+    r, thr = _rows(50, 2.0)
+    ChangeDetector(FP, cusum_thresholds=h).run(r, thr)
+    assert np.max(r[:, R_CUSUM0 + B]) == pytest.approx(CAP_FACTOR * 4.0)
+    # a sample not evaluated restarts the tests
+    r, thr = _rows(20, 1.0)
+    r[10, IQ] = np.nan
+    ChangeDetector(FP).run(r, thr)
+    assert math.isnan(r[10, R_CUSUM0 + B]) and math.isnan(r[10, R_GLR0 + B])
+    assert r[11, R_CUSUM0 + B] == pytest.approx(1.0 - drift)
+    assert r[11, R_GLR0 + B] == 0.0           # no window fits yet
+
+
+def test_step_equals_run():
+    rng = np.random.default_rng(3)
+    r, thr = _rows(600, 0.0)
+    r[:, IQ] = rng.normal(0.3, 1.0, 600)
+    r[:, ISUM] = np.abs(rng.normal(0.0, 1.0, 600))
+    r[100:120, IQ] = np.nan
+    thr[:, IQ] = rng.uniform(0.5, 2.0, 600)
+    a = r.copy()
+    ChangeDetector(FP).run(a, thr)
+    det = ChangeDetector(FP)
+    b = r.copy()
+    for j in range(600):
+        det.step(b[j], thr[j])
+    np.testing.assert_array_equal(a, b)
+
+
+def test_envelope_fit_recovers_a_linear_bound():
+    rng = np.random.default_rng(0)
+    op = rng.uniform(0.0, 1.0, (400, N_OP))
+    peaks = 1.0 + 2.0 * op[:, 1]
+    peaks[::7] *= 0.5                          # points under the envelope do not matter
+    a, b = fit_envelope(peaks, op)
+    assert a == pytest.approx(1.0, rel=1e-6)
+    np.testing.assert_allclose(b, [0.0, 2.0, 0.0, 0.0, 0.0], atol=1e-6)
+    assert np.all(a + op @ b >= peaks - 1e-12)
+    with pytest.raises(ThresholdError):
+        fit_envelope(np.empty(0), np.empty((0, N_OP)))
+
+
+def test_block_maxima_keep_the_operating_point_of_the_peak():
+    r = np.array([1.0, -3.0, 2.0, np.nan, np.nan, np.nan, 0.5])
+    op = np.arange(7 * N_OP, dtype=float).reshape(7, N_OP)
+    p, o = block_maxima(r, op, block=3)
+    np.testing.assert_array_equal(p, [3.0])            # the all-NaN block is skipped
+    np.testing.assert_array_equal(o, op[[1]])
+
+
+def _runs(seed: int, n: int = 3000):
+    """Synthetic fault-free residuals whose spread grows with op[0]; op 0..1."""
+    rng = np.random.default_rng(seed)
+    op = np.zeros((n, N_OP))
+    op[:, 0] = 0.5 + 0.5 * np.sin(np.arange(n) / 200.0)
+    r = np.full((n, N_RES), np.nan)
+    r[:, :N_KERNEL] = rng.uniform(-1.0, 1.0, (n, N_KERNEL)) * (0.1 + op[:, [0]])
+    return r, op, np.ones(n, bool)
+
+
+def test_dynamic_calibration_bounds_every_fault_free_sample():
+    runs = [_runs(s) for s in range(3)]
+    th = calibrate_dynamic(runs, FP, margin=1.5)
+    i = RESIDUAL_INDEX['par_none']
+    assert th.dynamic and th.dyn_base[i] < 0.5 * th.values[i]     # tighter at rest
+    for r, op, used in runs + [_runs(9)]:
+        applied = th.applied(used, op)
+        assert np.all(applied <= np.where(used[:, None], th.values, th.values_no_trace))
+        with np.errstate(invalid='ignore'):
+            assert not np.any(np.abs(r[:, :N_KERNEL]) > applied[:, :N_KERNEL])
+    # the change thresholds come from the same runs: none of them flags either
+    for r, op, used in runs:
+        rc = r.copy()
+        ChangeDetector(FP, th.values[R_CUSUM0:R_CUSUM0 + N_CHANGE]).run(rc, th.applied(used, op))
+        with np.errstate(invalid='ignore'):
+            assert not np.any(np.abs(rc[:, N_KERNEL:]) > th.values[N_KERNEL:])
+    # YAML round trip, and the thesis's fixed rule
+    back = Thresholds.from_yaml(th.to_yaml())
+    np.testing.assert_array_equal(back.dyn_base, th.dyn_base)
+    np.testing.assert_array_equal(back.dyn_slopes, th.dyn_slopes)
+    fixed = th.fixed()
+    assert not fixed.dynamic and np.all(np.isinf(fixed.values[N_KERNEL:]))
+    with pytest.raises(ThresholdError, match='slopes'):
+        Thresholds(values=th.values, dyn_base=th.dyn_base, dyn_slopes=-th.dyn_slopes - 1.0)
+
+
+def test_momentum_observer_converges_to_a_constant_external_torque():
+    fp = replace_model(FP, gravity_mass_length_kgm=0.0, damping_nms_per_rad=0.0,
+                       stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+    m = fp.model
+    t = np.arange(3000) * 1e-3
+    w0 = math.pi
+    q = 0.08 * np.sin(w0 * t)
+    ddq = -0.08 * w0 ** 2 * np.sin(w0 * t)
+    c = 4.0                                     # M ddq = tau_J + c
+    tau_j = m.link_inertia_kgm2 * ddq - c
+    theta_m = m.gear_ratio * (q + tau_j / m.stiffness_nm_per_rad)
+    rec = from_signals(t, dict(q=q, theta_m=theta_m, tau_j=tau_j))
+    out = FdiCore(fp, Thresholds(values=np.full(N_RES, np.inf)), rec.groups).run(
+        rec.t, rec.u, rec.valid)
+    r = out.residuals[:, RESIDUAL_INDEX['obs_momentum']]
+    # a first-order lag of K_O = 50/s: settled to 1e-3 of c after 0.5 s
+    np.testing.assert_allclose(r[1500:], c, atol=2e-3 * c)
+    # beside the thesis's tau_ext^ (opposite sign convention, needs the second derivative)
+    np.testing.assert_allclose(out.residuals[1500:, RESIDUAL_INDEX['obs_tau_ext']], -c,
+                               atol=2e-2 * c)
+    assert out.op.shape == (3000, N_OP) and np.all(out.op[1000:, 4] <= 1.0)
+
+
+def test_consequence_of_a_sensor_fault_keeps_its_verdict_for_the_hold_only():
+    def flags(*names):
+        f = np.zeros(N_RES, bool)
+        for n in names:
+            f[RESIDUAL_INDEX[n]] = True
+        return f
+    onset = flags('obs_q', 'par_none', 'par_iso_theta_m', 'par_iso_tau_j')   # the link encoder
+    ringing = flags('par_iso_theta_m', 'par_iso_tau_j')                      # mechanics alone
+    t = np.array([1.0, 1.2, 1.45, 1.55, 1.7])
+    rows = np.vstack([onset, ringing, ringing, ringing, ringing])
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert iso.run(t, rows) == ['link_encoder'] * 3 + ['mechanics'] * 2
+    iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert [iso2.step(a, b) for a, b in zip(t, rows)] == ['link_encoder'] * 3 + ['mechanics'] * 2

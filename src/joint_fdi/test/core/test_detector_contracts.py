@@ -1,0 +1,167 @@
+"""Contracts of the FDI core: availability, parameters, thresholds, isolation, independence."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from joint_fdi.core.detector import FdiCore, FdiError
+from joint_fdi.core.isolation import Isolator, suspect
+from joint_fdi.core.params import FdiParameterError, dump_fdi_params, load_fdi_params
+from joint_fdi.core.signals import (
+    GROUP_NAMES, N_RES, PROTOTYPE_RESIDUALS, RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUALS,
+    availability, labelled_name,
+)
+from joint_fdi.core.thresholds import ThresholdError, Thresholds, calibrate
+
+
+def test_full_signal_set_runs_every_residual():
+    av = availability(GROUP_NAMES)
+    assert av.enabled == RESIDUAL_NAMES and not av.missing and av.current == 'line'
+
+
+def test_prototype_variant_runs_on_iq_and_says_what_cannot_run():
+    av = availability(('link_encoder', 'motor_encoder', 'joint_torque', 'i_q'))
+    assert av.current == 'iq'
+    # everything but the line-current, bus-voltage and command residuals (and their tests)
+    lacking = {'line_currents', 'switching', 'bus_voltage', 'command'}
+    expect = {r.name for r in RESIDUALS if r.name in PROTOTYPE_RESIDUALS
+              and not lacking & set(r.needs)}
+    assert set(av.enabled) == expect and 'obs_tau_cmd' not in expect
+    assert {'obs_momentum', 'cusum_obs_q', 'glr_par_iso_tau_j'} <= expect
+    assert av.missing['obs_i1'] == 'needs line_currents, switching'
+    assert av.missing['par_iso_i2'] == 'needs line_currents'
+    assert 'obs_tau_cmd' in av.missing and 'command' in av.missing['obs_tau_cmd']
+    report = av.report()
+    assert 'not evaluated: lim_i_sum: needs line_currents' in report
+
+
+def test_encoders_only():
+    av = availability(('link_encoder', 'motor_encoder'))
+    assert set(av.enabled) == {'lim_dq', 'lim_dtheta_m', 'obs_tau_d'}
+    with pytest.raises(FdiError, match='no residual can run'):
+        FdiCore(load_fdi_params(), Thresholds(values=np.ones(N_RES)), ('switching',))
+    with pytest.raises(ValueError, match='unknown signal group'):
+        availability(('gyro',))
+
+
+def test_labelled_names_carry_units():
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['obs_q']]) == 'obs_q_rad'
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['par_none']]) == 'par_none_nm'
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['est_k']]) == 'est_k_nm_per_rad'
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['est_n']]) == 'est_n'
+    assert labelled_name(RESIDUALS[RESIDUAL_INDEX['lim_dq']]) == 'lim_dq_rad_s'
+
+
+def test_parameters_round_trip_and_refuse_bad_values(tmp_path):
+    fp = load_fdi_params()
+    dump_fdi_params(fp, tmp_path / 'p.yaml')
+    assert load_fdi_params(tmp_path / 'p.yaml') == fp
+    for dotted, value, match in (
+            ('model.gear_ratio', 0.5, 'gear_ratio'),
+            ('model.resistance_ohm', -1.0, 'resistance_ohm'),
+            ('processing.current_source', 'both', 'current_source'),
+            ('processing.rls_forgetting', 1.5, 'rls_forgetting'),
+            ('model.inductance_h', float('nan'), 'inductance_h'),
+            ('model.mutual_inductance_h', 0.001, 'inductance_h - mutual')):
+        with pytest.raises(FdiParameterError, match=match):
+            load_fdi_params(overrides={dotted: value})
+    with pytest.raises(FdiParameterError, match='unknown FDI parameter'):
+        load_fdi_params(overrides={'model.colour': 1})
+    with pytest.raises(FdiParameterError, match='cannot read'):
+        load_fdi_params(tmp_path / 'absent.yaml')
+
+
+def test_thresholds_round_trip_and_errors(tmp_path):
+    runs = [np.vstack([np.full(N_RES, 1.0), np.full(N_RES, -2.0)]), np.full((3, N_RES), 0.5)]
+    runs[1][:, 0] = np.nan
+    runs[0][:, 0] = np.nan
+    thr = calibrate(runs, margin=1.5, sources=['a', 'b'])
+    assert np.isinf(thr.values[0])                          # never evaluated: never flags
+    np.testing.assert_allclose(thr.values[1:], 3.0)         # 1.5 x max |r| = 1.5 x 2
+    thr.save(tmp_path / 't.yaml')
+    back = Thresholds.load(tmp_path / 't.yaml')
+    np.testing.assert_array_equal(back.values, thr.values)
+    assert back.sources == ('a', 'b')
+    (tmp_path / 'bad.yaml').write_text('fdi_thresholds: {residuals: {obs_q: {threshold: -1}}}')
+    with pytest.raises(ThresholdError, match='missing threshold|must be > 0'):
+        Thresholds.load(tmp_path / 'bad.yaml')
+    with pytest.raises(ThresholdError):
+        calibrate([])
+    f = thr.flags(np.array([np.nan] + [3.5] * (N_RES - 1)))
+    assert not f[0] and f[1:].all()
+
+
+def _flags(*names):
+    f = [False] * N_RES
+    for n in names:
+        f[RESIDUAL_INDEX[n]] = True
+    return tuple(f)
+
+
+@pytest.mark.parametrize('names, expected', [
+    ((), ''),
+    (('lim_i_sum', 'obs_i2'), 'current_sensor_2'),
+    (('lim_i_sum', 'par_none', 'par_iso_i1', 'par_iso_i2'), 'current_sensor_3'),
+    (('lim_i_sum', 'obs_i1', 'obs_i2', 'obs_i3'), 'inverter_motor'),
+    (('obs_q', 'par_none', 'par_iso_theta_m', 'par_iso_tau_j'), 'link_encoder'),
+    (('obs_q', 'par_none', 'par_iso_q', 'par_iso_tau_j'), 'motor_encoder'),
+    (('obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m'), 'torque_sensor'),
+    (('obs_q',), 'position_torque_sensors'),
+    (('lim_dq',), 'mechanics'),
+    (('obs_i1', 'obs_i3'), 'inverter_motor'),
+    (('obs_tau_cmd',), 'command'),       # currents consistent with the switching: the command
+    (('obs_tau_cmd', 'obs_i2'), 'inverter_motor'),
+    (('obs_tau_ext', 'lim_tau_j'), 'mechanics'),
+    (('obs_momentum',), 'mechanics'),
+    (('lim_u_dc',), 'power_source'),
+    (('lim_u_dc', 'obs_i1', 'obs_i2', 'obs_i3'), 'bus_voltage_sensor'),
+    (('cusum_obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m'), 'torque_sensor'),
+    (('glr_lim_i_sum', 'cusum_obs_i2'), 'current_sensor_2'),
+    # the sum flags with two observer residuals and no parity pattern: the first of them
+    (('lim_i_sum', 'obs_i1', 'obs_i3'), 'current_sensor_1'),
+    (('lim_i_sum',), 'unknown'),
+    # the observer takes the rotor angle from theta_m: with q^ and the motor-side balance
+    # failing but 5.49 (theta_m replaced) quiet, the motor encoder; with 5.49 too, the drive
+    (('obs_i1', 'obs_i2', 'obs_q', 'par_none'), 'motor_encoder'),
+    (('obs_i1', 'obs_i2', 'obs_q', 'par_none', 'par_iso_theta_m'), 'inverter_motor'),
+    # q^ with the motor speed out of range but not the link's: the motor encoder jumped
+    (('obs_q', 'lim_dtheta_m'), 'motor_encoder'),
+    (('lim_dtheta_m',), 'mechanics'),
+    # a missed command with theta_m's parity equation failing is still the command path
+    (('obs_tau_cmd', 'par_iso_theta_m'), 'command'),
+    (('obs_tau_cmd', 'obs_q'), 'position_torque_sensors'),
+    (('obs_i2',), 'current_sensor_2'),
+    (('spec_dir_amp',), 'mechanics'),
+    (('lim_i_q',), 'inverter_motor'),
+    (('est_k',), 'unknown'),
+])
+def test_isolation_rules(names, expected):
+    assert suspect(_flags(*names)) == expected
+
+
+def test_isolation_without_line_observer_names_the_drive():
+    # the prototype variant: no line-current observer, a drive missing its command is the drive
+    assert suspect(_flags('obs_tau_cmd'), line_observer=False) == 'inverter_motor'
+    assert suspect(_flags('obs_tau_cmd', 'par_iso_theta_m'), line_observer=False) == \
+        'inverter_motor'
+
+
+def test_verdict_is_held_then_cleared():
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    f = np.array(_flags('obs_q'))
+    z = np.zeros(N_RES, dtype=bool)
+    assert iso.step(1.0, f) == 'position_torque_sensors'
+    assert iso.step(1.4, z) == 'position_torque_sensors'
+    assert iso.step(1.51, z) == ''
+    t = np.array([1.0, 1.4, 1.51, 1.6])
+    iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert iso2.run(t, np.vstack([f, z, z, f])) == [
+        'position_torque_sensors', 'position_torque_sensors', '', 'position_torque_sensors']
+    # a specific verdict (from the onset's transient) survives the generic pattern that follows
+    onset = np.array(_flags('obs_q', 'par_none', 'par_iso_theta_m', 'par_iso_tau_j'))
+    iso3 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    t = np.array([1.0, 1.3, 1.7, 2.1, 2.7])
+    rows = np.vstack([onset, f, f, f, z])
+    assert iso3.run(t, rows) == ['link_encoder'] * 4 + ['']      # cleared 0.5 s after
+    iso4 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert [iso4.step(a, b) for a, b in zip(t, rows)] == ['link_encoder'] * 4 + ['']

@@ -1,0 +1,1 @@
+"""Test helpers shared by the workspace's packages (imported by tests only)."""
