@@ -8,7 +8,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 from numpy.testing import assert_array_equal
@@ -23,6 +22,7 @@ from joint_fdi.core.thresholds import TRACE_RESIDUALS, Thresholds
 from joint_fdi.online.live_pipeline import LiveFdi, MalformedMessage
 from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
 from joint_msgs_py import interface as itf
+from joint_msgs_py.testing.ros import spin_until
 
 DURATION = 1.5
 DOMAIN_GRAPH = 201
@@ -129,13 +129,6 @@ INPUTS = (itf.TOPIC_LINK_ENCODER, itf.TOPIC_MOTOR_ENCODER, itf.TOPIC_JOINT_TORQU
           itf.TOPIC_COMMAND)
 
 
-def _spin_until(executor, cond, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not cond() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    return cond()
-
-
 def test_node_survives_nan_and_malformed_messages(tmp_path):
     import rclpy
     from rclpy.context import Context
@@ -164,7 +157,7 @@ def test_node_survives_nan_and_malformed_messages(tmp_path):
         node.create_subscription(itf.DiagnosticArray,
                                  f'{itf.TOPIC_FDI_DIAGNOSTICS}/communication', comm.append,
                                  itf.QOS_STREAM)
-        assert _spin_until(executor, lambda: 'joint_fdi' in ready and all(
+        assert spin_until(executor, lambda: 'joint_fdi' in ready and all(
             p.get_subscription_count() >= 1 for p in pubs.values()), 60.0), log.read_text()
         n = 600
         for k in range(n):
@@ -193,7 +186,7 @@ def test_node_survives_nan_and_malformed_messages(tmp_path):
             c = counts()
             return bool(c) and c['joint_torque']['non_finite (-)'] == '1' and \
                 c['command']['malformed (-)'] == '1' and c['link_encoder']['missing (-)'] == '1'
-        assert _spin_until(executor, reported, 30.0), (counts(), log.read_text())
+        assert spin_until(executor, reported, 30.0), (counts(), log.read_text())
         assert proc.poll() is None, log.read_text()           # still running
         levels = {s.name: s.level for s in comm[-1].status}
         assert levels['joint_fdi/communication/link_encoder'] in (b'\x01', b'\x02')
@@ -268,10 +261,10 @@ def test_play_into_fdi_reproduces_recorded_residuals(graph_run, tmp_path):
                              'wait_for:=[joint_fdi]'], stdout=plog, stderr=subprocess.STDOUT,
                             env=env, start_new_session=True)
     try:
-        assert _spin_until(executor, lambda: play.poll() is not None, 120.0)
+        assert spin_until(executor, lambda: play.poll() is not None, 120.0)
         os.killpg(fdi.pid, signal.SIGINT)
-        assert _spin_until(executor, lambda: fdi.poll() is not None, 30.0)
-        _spin_until(executor, lambda: len(got) >= len(recorded), 5.0)
+        assert spin_until(executor, lambda: fdi.poll() is not None, 30.0)
+        spin_until(executor, lambda: len(got) >= len(recorded), 5.0)
     finally:
         for p in (play, fdi):
             if p.poll() is None:

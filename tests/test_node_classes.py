@@ -8,10 +8,8 @@ shutdown) releases the samples its aligner still holds.
 from __future__ import annotations
 
 from collections.abc import Iterator
-import time
 
 import pytest
-import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -26,6 +24,7 @@ from joint_fdi.nodes.supervisor_node import SupervisorNode
 from joint_fdi.online.fault_management import ReactionError
 from joint_fdi.online.live_pipeline import LiveFdi
 from joint_msgs_py import interface as itf
+from joint_msgs_py.testing.ros import private_context, spin_until
 from joint_sim.nodes.controller_node import ControllerNode
 from joint_sim.nodes.plant_node import PlantNode
 from joint_sim.nodes.sensors_node import SensorsNode
@@ -36,17 +35,12 @@ TIMEOUT_S = 60.0
 
 @pytest.fixture
 def ctx() -> Iterator[Context]:
-    context = Context()
-    rclpy.init(context=context, domain_id=DOMAIN)
-    yield context
-    rclpy.try_shutdown(context=context)
+    with private_context(DOMAIN) as context:
+        yield context
 
 
 def _spin(executor, cond, timeout_s: float = TIMEOUT_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not cond() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    return cond()
+    return spin_until(executor, cond, timeout_s)
 
 
 def test_fdi_diagnostic_groups_are_the_interface_ones():

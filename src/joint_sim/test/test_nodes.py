@@ -14,7 +14,6 @@ import time
 import numpy as np
 from numpy.testing import assert_array_equal
 import pytest
-import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -24,6 +23,7 @@ import yaml
 
 from joint_msgs_py import names
 from joint_msgs_py.bag import BagError, bag_info
+from joint_msgs_py.testing.ros import private_context
 from joint_sim.controller import ACTION_MODES
 from joint_sim.nodes.common import run
 from joint_sim.nodes.controller_node import ControllerNode
@@ -42,10 +42,8 @@ GRAPH_TIMEOUT_S = 60.0
 
 @pytest.fixture
 def ctx() -> Iterator[Context]:
-    context = Context()
-    rclpy.init(context=context, domain_id=DOMAIN)
-    yield context
-    rclpy.try_shutdown(context=context)
+    with private_context(DOMAIN) as context:
+        yield context
 
 
 def test_plant_takes_its_name_and_parameter_overrides(ctx):
