@@ -49,6 +49,11 @@ QOS_STREAM = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 QOS_COMMAND = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 #: latched state: late joiners get the last value (run parameters, fault sets)
 QOS_LATCHED = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
+#: a reader of /joint/ready: every node of the graph announces itself there, repeatedly, and a
+#: KEEP_LAST history is shared by all writers of the topic (one instance: String has no key),
+#: so with depth 1 one node's announcement can always overwrite another's before the reader
+#: takes it (seen with the whole graph in one executor); the depth keeps every node's
+QOS_READY_READER = _reliable(64, DurabilityPolicy.TRANSIENT_LOCAL)
 #: the fault schedule: latched with its history, so a late joiner (the recorder) gets every
 #: change made before it matched, not only the last one
 QOS_FAULTS = _reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
@@ -82,7 +87,8 @@ __all__ = ['ACTION_NONE', 'ACTION_SAFE_STOP', 'ACTION_TOLERATE_MOTOR_ENCODER', '
            'TOPIC_LINE_CURRENTS', 'TOPIC_LINK_ENCODER', 'TOPIC_MOTOR_ENCODER',
            'TOPIC_PLANT_STATUS', 'TOPIC_READY', 'TOPIC_RUN_PARAMETERS', 'TOPIC_SENSOR_FRAME',
            'TOPIC_TRUE_SIGNALS', 'TOPIC_TYPES', 'QOS_CLOCK', 'QOS_COMMAND', 'QOS_FAULTS',
-           'QOS_FDI_ACTION', 'QOS_LATCHED', 'QOS_STREAM', 'TOPIC_QOS', 'recorder_qos',
+           'QOS_FDI_ACTION', 'QOS_LATCHED', 'QOS_READY_READER', 'QOS_STREAM', 'TOPIC_QOS',
+           'recorder_qos',
            'InterfaceError', 'msg_class', 'time_msg', 'stamp_ns', 'restamp', 'fill_joint_state',
            'clock_msg', 'named_vector_msg', 'named_vector_values', 'set_duty_trace',
            'duty_trace_values', 'joint_state_msg', 'joint_state_fields', 'vector3_msg',

@@ -91,7 +91,7 @@ class FdiNode(Node):
         self.ready_nodes: set[str] = set()
         if self.wait_for:
             self.create_subscription(itf.String, itf.TOPIC_READY,
-                                     lambda m: self.ready_nodes.add(m.data), itf.QOS_LATCHED)
+                                     lambda m: self.ready_nodes.add(m.data), itf.QOS_READY_READER)
         self.ready = ReadyAnnouncer(self, [(p, 0) for p in self.pubs], observers, subs,
                                     extra=lambda: self.wait_for <= self.ready_nodes)
         self.last_rx = 0.0

@@ -99,7 +99,7 @@ class PlayNode(Node):
         self.counts = {t: 0 for t in types}
         self.ready_nodes: set[str] = set()
         self.create_subscription(itf.String, itf.TOPIC_READY,
-                                 lambda m: self.ready_nodes.add(m.data), itf.QOS_LATCHED)
+                                 lambda m: self.ready_nodes.add(m.data), itf.QOS_READY_READER)
         self.items = items
         self.start_timeout_s = start_timeout_s
         self.wall_s = 0.0

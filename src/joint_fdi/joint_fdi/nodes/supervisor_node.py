@@ -63,7 +63,7 @@ class SupervisorNode(Node):
         self.ready_nodes: set[str] = set()
         if self.wait_for:
             self.create_subscription(itf.String, itf.TOPIC_READY,
-                                     lambda m: self.ready_nodes.add(m.data), itf.QOS_LATCHED)
+                                     lambda m: self.ready_nodes.add(m.data), itf.QOS_READY_READER)
         # the controller reads the action; /diagnostics may have no reader but the recorder
         self.ready = ReadyAnnouncer(self, [(self.pub_action, 1), (self.pub_diag, 0)], observers,
                                     subs, extra=lambda: self.wait_for <= self.ready_nodes)

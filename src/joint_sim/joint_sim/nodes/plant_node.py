@@ -91,7 +91,7 @@ class PlantNode(Node):
         }
         self.sub_cmd = self.create_subscription(itf.JointState, itf.TOPIC_COMMAND,
                                                 self._on_command, itf.QOS_COMMAND)
-        self.create_subscription(String, itf.TOPIC_READY, self._on_ready, itf.QOS_LATCHED)
+        self.create_subscription(String, itf.TOPIC_READY, self._on_ready, itf.QOS_READY_READER)
         follow_faults(self, (self.plant.plant_faults, self.plant.command_faults))
         self.watchdog = None
         self.rt_timer = None
