@@ -21,9 +21,9 @@ EXECUTABLES = {
     'joint_msgs_py': {'bag_reindex'},
     'joint_sim': {'simulate', 'benchmark', 'recorder', 'plant', 'sensors', 'controller'},
     'joint_faults': {'fault_manager', 'faults'},
-    'joint_fdi': {'fdi', 'play', 'replay', 'identify', 'compare', 'fdi_calibrate', 'fdi_table',
-                  'fdi_benchmark', 'campaign', 'campaign_report', 'supervisor',
-                  'fdi_reaction_benchmark'},
+    'joint_fdi': {'fdi', 'play', 'replay', 'identify', 'fdi_commission', 'compare',
+                  'fdi_calibrate', 'fdi_table', 'fdi_benchmark', 'campaign', 'campaign_report',
+                  'supervisor', 'fdi_reaction_benchmark'},
     'joint_bringup': {'run_graph', 'graph_benchmark', 'fdi_node_benchmark'},
 }
 BUILD_TIMEOUT_S = 240.0

@@ -86,11 +86,17 @@ def test_graph_with_fdi_records_every_sample(graph_run):
     first = np.asarray(res[0].velocity)
     assert_array_equal(first[trace], th.values_no_trace[trace])
     assert np.all(first <= th.values_no_trace)
-    # then the applied ones: the fixed threshold, or the operating-point envelope below it
+    # then the applied ones: the fixed threshold or the operating-point envelope below it,
+    # plus the model-tolerance term of the sample -- as the same FDI computes them offline
+    from joint_fdi.offline.replay import replay
     last = np.asarray(res[-1].velocity)
-    assert np.all(last <= th.values)
-    assert np.any(last < th.values) == th.dynamic
-    np.testing.assert_array_equal(last[th.dyn_base == np.inf], th.values[th.dyn_base == np.inf])
+    out = replay(graph_run[1]).output
+    tol = out.tolerance[-1]
+    np.testing.assert_allclose(last, out.applied[-1], rtol=1e-12)
+    assert np.all(last - tol <= th.values * (1 + 1e-12))
+    assert np.any(last - tol < th.values) == th.dynamic
+    fixed_only = th.dyn_base == np.inf
+    np.testing.assert_allclose((last - tol)[fixed_only], th.values[fixed_only], rtol=1e-12)
     topics = {t for t, _ in msgs}
     assert itf.TOPIC_FDI_VERDICT in topics and set(itf.FDI_DIAGNOSTIC_TOPICS) <= topics
     diag = [m for t, m in msgs if t == itf.TOPIC_DIAGNOSTICS]

@@ -117,3 +117,39 @@ def test_the_graph_in_one_process(ctx, capsys):
     assert f'published {itf.TOPIC_FDI_RESIDUALS} {n}' in out
     assert f'published {itf.TOPIC_FAULTS} 1' in out
     assert f'fdi: samples={n} ' in out
+
+
+@pytest.fixture(scope='module')
+def commissioning_folder(tmp_path_factory):
+    """A commissioning folder of the simulated joint (prototype inputs, 4 s fault-free)."""
+    from joint_fdi.evaluation.campaign.scenarios import VARIANTS
+    from joint_fdi.evaluation.simulated_runs import recording_from_sim, simulate_plant
+    from joint_fdi.io.commissioning_folder import write_commissioning
+    from joint_fdi.offline.commissioning import commission
+    from joint_sim.params import load_params
+    res, _ = simulate_plant(load_params(overrides={'sim.seed': 3}), 'nominal', 4.0)
+    c = commission([recording_from_sim(res, inputs=VARIANTS['prototype'])], load_fdi_params(),
+                   link_side=False)
+    folder = tmp_path_factory.mktemp('comm')
+    write_commissioning(folder, c.params, c.thresholds, c.disabled, {})
+    return folder, c.disabled
+
+
+def test_fdi_node_runs_on_a_commissioning_folder(ctx, commissioning_folder):
+    """The node takes the folder's model and thresholds and leaves its disabled residuals off."""
+    folder, disabled = commissioning_folder
+    node = FdiNode(context=ctx, parameter_overrides=[Parameter('commissioning',
+                                                               value=str(folder))])
+    try:
+        missing = node.live.core.availability.missing
+        assert disabled and all(name in missing for name in disabled)
+        assert node.get_parameter('commissioning').value == str(folder)
+    finally:
+        node.destroy_node()
+    with pytest.raises(FdiNodeError, match='commissioning brings its own'):
+        FdiNode(context=ctx, parameter_overrides=[
+            Parameter('commissioning', value=str(folder)),
+            Parameter('params_file', value=str(folder / 'fdi_params.yaml'))])
+    with pytest.raises(FdiNodeError, match='no such commissioning folder'):
+        FdiNode(context=ctx, parameter_overrides=[
+            Parameter('commissioning', value=str(folder / 'nowhere'))])

@@ -32,6 +32,7 @@ setup(
             'play = joint_fdi.nodes.play_node:main',
             'replay = joint_fdi.offline.replay:main',
             'identify = joint_fdi.offline.model_identification:main',
+            'fdi_commission = joint_fdi.offline.commission_cli:main',
             'compare = joint_fdi.offline.compare:main',
             'fdi_calibrate = joint_fdi.evaluation.calibration:main',
             'fdi_table = joint_fdi.evaluation.detection_tables:main',

@@ -130,8 +130,13 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
               timeout_s: float | None = None, log_dir: Path | None = None,
               clock_every: int = 1, faults: bool = True,
               scenario: str | Path | None = None, fdi: bool = True,
-              reaction: bool = False, reactions_file: str | Path | None = None) -> RunSummary:
+              reaction: bool = False, reactions_file: str | Path | None = None,
+              spread_seed: int = -1, commissioning: str | Path | None = None) -> RunSummary:
     """Run the graph once; ``bag=None`` runs without the recorder.
+
+    ``spread_seed`` >= 0 runs a plant drawn from the parameter envelope (the plant and sensor
+    nodes' ``spread_seed``; the controller stays nominal); ``commissioning`` runs the FDI node
+    on a commissioning folder (``fdi_commission --out``).
 
     ``faults`` starts the fault-injection service (``fault_manager``) with the optional
     ``scenario`` file; the plant starts only when the plant and sensor nodes hold the schedule.
@@ -153,8 +158,17 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
         log_dir = (bag_path.parent / f'{bag_path.name}.logs') if bag_path else \
             Path('bags') / 'logs'
     log_dir.mkdir(parents=True, exist_ok=True)
+    if commissioning is not None:
+        from joint_fdi.io.commissioning_folder import CommissioningError, load_commissioning
+        try:
+            load_commissioning(commissioning)       # fail early with the file named
+        except CommissioningError as err:
+            raise LaunchError(str(err)) from None
+    if isinstance(spread_seed, bool) or not isinstance(spread_seed, int) or spread_seed < -1:
+        raise LaunchError(f'spread_seed must be an integer >= -1, got {spread_seed!r}')
     graph = Graph(duration_s, mode, pfile, bag_path, clock_every, faults, scenario, fdi,
-                  reaction, reactions_file)
+                  reaction, reactions_file, spread_seed,
+                  str(Path(commissioning).resolve()) if commissioning is not None else '')
     env = _environment(domain_id)
     limit = timeout_s if timeout_s is not None else \
         (60.0 + duration_s * (30.0 if mode == 'lockstep' else 1.5))
@@ -220,6 +234,8 @@ class Graph:
     fdi: bool
     reaction: bool
     reactions_file: str | Path | None
+    spread_seed: int = -1
+    commissioning: str = ''
 
     def commands(self) -> list[tuple[str, list[str]]]:
         """``(name, argv)`` of every process in start order; the plant is the last one."""
@@ -232,7 +248,8 @@ class Graph:
                 f'params_file:={self.params_file}', '-p', 'use_sim_time:=true']))
         if self.fdi:
             # its times come from the message stamps (no /clock); its own parameter files
-            out.append(('fdi', _script('fdi') + ['--ros-args', *observers]))
+            out.append(('fdi', _script('fdi') + ['--ros-args', *observers] + (
+                ['-p', f'commissioning:={self.commissioning}'] if self.commissioning else [])))
         if self.reaction:
             out.append(('supervisor', _script('supervisor') + ['--ros-args', *observers] + (
                 ['-p', f'reactions_file:={Path(self.reactions_file).resolve()}']
@@ -240,14 +257,15 @@ class Graph:
         # sensors and controller take every time from the message stamps: no use_sim_time, so
         # they need no /clock subscription (each one costs a message per period)
         wait = ['-p', 'wait_faults:=true'] if self.faults else []
+        spread = ['-p', f'spread_seed:={self.spread_seed}'] if self.spread_seed >= 0 else []
         if self.faults:
             out.append(('fault_manager', _script('fault_manager') + ['--ros-args', *observers] + (
                 ['-p', f'scenario_file:={Path(self.scenario).resolve()}']
                 if self.scenario else [])))
-        out.append(('sensors', _script('sensors') + common + wait))
+        out.append(('sensors', _script('sensors') + common + wait + spread))
         out.append(('controller', _script('controller') + common + (
             ['-p', 'reaction:=true'] if self.reaction else [])))
-        out.append(('plant', _script('plant') + common + wait + [
+        out.append(('plant', _script('plant') + common + wait + spread + [
             '-p', f'mode:={self.mode}', '-p', f'duration_s:={float(self.duration_s)}',
             '-p', f'wait_for:=[{",".join(self.awaited())}]',
             '-p', f'clock_every_periods:={int(self.clock_every)}']))
@@ -362,6 +380,10 @@ def main(argv: list[str] | None = None) -> int:
                     'out (default off)')
     ap.add_argument('--reactions', help='reaction policy YAML for --reaction on (default: '
                     "joint_fdi's config/fdi_reactions.yaml)")
+    ap.add_argument('--spread-seed', type=int, default=-1,
+                    help='plant drawn from the parameter envelope with this seed (-1: nominal)')
+    ap.add_argument('--commissioning', help='commissioning folder for the FDI node '
+                    '(fdi_commission --out)')
     args = ap.parse_args(argv)
     bag = None if args.no_record else (
         args.bag or f'bags/{time.strftime("%Y%m%d_%H%M%S")}_{args.mode}')
@@ -369,7 +391,8 @@ def main(argv: list[str] | None = None) -> int:
         summary = run_graph(args.duration, args.mode, args.params, bag, args.domain_id,
                             clock_every=args.clock_every, faults=not args.no_faults,
                             scenario=args.scenario, fdi=not args.no_fdi,
-                            reaction=args.reaction == 'on', reactions_file=args.reactions)
+                            reaction=args.reaction == 'on', reactions_file=args.reactions,
+                            spread_seed=args.spread_seed, commissioning=args.commissioning)
     except (LaunchError, ParameterError) as err:
         print(f'run_graph: {err}', file=sys.stderr)
         return 1

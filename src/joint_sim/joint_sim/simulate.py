@@ -18,6 +18,7 @@ from typing import Protocol
 import numba
 import numpy as np
 from numpy.typing import NDArray
+import yaml
 
 from joint_sim.controller import (
     C_LEN, C_TAU_M_DES, COMMAND_NAMES, COMMAND_UNITS, MS_MODE, controller_kernel,
@@ -214,7 +215,8 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
              tau_ext_nm: NDArray[np.float64] | None = None,
              faults: FaultHooks | None = None,
              supervisor: SupervisionHooks | None = None,
-             allow_divergence: bool = False) -> SimResult:
+             allow_divergence: bool = False,
+             controller_params: JointParams | None = None) -> SimResult:
     """Run the closed loop for ``duration_s`` (default: ``params.sim.duration_s``).
 
     Parameters
@@ -237,6 +239,11 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
     allow_divergence
         Return the periods completed so far (the result is shorter than asked) instead of
         raising when the plant state becomes non-finite.
+    controller_params
+        The parameter set the controller takes its gains, trajectory and model values (a1,
+        m g l) from; None: ``params``.  A plant drawn from a parameter spread
+        (:func:`joint_sim.spread.draw_plant`) runs under the controller of the nominal set, as
+        a real joint's controller knows only the datasheet.  Its rate must be ``params``'.
     """
     if supervisor is not None and faults is None:
         raise SimulationError('a supervisor needs a fault layer (faults=Injector(params, '
@@ -248,7 +255,10 @@ def simulate(params: JointParams, duration_s: float | None = None, q0: float = 0
     n = int(round(dur / dt_c))
     pk = plant_kernel(params)
     sk = params.sensors.kernel()
-    ck = controller_kernel(params)
+    ck = controller_kernel(params if controller_params is None else controller_params)
+    if controller_params is not None and controller_params.dt_control_s != dt_c:
+        raise SimulationError('controller_params must have the rate of params '
+                              f'({params.controller.rate_hz:g} Hz)')
     x = initial_state(pk, q0)
     dstate = initial_drive(x)
     sstate = new_bank_state(sk, x[X_Q], x[X_TH])
@@ -329,7 +339,28 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument('--seed', type=int, default=None, help='noise seed')
     ap.add_argument('--out', default='bags/sim_default', help='output folder')
     ap.add_argument('--no-plots', action='store_true', help='skip the PNG files')
+    ap.add_argument('--spread-seed', type=int, default=None, metavar='N',
+                    help='draw the plant from the parameter envelope with seed N >= 0 (the '
+                         'controller keeps the nominal model; the drawn numbers go to '
+                         'spread.yaml); default: the nominal plant')
+    ap.add_argument('--envelope', default=None, metavar='FILE',
+                    help='parameter envelope YAML for --spread-seed (default: the shipped '
+                         'config/parameter_envelope.yaml)')
     return ap.parse_args(argv)
+
+
+def _plant(params: JointParams, args: argparse.Namespace) -> tuple[JointParams, dict]:
+    """The plant of the run: ``params`` or one drawn from the envelope (ParameterError)."""
+    from joint_sim.spread import draw_plant, load_envelope
+    if args.spread_seed is None:
+        if args.envelope is not None:
+            raise ParameterError('--envelope needs --spread-seed N (the draw of the plant)')
+        return params, {}
+    envelope = load_envelope(args.envelope)
+    plant, factors = draw_plant(params, envelope, args.spread_seed)
+    return plant, {'spread_seed': args.spread_seed, 'envelope': envelope.source,
+                   'nominal_params': str(args.params or 'reference joint (joint_params.yaml)'),
+                   'drawn': factors}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -343,7 +374,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.seed is not None:
         overrides['sim.seed'] = args.seed
     try:
-        params = load_params(args.params, overrides)
+        nominal = load_params(args.params, overrides)
+        params, spread = _plant(nominal, args)
     except ParameterError as err:
         print(f'simulate: {err}', file=sys.stderr)
         return 2
@@ -351,13 +383,17 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
-        res = simulate(params)
+        res = simulate(params, controller_params=nominal if spread else None)
     except SimulationError as err:
         print(f'simulate: {err}', file=sys.stderr)
         return 1
     wall = time.perf_counter() - t0
     res.save_npz(out / 'run.npz')
     dump_params(params, out / 'params.yaml')
+    if spread:
+        (out / 'spread.yaml').write_text(yaml.safe_dump(spread, sort_keys=False))
+        print(f'plant drawn from {spread["envelope"]} with spread seed {args.spread_seed}: '
+              + ', '.join(f'{k} {v:.4g}' for k, v in spread['drawn'].items()))
     summ = tracking_summary(res)
     print(f'simulated {params.sim.duration_s:.3f} s ({params.trajectory.kind} trajectory, '
           f'seed {params.sim.seed}) in {wall:.2f} s wall (incl. compile/cache load)')
@@ -370,7 +406,8 @@ def main(argv: list[str] | None = None) -> int:
         from joint_sim.plots import write_thesis_figures
         for path in write_thesis_figures(res, out):
             print(f'wrote {path}')
-    print(f'wrote {out / "run.npz"} and {out / "params.yaml"}')
+    print(f'wrote {out / "run.npz"} and {out / "params.yaml"}'
+          + (f' (the drawn plant; the draw: {out / "spread.yaml"})' if spread else ''))
     return 0
 
 

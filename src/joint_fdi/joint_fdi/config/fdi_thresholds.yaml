@@ -1,10 +1,12 @@
-# FDI thresholds: margin x the largest |residual| over the fault-free runs listed.
-# Regenerate with: fdi_calibrate <fault-free bags or simulated runs> --out <file>
+# FDI thresholds: margin x the largest |residual| over the fault-free runs listed,
+# plus the model_tolerances terms per sample. Regenerate: the command in
+# calibrated_from (fdi_calibrate <fault-free bags or simulated runs> --out <file>)
 fdi_thresholds:
   margin: 1.5
   calibrated_from:
   - 'command: fdi_calibrate --simulate --seeds 0-4 --trajectories thesis,prototype
-    --duration-s 8 --loads 0,5 --variants full,prototype,full_no_trace --margin 1.5'
+    --duration-s 8 --loads 0,5 --variants full,prototype,full_no_trace --margin 1.5
+    --out src/joint_fdi/joint_fdi/config/fdi_thresholds.yaml'
   - sim:thesis:seed=0:load=0Nm:8s:full
   - sim:thesis:seed=0:load=0Nm:8s:prototype
   - sim:thesis:seed=0:load=0Nm:8s:full_no_trace
@@ -71,6 +73,91 @@ fdi_thresholds:
   - '|tau_J| (N m)'
   - '|dtheta_m/N| (rad/s)'
   - near rest (-)
+  model_tolerances:
+    source: declared (issue 13 envelope)
+    parameters:
+      stiffness:
+        fields:
+        - stiffness_nm_per_rad
+        relative:
+        - -0.1
+        - 0.1
+        doc: link stiffness a1 (the nonlinear terms kept)
+      link_inertia:
+        fields:
+        - link_inertia_kgm2
+        relative:
+        - -0.15
+        - 0.15
+      motor_inertia:
+        fields:
+        - motor_inertia_kgm2
+        relative:
+        - -0.1
+        - 0.1
+      damping:
+        fields:
+        - damping_nms_per_rad
+        relative:
+        - -0.3
+        - 0.5
+        doc: x0.7 .. x1.5
+      winding_resistance:
+        fields:
+        - resistance_ohm
+        relative:
+        - 0.0
+        - 0.25
+        doc: a warm winding (copper +0.39 %/K, up to about +65 K)
+      magnet_constant:
+        fields:
+        - torque_constant_nm_per_a
+        - bemf_constant_vs_per_rad
+        relative:
+        - -0.05
+        - 0.02
+        doc: one magnet flux for both constants (a warm magnet loses some)
+      gravity:
+        fields:
+        - gravity_mass_length_kgm
+        relative:
+        - -0.2
+        - 0.2
+        doc: m l_c (payload, cabling)
+      bus_voltage:
+        fields:
+        - bus_voltage_v
+        absolute:
+        - 42.0
+        - 54.0
+        doc: a 48 V battery bus between empty and full (V)
+      torque_sensor_offset:
+        input: tau_j
+        offset:
+        - -0.1
+        - 0.1
+        doc: joint-torque sensor zero (N m)
+      lost_motion:
+        input: q
+        hysteresis:
+        - -0.00015
+        - 0.00015
+        relaxation_rad: 0.00025
+        doc: 'the FDI''s spring has no hysteresis or backlash: at a given torque and
+          motor angle the link angle lies within this band (rad), on the side the
+          deflection last moved to, turning over relaxation_rad of deflection (the
+          reference joint: hysteresis torque A/alpha = 4.5 N m over K = 30200 N m/rad,
+          1/alpha = 2.5e-4 rad)'
+      motor_friction:
+        friction:
+        - -0.3
+        - 0.5
+        level_nm: 0.09
+        doc: 'motor Coulomb/static friction x0.7 .. x1.5 around the level the friction
+          observer finds on the reference joint (0.09 N m at the motor while it moves);
+          no model field: the friction observers estimate the friction, the tolerance
+          widens the parity equations by their observers'' response to a change of
+          that level'
   residuals:
     lim_i1:
       threshold: 2.30712890625
@@ -117,25 +204,25 @@ fdi_thresholds:
       unit: N m/rad
       fault_free_max: 28114.07951944744
       dynamic:
-        base: 31646.80261844556
+        base: 30331.815439587786
         slopes:
         - 0.0
-        - 5789.160890561454
-        - 140.1602686844383
-        - 6216.272450012636
+        - 773.5977571251508
+        - 683.2252935265859
+        - 11633.977540161315
         - 0.0
     est_n_rls:
       threshold: 0.7355669179579252
       unit: '-'
       fault_free_max: 0.49037794530528345
       dynamic:
-        base: 0.0782397052568599
+        base: 0.08371402208030758
         slopes:
         - 0.0
-        - 0.7872061032837953
+        - 0.7745120514119148
         - 0.0
-        - 0.04329003894476386
-        - 0.05984053673810769
+        - 0.07203197159053737
+        - 0.05960951735810713
     obs_tau_d:
       threshold: 0.36135609197840424
       unit: N m
@@ -153,11 +240,11 @@ fdi_thresholds:
       unit: N m
       fault_free_max: 0.1860092943884094
       dynamic:
-        base: 0.1969610236167051
+        base: 0.21251743802727646
         slopes:
         - 0.0
-        - 0.028352930310221534
-        - 0.007228140008349832
+        - 0.02336331476805456
+        - 0.005868389139127563
         - 0.0
         - 0.0
     obs_tau_f:
@@ -165,13 +252,13 @@ fdi_thresholds:
       unit: N m
       fault_free_max: 0.12070402796816854
       dynamic:
-        base: 0.12209000902344339
+        base: 0.12149545164299685
         slopes:
-        - 0.025981092854337834
-        - 0.00163716699718704
-        - 8.851649717660055e-05
-        - 0.06259533526151174
-        - 0.023460289372312267
+        - 0.0
+        - 0.002460185963126609
+        - 0.00011952656604919559
+        - 0.08907361170967776
+        - 0.023882214499548773
     obs_tau_ext:
       threshold: 10.880528354208584
       unit: N m
@@ -189,22 +276,22 @@ fdi_thresholds:
       unit: N m
       fault_free_max: 0.0056181511126344175
       dynamic:
-        base: 0.005357047317898912
+        base: 0.005356361393310543
         slopes:
         - 0.0
-        - 0.00020798251828127746
+        - 0.0002119256406000743
         - 0.0
         - 0.0
-        - 0.0031496137471292117
+        - 0.0031506208306390036
     obs_q:
       threshold: 0.00042540892750601855
       unit: rad
       fault_free_max: 0.00028360595167067904
       dynamic:
-        base: 0.0003437154360718043
+        base: 0.00034371543607180423
         slopes:
         - 0.0
-        - 7.16667727371575e-05
+        - 7.166677273721878e-05
         - 0.0
         - 0.0
         - 0.0
@@ -214,10 +301,10 @@ fdi_thresholds:
       fault_free_max: 0.21222396448856218
       threshold_no_trace: 3.001144140991096
       dynamic:
-        base: 0.2541988733427658
+        base: 0.2541988733427659
         slopes:
-        - 0.08660770864690367
-        - 0.05866154616876877
+        - 0.08660770864690223
+        - 0.05866154616876873
         - 0.0
         - 0.0
         - 0.0
@@ -229,7 +316,7 @@ fdi_thresholds:
       dynamic:
         base: 0.2704739141140762
         slopes:
-        - 0.1164942605967204
+        - 0.11649426059668593
         - 0.0
         - 0.0
         - 0.0
@@ -240,133 +327,133 @@ fdi_thresholds:
       fault_free_max: 0.21177266765967717
       threshold_no_trace: 2.981564858816131
       dynamic:
-        base: 0.21474240714142362
+        base: 0.21474240714142356
         slopes:
         - 0.0
         - 0.0
-        - 0.001113229140889483
+        - 0.001113229140889493
         - 0.3433428062839945
-        - 0.048124654959158936
+        - 0.04812465495915881
     par_none:
       threshold: 0.07902738117544858
       unit: N m
       fault_free_max: 0.05268492078363239
       dynamic:
-        base: 0.006680804529939239
+        base: 0.0065659053976115335
         slopes:
         - 0.0
-        - 0.011144347532450825
+        - 0.013655809509699579
         - 0.0
         - 0.0
-        - 0.072677937733016
+        - 0.07275046863745063
     par_iso_i1:
-      threshold: 0.08013788057415697
+      threshold: 0.08013788057415698
       unit: N m
-      fault_free_max: 0.05342525371610464
+      fault_free_max: 0.053425253716104654
       dynamic:
-        base: 0.008346008591920456
+        base: 0.008074450149870717
         slopes:
         - 0.0
-        - 0.010184452404042742
+        - 0.012789240404560117
         - 0.0
         - 0.0
-        - 0.07228011338595453
+        - 0.07248930175507742
     par_iso_i2:
       threshold: 0.08057586129051067
       unit: N m
       fault_free_max: 0.053717240860340444
       dynamic:
-        base: 0.008038945864191084
+        base: 0.007922112690546004
         slopes:
         - 0.0
-        - 0.010323162723781634
+        - 0.012368162309280378
         - 0.0
         - 0.0
-        - 0.07278316359573482
+        - 0.07282211864941526
     par_iso_i3:
-      threshold: 0.07949470347431795
+      threshold: 0.07949470347431792
       unit: N m
-      fault_free_max: 0.05299646898287863
+      fault_free_max: 0.05299646898287862
       dynamic:
-        base: 0.007223829203937388
+        base: 0.007127714970006244
         slopes:
         - 0.0
-        - 0.011090130960246575
-        - 4.153040851903084e-05
+        - 0.01375406259776435
+        - 4.7139499613490726e-05
         - 0.0
-        - 0.07224035358432142
+        - 0.07221810636246923
     par_iso_q:
-      threshold: 0.07902513764894412
+      threshold: 0.07902513764894416
       unit: N m
-      fault_free_max: 0.05268342509929608
+      fault_free_max: 0.052683425099296105
       dynamic:
-        base: 0.006735134027536676
+        base: 0.006708869763483352
         slopes:
         - 0.0
-        - 0.010858047652007142
+        - 0.01333068377365104
         - 0.0
         - 0.0
-        - 0.07261493044137729
+        - 0.07259866355297678
     par_iso_theta_m:
-      threshold: 0.19669207058559268
+      threshold: 0.19669207058559351
       unit: N m
-      fault_free_max: 0.1311280470570618
+      fault_free_max: 0.13112804705706235
       dynamic:
-        base: 0.13550231731106702
+        base: 0.13550231731103754
         slopes:
         - 0.0
-        - 0.0938232153135137
-        - 0.0007042289324042754
+        - 0.09382321531355844
+        - 0.0007042289324054513
         - 0.0
-        - 0.011893171914095033
+        - 0.011893171914100836
     par_iso_tau_j:
-      threshold: 0.07934301714725206
+      threshold: 0.07934301714725203
       unit: N m
-      fault_free_max: 0.052895344764834706
+      fault_free_max: 0.05289534476483469
       dynamic:
-        base: 0.00035339588013722184
+        base: 1.5e-12
         slopes:
         - 0.0
-        - 0.023080131624889543
-        - 0.0009385695664586296
-        - 0.01123367783991545
-        - 0.08328294281295238
+        - 0.025532007386734897
+        - 0.0009166408663649219
+        - 0.015029157496958222
+        - 0.08255840135815415
     lim_u_dc:
       threshold: 0.12744140625
       unit: V
       fault_free_max: 0.0849609375
     obs_momentum:
-      threshold: 9.909721090874672
+      threshold: 9.909721090874676
       unit: N m
-      fault_free_max: 6.606480727249782
+      fault_free_max: 6.606480727249783
       dynamic:
-        base: 9.17144185952271
+        base: 9.180940415299329
         slopes:
         - 0.0
-        - 0.6883210887030703
+        - 0.7067746401483829
         - 0.0
         - 0.0
-        - 0.2561952586013427
+        - 0.26153196464670714
     cusum_obs_q:
-      threshold: 531.3972022730161
+      threshold: 531.3972022729472
       unit: '-'
-      fault_free_max: 354.26480151534406
+      fault_free_max: 354.26480151529813
     cusum_obs_tau_ext:
-      threshold: 2459.997224591842
+      threshold: 2459.9972245918434
       unit: '-'
-      fault_free_max: 1639.9981497278948
+      fault_free_max: 1639.9981497278957
     cusum_obs_momentum:
-      threshold: 3120.541892125183
+      threshold: 3109.790813732493
       unit: '-'
-      fault_free_max: 2080.3612614167887
+      fault_free_max: 2073.193875821662
     cusum_obs_tau_cmd:
-      threshold: 22.11222134910205
+      threshold: 22.095609328530273
       unit: '-'
-      fault_free_max: 14.741480899401367
+      fault_free_max: 14.730406219020182
     cusum_obs_i1:
       threshold: 2.0
       unit: '-'
-      fault_free_max: 0.827589740076438
+      fault_free_max: 0.8275897400763805
     cusum_obs_i2:
       threshold: 2.0
       unit: '-'
@@ -374,23 +461,23 @@ fdi_thresholds:
     cusum_obs_i3:
       threshold: 2.0
       unit: '-'
-      fault_free_max: 0.6521483428553291
+      fault_free_max: 0.6521483428553292
     cusum_par_none:
-      threshold: 34.13877576460722
+      threshold: 32.03337077592812
       unit: '-'
-      fault_free_max: 22.759183843071476
+      fault_free_max: 21.35558051728541
     cusum_par_iso_q:
-      threshold: 34.37778931526137
+      threshold: 32.17553653778145
       unit: '-'
-      fault_free_max: 22.918526210174242
+      fault_free_max: 21.450357691854297
     cusum_par_iso_theta_m:
-      threshold: 3.7121725223447255
+      threshold: 3.7121725223476374
       unit: '-'
-      fault_free_max: 2.4747816815631505
+      fault_free_max: 2.4747816815650916
     cusum_par_iso_tau_j:
-      threshold: 31.845205155318776
+      threshold: 30.50843470351275
       unit: '-'
-      fault_free_max: 21.230136770212518
+      fault_free_max: 20.3389564690085
     cusum_lim_i_sum:
       threshold: 2.0
       unit: '-'
@@ -400,29 +487,29 @@ fdi_thresholds:
       unit: '-'
       fault_free_max: 0.6063218390804597
     cusum_est_n_rls:
-      threshold: 140.808768129262
+      threshold: 119.53446529572754
       unit: '-'
-      fault_free_max: 93.87251208617467
+      fault_free_max: 79.68964353048503
     glr_obs_q:
-      threshold: 19.870856577439817
+      threshold: 19.870856577437177
       unit: '-'
-      fault_free_max: 13.24723771829321
+      fault_free_max: 13.247237718291451
     glr_obs_tau_ext:
-      threshold: 33.10483169642299
+      threshold: 33.104831696422785
       unit: '-'
-      fault_free_max: 22.069887797615326
+      fault_free_max: 22.06988779761519
     glr_obs_momentum:
-      threshold: 40.580126416117594
+      threshold: 40.478836931392046
       unit: '-'
-      fault_free_max: 27.053417610745065
+      fault_free_max: 26.985891287594697
     glr_obs_tau_cmd:
-      threshold: 9.90887372171427
+      threshold: 9.901662906612858
       unit: '-'
-      fault_free_max: 6.60591581447618
+      fault_free_max: 6.601108604408572
     glr_obs_i1:
       threshold: 1.0
       unit: '-'
-      fault_free_max: 0.417510532254083
+      fault_free_max: 0.41751053225405643
     glr_obs_i2:
       threshold: 1.0
       unit: '-'
@@ -430,23 +517,23 @@ fdi_thresholds:
     glr_obs_i3:
       threshold: 1.0
       unit: '-'
-      fault_free_max: 0.3377917156159839
+      fault_free_max: 0.33779171561598437
     glr_par_none:
-      threshold: 16.05395025104196
+      threshold: 14.732407678665982
       unit: '-'
-      fault_free_max: 10.702633500694642
+      fault_free_max: 9.821605119110655
     glr_par_iso_q:
-      threshold: 16.28991629513362
+      threshold: 14.904547325805257
       unit: '-'
-      fault_free_max: 10.859944196755746
+      fault_free_max: 9.936364883870171
     glr_par_iso_theta_m:
-      threshold: 3.7012337609563595
+      threshold: 3.701233760957314
       unit: '-'
-      fault_free_max: 2.467489173970906
+      fault_free_max: 2.4674891739715425
     glr_par_iso_tau_j:
-      threshold: 14.773928031079961
+      threshold: 14.345535776313325
       unit: '-'
-      fault_free_max: 9.849285354053308
+      fault_free_max: 9.563690517542216
     glr_lim_i_sum:
       threshold: 1.9567834486736917
       unit: '-'
@@ -456,14 +543,14 @@ fdi_thresholds:
       unit: '-'
       fault_free_max: 1.683282550535013
     glr_est_n_rls:
-      threshold: 16.286385785304223
+      threshold: 15.388866431145512
       unit: '-'
-      fault_free_max: 10.857590523536148
+      fault_free_max: 10.259244287430342
     spec_pos_amp:
-      threshold: 0.006168593539004028
+      threshold: 0.00616859353895743
       unit: N m
-      fault_free_max: 0.004112395692669352
+      fault_free_max: 0.004112395692638287
     spec_dir_amp:
-      threshold: 0.0064512247415882615
+      threshold: 0.0064512247415860514
       unit: N m
-      fault_free_max: 0.004300816494392175
+      fault_free_max: 0.004300816494390701

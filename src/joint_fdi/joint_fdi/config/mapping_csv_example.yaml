@@ -3,18 +3,34 @@
 #   replay log.csv --mapping mapping_csv_example.yaml
 #
 # fdi_mapping:
-#   description     free text
-#   time_column     column holding the sample time; time in s = time_scale * value
-#   time_scale      e.g. 0.001 for a time column in ms (default 1.0)
-#   sample_rate_hz  instead of time_column: row i is at i / sample_rate_hz s
-#                   (give exactly one of time_column and sample_rate_hz)
-#   delimiter       one character (default ',')
-#   inputs          FDI input name -> entry:
-#     column        column name in the header row
-#     scale, offset SI value = scale * cell + offset
-# Time must strictly increase (an error names the first row where it does not) and the log must
-# be sampled at the FDI's processing.sample_period_s (within 1 %).  An empty or NaN cell makes
-# that sample of its signal group invalid (counted as non_finite, residuals using it skip it).
+#   description       free text
+#   time_column       column holding the sample time; time in s = time_scale * value
+#   time_scale        e.g. 0.001 for a time column in ms (default 1.0), or
+#   time_unit         the time column's unit instead: s, ms, us, ns, min, h
+#   sample_rate_hz    instead of time_column: row i is at i / sample_rate_hz s
+#                     (give exactly one of time_column and sample_rate_hz)
+#   delimiter         one character (default ',')
+#   motor_angle_side  motor (default) or link: a theta_m (and dtheta_m) logged at the link side
+#                     is multiplied by the FDI parameters' model.gear_ratio (the FDI sees the
+#                     motor side; with a link-side model of gear_ratio 1 nothing changes)
+#   inputs            FDI input name (q, theta_m, tau_j, i1, i2, i3, i_q, u_dc, duty_a, duty_b,
+#                     duty_c, tau_m_des) or logged velocity (dq, dtheta_m: kept with the
+#                     recording, not FDI inputs) -> entry:
+#     column          column name in the header row, or a list of columns (redundant sensors)
+#     reduce          how a list of columns becomes one value: mean (the default; NaN if any
+#                     of them is NaN)
+#     unit            the column's unit, converted to SI: rad, mrad, urad, deg, rev; rad/s,
+#                     deg/s, rpm, rev/s; N m, mN m, kN m; A, mA, uA; V, mV, kV; duties - or %
+#     scale, offset   SI value = scale * unit factor * cell + offset (offset in SI units)
+# A {joint} placeholder in column names (e.g. 'motor_position_{joint}') makes the mapping one for
+# multi-joint logs: --joint K replaces it (see mapping_voraus_ad.yaml).  A missing column is named
+# with the similar ones the file has.
+# Time must strictly increase (an error names the first row where it does not).  The sample
+# period is estimated from the whole time column: a logger clock a fraction of a percent off,
+# stamp jitter and late (burst) stamps are the logger's; the samples are put on the fitted grid
+# and the FDI runs on the log's own rate (its filters and windows derived for it); slots without
+# a row are real gaps, reported and counted missing.  An empty or NaN cell makes that sample of
+# its signal group invalid (counted as non_finite, residuals using it skip it).
 fdi_mapping:
   description: bench log of the reference joint, angles in degrees, time in ms
   time_column: time_ms

@@ -6,8 +6,12 @@ threshold -- is missed.  The sequential tests here accumulate it.  Each watched 
 (:data:`joint_fdi.core.signals.CHANGE_BASES`) is first normalized by the threshold that applies to
 the sample (``z = r / threshold``; with dynamic thresholds this removes the operating-point
 dependence of the model errors) and clipped to +-``processing.change_clip`` (a single large
-sample is the fixed threshold's business; clipped, it cannot hold a sequential test up for long),
-then
+sample is the fixed threshold's business; clipped, it cannot hold a sequential test up for long).
+With model tolerances (:mod:`joint_fdi.core.tolerances`) the part of the residual the model's
+uncertainty explains at that sample is removed first, ``z = sign(r) max(0, |r| - tol) /
+threshold`` (``threshold`` the calibrated part, without ``tol``): a joint whose parameters sit
+anywhere within their tolerance gives a persistent bias below ``tol``, which a CUSUM would
+otherwise accumulate however small it is.  Then
 
 - **CUSUM** (Page): ``g+ = max(0, g+ + z - nu)``, ``g- = max(0, g- - z - nu)``, statistic
   ``max(g+, g-)`` (residuals that are magnitudes, the ``lim_*``, use ``g+`` only), each capped
@@ -24,6 +28,8 @@ restarts its tests.  :func:`change_step` and :func:`change_run` are compiled and
 results; the FDI node and the offline replay both go through them.
 """
 from __future__ import annotations
+
+import math
 
 import numba
 import numpy as np
@@ -76,26 +82,42 @@ class ChangeDetector:
         """Restart every test."""
         self.state[:] = 0.0
 
-    def step(self, r: NDArray[np.float64], thr: NDArray[np.float64]) -> None:
-        """Fill the change statistics of one residual row ``r`` in place (``thr``: applied)."""
-        change_step(self.state, r, thr, self.drift, self.clip, self.cap, self.windows,
-                    ONE_SIDED, BASE_INDEX)
+    def step(self, r: NDArray[np.float64], thr: NDArray[np.float64],
+             tol: NDArray[np.float64] | None = None) -> None:
+        """Fill the change statistics of one residual row ``r`` in place.
 
-    def run(self, r: NDArray[np.float64], thr: NDArray[np.float64]) -> None:
-        """Fill them for every row of ``r`` (n, N_RES) with the thresholds ``thr`` (n, N_RES)."""
-        change_run(self.state, r, thr, self.drift, self.clip, self.cap, self.windows,
+        ``thr``: the calibrated thresholds of the sample, ``tol``: its model-tolerance terms
+        (None: 0; the threshold applied to the flags is ``thr + tol``).
+        """
+        change_step(self.state, r, thr, _NO_TOL if tol is None else tol, self.drift, self.clip,
+                    self.cap, self.windows, ONE_SIDED, BASE_INDEX)
+
+    def run(self, r: NDArray[np.float64], thr: NDArray[np.float64],
+            tol: NDArray[np.float64] | None = None) -> None:
+        """Fill them for every row of ``r`` (n, N_RES); ``thr``, ``tol`` (n, N_RES) as in step."""
+        if tol is None:
+            tol = np.zeros_like(thr)
+        change_run(self.state, r, thr, tol, self.drift, self.clip, self.cap, self.windows,
                    ONE_SIDED, BASE_INDEX)
+
+
+_NO_TOL = np.zeros(N_RES)
 
 
 @numba.njit(cache=True, error_model='numpy')
 def change_step(cs: NDArray[np.float64], r: NDArray[np.float64], thr: NDArray[np.float64],
-                drift: float, clip: float, cap: NDArray[np.float64], windows: NDArray[np.int64],
-                one_sided: NDArray[np.bool_], base: NDArray[np.int64]) -> None:
+                tol: NDArray[np.float64], drift: float, clip: float, cap: NDArray[np.float64],
+                windows: NDArray[np.int64], one_sided: NDArray[np.bool_],
+                base: NDArray[np.int64]) -> None:
     """One sample of the CUSUM and GLR statistics (see the module docstring)."""
     ring = cs.shape[1] - C_RING
     for b in range(base.shape[0]):
         i = base[b]
-        z = r[i] / thr[i]
+        if tol[i] > 0.0:
+            # the part the model's tolerance explains is not a change
+            z = math.copysign(max(abs(r[i]) - tol[i], 0.0), r[i]) / thr[i]
+        else:
+            z = r[i] / thr[i]
         if not np.isfinite(z):
             # not evaluated (or a threshold of inf: never flags): restart
             cs[b, C_GP] = 0.0
@@ -141,11 +163,12 @@ def change_step(cs: NDArray[np.float64], r: NDArray[np.float64], thr: NDArray[np
 
 @numba.njit(cache=True, error_model='numpy')
 def change_run(cs: NDArray[np.float64], r: NDArray[np.float64], thr: NDArray[np.float64],
-               drift: float, clip: float, cap: NDArray[np.float64], windows: NDArray[np.int64],
-               one_sided: NDArray[np.bool_], base: NDArray[np.int64]) -> None:
-    """:func:`change_step` over every row of ``r`` (n, N_RES) and ``thr`` (n, N_RES)."""
+               tol: NDArray[np.float64], drift: float, clip: float, cap: NDArray[np.float64],
+               windows: NDArray[np.int64], one_sided: NDArray[np.bool_],
+               base: NDArray[np.int64]) -> None:
+    """:func:`change_step` over every row of ``r``, ``thr`` and ``tol`` (n, N_RES)."""
     for j in range(r.shape[0]):
-        change_step(cs, r[j], thr[j], drift, clip, cap, windows, one_sided, base)
+        change_step(cs, r[j], thr[j], tol[j], drift, clip, cap, windows, one_sided, base)
 
 
 assert N_RES >= R_GLR0 + N_CHANGE

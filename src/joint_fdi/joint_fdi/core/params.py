@@ -34,7 +34,9 @@ class FdiParameterError(ParameterError):
 class ModelParams(Validated):
     """The joint model the FDI uses (thesis Table 5.1; Table 6.1 for the prototype)."""
 
-    gear_ratio: float = _f('-', 1.0, doc='N, gear train transmission ratio')
+    gear_ratio: float = _f('-', 0.0, lo_open=True,
+                           doc='N, gear train transmission ratio (close to 1 when the motor '
+                               'angle is logged at the link side)')
     stiffness_nm_per_rad: float = _f('N m/rad', 0.0, lo_open=True, doc='K, joint stiffness')
     stiffness_a2_nm_per_rad3: float = _f(
         'N m/rad^3', doc='cubic stiffness term (0: linear spring as in the thesis)')

@@ -14,14 +14,25 @@ the observer ran without one.
 Dynamic thresholds (thesis outlook 7.2): the model errors of observers, parity equations and
 estimators grow with the motion, so a fixed threshold set by the fastest moment of the
 calibration is blind at rest.  For those residuals the calibration also fits the smallest
-operating-point envelope ``a + b . op`` (``op`` = |dq^|, |ddq^|, |tau_J|, |dtheta_m/N| of the
-sample and its nearness to a velocity reversal,
-:data:`joint_fdi.core.residual_kernel.OP_NAMES`; a, b >= 0) that lies above every fault-free |r|,
-by linear programming (scipy HiGHS) on the block maxima of the runs, and multiplies it by the
-margin.  The threshold applied to a sample is ``min(fixed, margin (a + b . op))``: never above the
-fixed one, and, like it, above every fault-free residual of the calibration.  The change
-statistics (``cusum_*``, ``glr_*``) are calibrated on the residuals normalized by these applied
-thresholds.  :meth:`Thresholds.fixed` gives the thesis's fixed thresholds (change tests off).
+operating-point envelope ``a + b . op`` (``op`` = |dq^|, |ddq^|, |tau_J|, |dtheta_m/N| and the
+nearness to a velocity reversal, :data:`joint_fdi.core.residual_kernel.OP_NAMES`; a, b >= 0)
+above every fault-free |r|, by linear programming (scipy HiGHS) on the runs' block maxima and
+then on every sample the fit still misses, times the margin: ``min(fixed, margin (a + b . op))``
+is never above the fixed threshold and, like it, above *every* fault-free residual of the
+calibration -- the calibration runs checked against their own thresholds flag nothing.
+
+Model tolerances (:mod:`joint_fdi.core.tolerances`): the FDI adds, per sample, the deviation the
+model's declared (or identified) uncertainty explains, ``tol(t)``; the threshold that flags is
+``min(fixed, margin (a + b . op)) + tol(t)`` (:class:`joint_fdi.core.detector.FdiCore`).  The
+tolerances a thresholds file was calibrated with travel in it (``model_tolerances``).
+
+The change statistics (``cusum_*``, ``glr_*``) run on the residuals normalized by the calibrated
+thresholds, beyond the tolerance term (:mod:`joint_fdi.core.change_detection`).  Their thresholds
+are margin x the larger of two fault-free maxima: on those normalized residuals (what the FDI
+computes on the calibration runs: none of them flags) and on the residuals normalized without
+the tolerance term -- a joint whose parameters use up its tolerance leaves the full noise beyond
+it, which the calibration must have seen.  :meth:`Thresholds.fixed` gives the thesis's fixed
+thresholds (change tests off).
 """
 from __future__ import annotations
 
@@ -40,6 +51,7 @@ from joint_fdi.core.residual_kernel import N_OP
 from joint_fdi.core.signals import (
     CHANGE_SLICE, N_KERNEL, N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUAL_UNITS, RESIDUALS,
 )
+from joint_fdi.core.tolerances import ModelTolerances, ToleranceError
 
 #: residuals that get an operating-point envelope: model residuals of the kernel
 #: (not the direct quotients est_k, est_n: they are singular where the deflection or the link
@@ -81,6 +93,8 @@ class Thresholds:
     #: None = fixed thresholds only
     dyn_base: NDArray[np.float64] | None = None
     dyn_slopes: NDArray[np.float64] | None = None
+    #: the model tolerances whose terms the FDI adds (those of the calibration); None: none
+    tolerances: ModelTolerances | None = None
 
     def __post_init__(self) -> None:
         if (self.dyn_base is None) != (self.dyn_slopes is None):
@@ -122,7 +136,7 @@ class Thresholds:
         v[CHANGE_SLICE] = np.inf
         nt[CHANGE_SLICE] = np.inf
         return Thresholds(values=v, margin=self.margin, fault_free_max=self.fault_free_max,
-                          sources=self.sources, values_no_trace=nt)
+                          sources=self.sources, values_no_trace=nt, tolerances=self.tolerances)
 
     def applied(self, used_trace=True, op: NDArray[np.float64] | None = None
                 ) -> NDArray[np.float64]:
@@ -175,15 +189,19 @@ class Thresholds:
                 ent['dynamic'] = {'base': _num(self.dyn_base[i]),
                                   'slopes': [_num(x) for x in self.dyn_slopes[i]]}
             res[name] = ent
-        doc = {'fdi_thresholds': {'margin': self.margin, 'calibrated_from': list(self.sources),
-                                  'operating_point': list(OP_LABELS), 'residuals': res}}
-        return yaml.safe_dump(doc, sort_keys=False)
+        body = {'margin': self.margin, 'calibrated_from': list(self.sources),
+                'operating_point': list(OP_LABELS)}
+        if self.tolerances is not None:
+            body['model_tolerances'] = self.tolerances.to_mapping()
+        body['residuals'] = res
+        return yaml.safe_dump({'fdi_thresholds': body}, sort_keys=False)
 
     def save(self, path: str | Path) -> None:
         """Write the thresholds file."""
         Path(path).write_text(
-            '# FDI thresholds: margin x the largest |residual| over the fault-free runs listed.\n'
-            '# Regenerate with: fdi_calibrate <fault-free bags or simulated runs> --out <file>\n'
+            '# FDI thresholds: margin x the largest |residual| over the fault-free runs listed,\n'
+            '# plus the model_tolerances terms per sample. Regenerate: the command in\n'
+            '# calibrated_from (fdi_calibrate <fault-free bags or simulated runs> --out <file>)\n'
             + self.to_yaml())
 
     @classmethod
@@ -233,11 +251,18 @@ class Thresholds:
         src = body.get('calibrated_from') or []
         if not isinstance(src, list):
             raise ThresholdError(f'{source}: calibrated_from must be a list')
+        tol = None
+        if body.get('model_tolerances') is not None:
+            try:
+                tol = ModelTolerances.from_mapping(body['model_tolerances'],
+                                                   f'{source}: model_tolerances')
+            except ToleranceError as err:
+                raise ThresholdError(str(err)) from err
         try:
             return cls(values=vals, margin=margin, fault_free_max=ffm,
                        sources=tuple(str(s) for s in src), values_no_trace=no_trace,
                        dyn_base=dyn_b if any_dyn else None,
-                       dyn_slopes=dyn_s if any_dyn else None)
+                       dyn_slopes=dyn_s if any_dyn else None, tolerances=tol)
         except ThresholdError as err:
             raise ThresholdError(f'{source}: {err}') from err
 
@@ -371,54 +396,34 @@ def fit_envelope(peaks: NDArray[np.float64], op: NDArray[np.float64]
 
 def calibrate_dynamic(runs: Sequence, params, margin: float = DEFAULT_MARGIN,
                       floor: NDArray[np.float64] | None = None, sources: Iterable[str] = (),
-                      ) -> Thresholds:
+                      tolerances: ModelTolerances | None = None) -> Thresholds:
     """Fixed, dynamic and change-test thresholds from fault-free runs.
 
-    ``runs``: ``(residuals (n, N_RES), op (n, N_OP), used_trace (n,))`` per run, as
-    :class:`joint_fdi.core.detector.FdiOutput` gives them with infinite thresholds.  Runs without a
-    duty trace (``used_trace`` all False while the line-current observer ran) set
-    ``threshold_no_trace`` of :data:`TRACE_RESIDUALS`.
+    ``runs``: ``(residuals (n, N_RES), op (n, N_OP), used_trace (n,)[, tol (n, N_RES)])`` per
+    run, as :class:`joint_fdi.core.detector.FdiOutput` gives them with infinite thresholds
+    (``tol``: its model-tolerance terms, :attr:`FdiOutput.tolerance`; None or missing: 0).
+    Runs without a duty trace (``used_trace`` all False while the line-current observer ran)
+    set ``threshold_no_trace`` of :data:`TRACE_RESIDUALS`.  ``tolerances``: the ones the runs'
+    ``tol`` came from, recorded in the result (the FDI adds their terms).
     """
-    from joint_fdi.core.change_detection import ChangeDetector
-    runs = [(np.asarray(r, np.float64), np.asarray(op, np.float64), np.asarray(u, bool))
-            for r, op, u in runs]
+    runs = [_run_arrays(run) for run in runs]
     if not runs:
         raise ThresholdError('calibration needs at least one fault-free run')
     obs = _TRACE_IDX[0]
-    no_trace = [k for k, (r, _, u) in enumerate(runs)
+    no_trace = [k for k, (r, _, u, _) in enumerate(runs)
                 if not u.any() and np.isfinite(r[:, obs]).any()]
     with_trace = [k for k in range(len(runs)) if k not in no_trace]
     if not with_trace:
         raise ThresholdError('calibration needs at least one run with the duty trace')
     fixed = calibrate([runs[k][0] for k in with_trace], margin=margin, floor=floor,
                       no_trace_runs=[runs[k][0] for k in no_trace], sources=sources)
-    base = np.full(N_RES, np.inf)
-    slopes = np.zeros((N_RES, N_OP))
-    for i in DYNAMIC:
-        pk, ops = [], []
-        for k in with_trace:
-            r, op, u = runs[k]
-            col = r[:, i] if i not in _TRACE_IDX else np.where(u, r[:, i], np.nan)
-            p, o = block_maxima(col, op)
-            pk.append(p)
-            ops.append(o)
-        p, o = np.concatenate(pk), np.concatenate(ops)
-        if p.size == 0:
-            continue
-        a, b = fit_envelope(p, o)
-        base[i], slopes[i] = margin * a, margin * b
+    base, slopes = _envelopes([runs[k] for k in with_trace], margin)
     values = fixed.values.copy()
     nt = fixed.values_no_trace.copy()
     ffm = fixed.fault_free_max.copy()
     interim = Thresholds(values=values, margin=margin, values_no_trace=nt, dyn_base=base,
                          dyn_slopes=slopes)
-    peak = np.full(N_RES, -np.inf)
-    for r, op, u in runs:
-        rc = r.copy()
-        det = ChangeDetector(params)
-        det.run(rc, interim.applied(u, op))
-        with np.errstate(invalid='ignore'):
-            peak = np.fmax(peak, np.nanmax(np.abs(rc), axis=0, initial=-np.inf))
+    peak = _change_peaks(runs, interim, params)
     change = CHANGE_SLICE
     seen = np.isfinite(peak[change]) & (peak[change] >= 0.0)
     values[change] = np.where(seen, np.maximum(margin * np.maximum(peak[change], 0.0),
@@ -426,4 +431,70 @@ def calibrate_dynamic(runs: Sequence, params, margin: float = DEFAULT_MARGIN,
     nt[change] = values[change]
     ffm[change] = np.where(seen, peak[change], np.nan)
     return Thresholds(values=values, margin=margin, fault_free_max=ffm, sources=fixed.sources,
-                      values_no_trace=nt, dyn_base=base, dyn_slopes=slopes)
+                      values_no_trace=nt, dyn_base=base, dyn_slopes=slopes,
+                      tolerances=tolerances)
+
+
+def _run_arrays(run) -> tuple:
+    if len(run) not in (3, 4):
+        raise ThresholdError('a calibration run is (residuals, op, used_trace[, tol])')
+    r, op, u = (np.asarray(run[0], np.float64), np.asarray(run[1], np.float64),
+                np.asarray(run[2], bool))
+    tol = run[3] if len(run) == 4 else None
+    n = r.shape[0] if r.ndim == 2 else -1
+    if r.ndim != 2 or r.shape[1] != N_RES or op.shape != (n, N_OP) or u.shape != (n,):
+        raise ThresholdError(f'a calibration run needs residuals (n, {N_RES}), op (n, {N_OP}) '
+                             f'and used_trace (n,), got {r.shape}, {op.shape}, {u.shape}')
+    if tol is not None:
+        tol = np.asarray(tol, np.float64)
+        if tol.shape != r.shape:
+            raise ThresholdError(f'tolerance terms must be {r.shape}, got {tol.shape}')
+    return r, op, u, tol
+
+
+#: rounds of adding the samples an envelope misses before its base is lifted onto the rest
+ENVELOPE_ROUNDS = 8
+
+
+def _envelopes(runs: Sequence[tuple], margin: float) -> tuple:
+    """Per dynamic residual: margin x the envelope over every sample of the runs.
+
+    Fitted on the block maxima; the samples the fit misses (the blocks' other samples, a
+    shorter last block) are added as constraints and the fit repeated; whatever a last round
+    still misses (the solver's slack) lifts the base.
+    """
+    base = np.full(N_RES, np.inf)
+    slopes = np.zeros((N_RES, N_OP))
+    for i in DYNAMIC:
+        col = np.concatenate([r[:, i] if i not in _TRACE_IDX else np.where(u, r[:, i], np.nan)
+                              for r, _, u, _ in runs])
+        ops = np.concatenate([op for _, op, _, _ in runs])
+        fin = np.isfinite(col) & np.all(np.isfinite(ops), axis=1)
+        col, ops = np.abs(col[fin]), ops[fin]
+        p, o = block_maxima(col, ops)
+        if p.size == 0:
+            continue
+        for _ in range(ENVELOPE_ROUNDS):
+            a, b = fit_envelope(p, o)
+            short = col - (a + ops @ b)
+            miss = short > 1e-12 * max(float(col.max()), 1e-300)
+            if not miss.any():
+                break
+            p, o = np.concatenate([p, col[miss]]), np.concatenate([o, ops[miss]])
+        a += max(0.0, float(np.max(col - (a + ops @ b), initial=0.0)))
+        base[i], slopes[i] = margin * a, margin * b
+    return base, slopes
+
+
+def _change_peaks(runs: Sequence[tuple], interim: Thresholds, params) -> NDArray[np.float64]:
+    """The change statistics' fault-free maxima, normalized beyond and without the tolerance."""
+    from joint_fdi.core.change_detection import ChangeDetector
+    peak = np.full(N_RES, -np.inf)
+    for r, op, u, tol in runs:
+        thr = interim.applied(u, op)
+        for t in ((None,) if tol is None else (None, tol)):
+            rc = r.copy()
+            ChangeDetector(params).run(rc, thr, t)
+            with np.errstate(invalid='ignore'):
+                peak = np.fmax(peak, np.nanmax(np.abs(rc), axis=0, initial=-np.inf))
+    return peak

@@ -5,7 +5,18 @@ objective is ... zero false positive detection".  The FDI runs with infinite thr
 flags) over fault-free recordings -- rosbag2 bags of the joint graph or foreign bags through
 :func:`joint_fdi.io.sources.load_recording`, or offline simulations of the reference joint -- and
 every residual's threshold becomes ``margin`` times the largest |r| seen
-(:func:`joint_fdi.core.thresholds.calibrate`).  Residuals never evaluated in any run get ``inf``.
+(:func:`joint_fdi.core.thresholds.calibrate`), with the operating-point envelopes and the change
+tests of :func:`joint_fdi.core.thresholds.calibrate_dynamic` (``--fixed``: the thesis's fixed
+thresholds alone, change tests off).  Residuals never evaluated in any run get ``inf``.
+
+The model tolerances (``--tolerances``, default ``config/fdi_tolerances.yaml``; ``none``: off)
+run with the FDI during the calibration and are written into the thresholds file: the FDI adds
+their per-sample terms to every threshold (:mod:`joint_fdi.core.tolerances`).  Recordings of
+another rate than the FDI parameters' are processed as ``replay`` does, on their own grid with the
+processing derived for their period (:func:`joint_fdi.core.rate.for_period`); all recordings of
+one calibration must share one period.  ``--check`` runs the recordings through the same path
+with the thresholds file's own tolerances: the calibration runs checked against the thresholds
+calibrated on them flag nothing, by construction.
 
 Simulated calibration runs cover seeds x trajectories x durations x loads x variants, where the
 variant ``full`` feeds every signal of the graph (chapter 5) and ``prototype`` only q, theta_m,
@@ -13,16 +24,18 @@ tau_J and the DSP's i_q (chapter 6).  This is the only module of the FDI besides
 :mod:`joint_fdi.evaluation.simulated_runs` that runs the simulation; it does so only to produce
 fault-free training data, never inside the FDI core.
 
-The shipped ``config/fdi_thresholds.yaml`` was generated with::
+The shipped ``config/fdi_thresholds.yaml`` was generated with (its first ``calibrated_from``
+line)::
 
     fdi_calibrate --simulate --seeds 0-4 --trajectories thesis,prototype --duration-s 8 \
-        --loads 0,5 --variants full,prototype --margin 1.5 \
+        --loads 0,5 --variants full,prototype,full_no_trace --margin 1.5 \
         --out src/joint_fdi/joint_fdi/config/fdi_thresholds.yaml
 """
 from __future__ import annotations
 
 import argparse
 from collections.abc import Iterable, Sequence
+from dataclasses import replace
 import itertools
 import math
 from pathlib import Path
@@ -33,11 +46,13 @@ from numpy.typing import NDArray
 
 from joint_fdi.core.detector import FdiCore, FdiError, FdiOutput
 from joint_fdi.core.params import FdiParameterError, FdiParams, load_fdi_params
+from joint_fdi.core.rate import RateAdaptation, for_period
 from joint_fdi.core.recording import Recording, RecordingError
 from joint_fdi.core.signals import N_RES, RESIDUAL_NAMES, RESIDUAL_UNITS
 from joint_fdi.core.thresholds import (
     DEFAULT_MARGIN, ThresholdError, Thresholds, calibrate, calibrate_dynamic,
 )
+from joint_fdi.core.tolerances import ModelTolerances, ToleranceError
 from joint_msgs_py.cli import fail, write_outputs
 
 #: the FDI inputs of each variant (None: every signal the graph carries)
@@ -55,9 +70,9 @@ class CalibrationError(ValueError):
     """The calibration input (seeds, trajectories, bags, options) is invalid."""
 
 
-def infinite_thresholds() -> Thresholds:
-    """Thresholds that never flag (for recording the raw residuals)."""
-    return Thresholds(values=np.full(N_RES, np.inf))
+def infinite_thresholds(tolerances: ModelTolerances | None = None) -> Thresholds:
+    """Thresholds that never flag (for recording the raw residuals and tolerance terms)."""
+    return Thresholds(values=np.full(N_RES, np.inf), tolerances=tolerances)
 
 
 def recording_residuals(rec: Recording, fdi_params: FdiParams | None = None
@@ -66,10 +81,26 @@ def recording_residuals(rec: Recording, fdi_params: FdiParams | None = None
     return recording_output(rec, fdi_params).residuals
 
 
-def recording_output(rec: Recording, fdi_params: FdiParams | None = None) -> FdiOutput:
-    """The FDI output of one recording with thresholds that never flag (for calibration)."""
+def recording_output(rec: Recording, fdi_params: FdiParams | None = None,
+                     tolerances: ModelTolerances | None = None,
+                     adapt: RateAdaptation | None = None) -> FdiOutput:
+    """The FDI output of one recording with thresholds that never flag (for calibration).
+
+    ``tolerances``: the model tolerances whose terms the output carries
+    (:attr:`FdiOutput.tolerance`); ``adapt``: the recording's rate adaptation (its parameters,
+    order-spectrum settings and disabled residuals replace ``fdi_params``).
+    """
+    return _core(fdi_params, infinite_thresholds(tolerances), rec, adapt).run_recording(rec)
+
+
+def _core(fdi_params: FdiParams | None, thresholds: Thresholds, rec: Recording,
+          adapt: RateAdaptation | None) -> FdiCore:
+    """The FDI of one calibration or check run (the same for both)."""
+    if adapt is not None:
+        return FdiCore(adapt.params, thresholds, rec.groups, spectral=adapt.spectral,
+                       disabled=adapt.disabled)
     fp = load_fdi_params() if fdi_params is None else fdi_params
-    return FdiCore(fp, infinite_thresholds(), rec.groups).run_recording(rec)
+    return FdiCore(fp, thresholds, rec.groups)
 
 
 def _check_choice(values: Iterable[str], known: Sequence[str], what: str) -> tuple:
@@ -143,11 +174,16 @@ def fault_free_outputs(seeds: Iterable[int] = DEFAULT_SEEDS,
                        durations_s: Iterable[float] = DEFAULT_DURATIONS_S,
                        loads_nm: Iterable[float] = DEFAULT_LOADS_NM,
                        variants: Iterable[str] = tuple(VARIANTS),
-                       fdi_params: FdiParams | None = None) -> list[tuple[str, FdiOutput]]:
-    """As :func:`fault_free_residuals`, the whole :class:`FdiOutput` (with operating points)."""
+                       fdi_params: FdiParams | None = None,
+                       tolerances: ModelTolerances | None = None
+                       ) -> list[tuple[str, FdiOutput]]:
+    """As :func:`fault_free_residuals`, the whole :class:`FdiOutput` (with operating points).
+
+    ``tolerances``: model tolerances whose terms the outputs carry (None: none).
+    """
     fp = load_fdi_params() if fdi_params is None else fdi_params
-    return [(label, recording_output(rec, fp)) for label, rec in fault_free_recordings(
-        seeds, trajectories, durations_s, loads_nm, variants)]
+    return [(label, recording_output(rec, fp, tolerances)) for label, rec in
+            fault_free_recordings(seeds, trajectories, durations_s, loads_nm, variants)]
 
 
 def fault_free_recordings(seeds: Iterable[int] = DEFAULT_SEEDS,
@@ -176,15 +212,17 @@ def fault_free_recordings(seeds: Iterable[int] = DEFAULT_SEEDS,
 
 def calibrate_from_runs(runs: Sequence[tuple[str, NDArray | FdiOutput]],
                         margin: float = DEFAULT_MARGIN, extra_sources: Iterable[str] = (),
-                        fdi_params: FdiParams | None = None, dynamic: bool = True
-                        ) -> Thresholds:
+                        fdi_params: FdiParams | None = None, dynamic: bool = True,
+                        tolerances: ModelTolerances | None = None) -> Thresholds:
     """Thresholds from labelled runs (``margin`` x fault-free max per residual).
 
     Runs given as :class:`FdiOutput` (:func:`recording_output`) also get the dynamic and the
     change-test thresholds (unless ``dynamic`` is False); plain residual arrays (n, N_RES) the
-    fixed ones only.  ``extra_sources`` are put before the run labels in ``calibrated_from``
-    (e.g. the command).  Raises :class:`~joint_fdi.core.thresholds.ThresholdError` on empty input
-    or bad shapes.
+    fixed ones only, with the change tests off (their statistics in such arrays were computed
+    against thresholds that never flag: they say nothing).  ``tolerances``: the model
+    tolerances the outputs' terms came from, recorded in the thresholds.  ``extra_sources`` are
+    put before the run labels in ``calibrated_from`` (e.g. the command).  Raises
+    :class:`~joint_fdi.core.thresholds.ThresholdError` on empty input or bad shapes.
     """
     runs = list(runs)
     if not runs:
@@ -192,14 +230,16 @@ def calibrate_from_runs(runs: Sequence[tuple[str, NDArray | FdiOutput]],
     sources = tuple(extra_sources) + tuple(label for label, _ in runs)
     if dynamic and all(isinstance(r, FdiOutput) for _, r in runs):
         fp = load_fdi_params() if fdi_params is None else fdi_params
-        return calibrate_dynamic([(r.residuals, r.op, r.used_trace) for _, r in runs], fp,
-                                 margin=margin, sources=sources)
+        return calibrate_dynamic([(r.residuals, r.op, r.used_trace, r.tolerance)
+                                  for _, r in runs], fp, margin=margin, sources=sources,
+                                 tolerances=tolerances)
     runs = [(label, r.residuals if isinstance(r, FdiOutput) else r) for label, r in runs]
     with_trace = [r for label, r in runs if not label.endswith(':full_no_trace')]
     no_trace = [r for label, r in runs if label.endswith(':full_no_trace')]
     if not with_trace:
         raise ThresholdError('calibration needs at least one run besides full_no_trace')
-    return calibrate(with_trace, margin=margin, no_trace_runs=no_trace, sources=sources)
+    th = calibrate(with_trace, margin=margin, no_trace_runs=no_trace, sources=sources)
+    return replace(th.fixed(), tolerances=tolerances)
 
 
 def format_summary(th: Thresholds) -> str:
@@ -256,8 +296,12 @@ def build_parser() -> argparse.ArgumentParser:
         prog='fdi_calibrate',
         description='Calibrate the FDI thresholds (margin x fault-free max per residual) from '
                     'fault-free bags and/or simulated fault-free runs.')
-    ap.add_argument('bags', nargs='*', help='fault-free rosbag2 bags (directories or files)')
-    ap.add_argument('--mapping', help='topic mapping YAML for foreign bags (joint_fdi.io.sources)')
+    ap.add_argument('bags', nargs='*',
+                    help='fault-free recordings: rosbag2 bags (directories or files) or CSV logs')
+    ap.add_argument('--mapping', help='topic or column mapping YAML for foreign bags and CSV '
+                                      'logs (joint_fdi.io.sources)')
+    ap.add_argument('--joint', type=int,
+                    help="joint of a multi-joint log (the mapping's {joint} placeholder)")
     ap.add_argument('--simulate', action='store_true',
                     help='add simulated fault-free runs of the reference joint')
     ap.add_argument('--seeds', default='0-4', help='simulation seeds, e.g. 0-4 or 0,2,5')
@@ -280,14 +324,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--margin', type=float, default=DEFAULT_MARGIN,
                     help='threshold = margin x fault-free max (>= 1)')
     ap.add_argument('--fdi-params', help='FDI parameter file (default: the shipped one)')
+    ap.add_argument('--tolerances', default='',
+                    help="model tolerances file (default: the shipped fdi_tolerances.yaml; "
+                         "'none': no tolerance terms); written into the thresholds file. "
+                         '--check uses the thresholds file\'s own')
     ap.add_argument('--out', help='thresholds YAML to write (default: the shipped '
                                   'config/fdi_thresholds.yaml)')
     return ap
 
 
-def false_alarms(recordings, thresholds: Thresholds, fdi_params: FdiParams
-                 ) -> tuple[NDArray, NDArray, int, int]:
-    """Fault-free recordings through the FDI with ``thresholds``.
+def false_alarms(recordings, thresholds: Thresholds, fdi_params: FdiParams,
+                 adapt: RateAdaptation | None = None) -> tuple[NDArray, NDArray, int, int]:
+    """Fault-free recordings through the FDI with ``thresholds`` (the calibration's path).
 
     Returns per residual the largest |r|/threshold and the number of flagged samples, the
     number of samples with a non-empty isolation verdict, and the number of runs.
@@ -296,7 +344,7 @@ def false_alarms(recordings, thresholds: Thresholds, fdi_params: FdiParams
     flagged = np.zeros(N_RES, dtype=np.int64)
     verdicts = runs = 0
     for _, rec in recordings:
-        out = FdiCore(fdi_params, thresholds, rec.groups).run_recording(rec)
+        out = _core(fdi_params, thresholds, rec, adapt).run_recording(rec)
         with np.errstate(invalid='ignore', divide='ignore'):
             ratio = np.abs(out.residuals) / out.applied
         worst = np.fmax(worst, np.nanmax(ratio, axis=0, initial=0.0))
@@ -306,22 +354,85 @@ def false_alarms(recordings, thresholds: Thresholds, fdi_params: FdiParams
     return worst, flagged, verdicts, runs
 
 
+def read_recordings(paths: Sequence[str], mapping: str | None, fdi_params: FdiParams,
+                    joint: int | None = None) -> tuple[list[tuple[str, Recording]],
+                                                       RateAdaptation]:
+    """The recordings of ``paths`` and the rate adaptation they share (as ``replay`` reads them).
+
+    Raises :class:`CalibrationError` naming the file: missing, unreadable, or at another
+    sample period than the others.
+    """
+    from joint_fdi.io.sources import read_source
+    recs, periods = [], []
+    for path in paths:
+        if not Path(path).exists():
+            raise CalibrationError(f'bag {path} does not exist')
+        try:
+            data = read_source(path, mapping, fdi_params, joint=joint, period_s=None)
+        except (ValueError, RuntimeError, OSError) as err:
+            raise CalibrationError(f'cannot read {path}: {err}') from err
+        if data.error is not None:
+            raise CalibrationError(f'cannot read {path}: {data.error}')
+        if data.recording.n == 0:
+            raise CalibrationError(f'{path}: no FDI sample in the recording')
+        timing = getattr(data, 'timing', None)
+        periods.append(timing.period_s if timing is not None
+                       else fdi_params.processing.sample_period_s)
+        recs.append((f'bag:{path}', data.recording))
+    return recs, _shared_adaptation(fdi_params, periods, paths)
+
+
+def _shared_adaptation(fdi_params: FdiParams, periods: Sequence[float],
+                       paths: Sequence[str]) -> RateAdaptation:
+    """One processing for every recording: their periods agree with the first's to 1 %."""
+    own = fdi_params.processing.sample_period_s
+    if not periods:
+        return for_period(fdi_params, own)
+    ref = float(periods[0])
+    for path, per in zip(paths[1:], periods[1:]):
+        if abs(per - ref) > 0.01 * ref:
+            raise CalibrationError(f'{path}: sampled every {per:.6g} s, {paths[0]} every '
+                                   f'{ref:.6g} s: calibrate each rate on its own')
+    try:
+        return for_period(fdi_params, ref)
+    except ValueError as err:
+        raise CalibrationError(f'{paths[0]}: {err}') from err
+
+
+def _tolerances(text: str) -> ModelTolerances | None:
+    if text.strip().lower() == 'none':
+        return None
+    return ModelTolerances.load(text or None)
+
+
+def _simulated(args):
+    return fault_free_recordings(
+        parse_seeds(args.seeds), _names(args.trajectories),
+        _floats(args.duration_s, '--duration-s'), _floats(args.loads, '--loads'),
+        _names(args.variants))
+
+
+def _inputs(args, fp: FdiParams) -> tuple[list, RateAdaptation]:
+    """The recordings of the command line (lazy for the simulated ones) and their processing."""
+    recs, adapt = read_recordings(args.bags, args.mapping, fp, args.joint)
+    if args.simulate:
+        if adapt.period_s != fp.processing.sample_period_s:
+            raise CalibrationError(
+                f'the recordings are sampled every {adapt.period_s:.6g} s, the simulation every '
+                f'{fp.processing.sample_period_s:.6g} s: calibrate them separately')
+        # validate the grid before any run (bad options: exit 2, nothing simulated)
+        simulated_run_labels(parse_seeds(args.seeds), _names(args.trajectories),
+                             _floats(args.duration_s, '--duration-s'),
+                             _floats(args.loads, '--loads'), _names(args.variants))
+        recs = itertools.chain(recs, _simulated(args))
+    return recs, adapt
+
+
 def _check(args, fp: FdiParams) -> int:
     """``--check``: fault-free runs against a thresholds file; 1 if anything flags."""
     th = Thresholds.load(args.check or None)
-    recs: list = []
-    if args.bags:
-        from joint_fdi.io.sources import load_recording
-        for bag in args.bags:
-            if not Path(bag).exists():
-                raise CalibrationError(f'bag {bag} does not exist')
-            recs.append((f'bag:{bag}', load_recording(bag, mapping=args.mapping, params=fp)))
-    if args.simulate:
-        recs = itertools.chain(recs, fault_free_recordings(
-            parse_seeds(args.seeds), _names(args.trajectories),
-            _floats(args.duration_s, '--duration-s'), _floats(args.loads, '--loads'),
-            _names(args.variants)))
-    worst, flagged, verdicts, runs = false_alarms(recs, th, fp)
+    recs, adapt = _inputs(args, fp)
+    worst, flagged, verdicts, runs = false_alarms(recs, th, fp, adapt)
     print(f'{runs} fault-free runs against {args.check or "the shipped thresholds"}')
     print(f'{"residual":17s} {"max |r|/threshold":>18s} {"flagged samples":>16s}')
     for i, name in enumerate(RESIDUAL_NAMES):
@@ -334,6 +445,17 @@ def _check(args, fp: FdiParams) -> int:
 
 def _command_line(argv: Sequence[str]) -> str:
     return 'fdi_calibrate ' + ' '.join(argv)
+
+
+def _calibrate(args, argv: Sequence[str], fp: FdiParams) -> tuple[Thresholds, int]:
+    """Calibrate on the command line's recordings: (thresholds, number of runs)."""
+    tol = _tolerances(args.tolerances)
+    recs, adapt = _inputs(args, fp)
+    runs = [(label, recording_output(rec, fp, tol, adapt)) for label, rec in recs]
+    th = calibrate_from_runs(runs, margin=args.margin,
+                             extra_sources=(f'command: {_command_line(argv)}',),
+                             fdi_params=adapt.params, dynamic=not args.fixed, tolerances=tol)
+    return th, len(runs)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -349,36 +471,15 @@ def main(argv: list[str] | None = None) -> int:
         fp = load_fdi_params(args.fdi_params)
         if args.check is not None:
             return _check(args, fp)
-        runs: list[tuple[str, NDArray]] = []
-        if args.bags:
-            try:
-                from joint_fdi.io.sources import load_recording
-            except ImportError as err:
-                raise CalibrationError(f'reading bags needs joint_fdi.io.sources: {err}') from err
-            for bag in args.bags:
-                if not Path(bag).exists():
-                    raise CalibrationError(f'bag {bag} does not exist')
-                try:
-                    rec = load_recording(bag, mapping=args.mapping, params=fp)
-                except (ValueError, RuntimeError, OSError) as err:
-                    raise CalibrationError(f'cannot read bag {bag}: {err}') from err
-                runs.append((f'bag:{bag}', recording_output(rec, fp)))
-        if args.simulate:
-            runs.extend(fault_free_outputs(
-                parse_seeds(args.seeds), _names(args.trajectories),
-                _floats(args.duration_s, '--duration-s'), _floats(args.loads, '--loads'),
-                _names(args.variants), fp))
-        th = calibrate_from_runs(runs, margin=args.margin,
-                                 extra_sources=(f'command: {_command_line(argv)}',),
-                                 fdi_params=fp, dynamic=not args.fixed)
-    except (CalibrationError, ThresholdError, FdiParameterError, RecordingError,
-            FdiError) as err:
+        th, n_runs = _calibrate(args, argv, fp)
+    except (CalibrationError, ThresholdError, FdiParameterError, RecordingError, FdiError,
+            ToleranceError) as err:
         return fail('fdi_calibrate', err)
     out = Path(args.out) if args.out else None
     if out is None:
         from joint_fdi.core.thresholds import default_thresholds_path
         out = default_thresholds_path()
-    print(f'{len(runs)} fault-free runs, margin {args.margin:g}')
+    print(f'{n_runs} fault-free runs, margin {args.margin:g}')
     print(format_summary(th))
     return write_outputs('fdi_calibrate', out, lambda: th.save(out))
 

@@ -223,8 +223,11 @@ def fixed_thresholds(thresholds, out, n: int) -> np.ndarray:
     """The fixed thresholds of every sample (n, N_RES).
 
     The calibrated values, with the line-current observer's no-trace values where it ran
-    without the duty trace.
+    without the duty trace, plus the model-tolerance terms the core added (``out.tolerance``:
+    the same for either rule).
     """
     used = out.used_trace if out.used_trace is not None else np.ones(n, dtype=bool)
-    return np.where(np.asarray(used, dtype=bool)[:, None], thresholds.values,
-                    thresholds.values_no_trace)
+    fixed = np.where(np.asarray(used, dtype=bool)[:, None], thresholds.values,
+                     thresholds.values_no_trace)
+    tol = getattr(out, 'tolerance', None)
+    return fixed + tol if tol is not None and np.shape(tol) == fixed.shape else fixed

@@ -4,14 +4,23 @@ This module is the only part of joint_fdi that may look at a simulation (it impo
 it feeds the FDI the *measured* signals, the controller's command and the drive's switching
 states of a run -- exactly what the graph's topics carry -- and keeps the true signals and the
 fault schedule aside (``Recording.extra``) for scoring only.
+
+A run's plant is ``'nominal'`` (the reference joint, exactly the FDI's model) or
+``'spread:<seed>'``: drawn from the parameter envelope (:mod:`joint_sim.spread`) while the
+controller, and the FDI, keep the nominal model (:func:`plant_params`, :func:`simulate_plant`).
 """
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from joint_fdi.core.recording import COMM_MISSING, Recording, from_signals
+
+#: the plant of a run: the reference joint, or ``SPREAD_PREFIX + str(seed)``
+PLANT_NOMINAL = 'nominal'
+SPREAD_PREFIX = 'spread:'
 
 #: FDI input <- (SimResult group, signal name)
 SIM_INPUTS = {
@@ -25,6 +34,60 @@ SIM_INPUTS = {
 TOPIC_GROUP = {'motor_encoder': 'motor_encoder', 'link_encoder': 'link_encoder',
                'joint_torque': 'joint_torque', 'line_currents': 'line_currents',
                'bus_voltage': 'bus_voltage'}
+
+
+def parse_plant(plant: object) -> int | None:
+    """The spread seed of a plant name: None for ``'nominal'``, N for ``'spread:N'``.
+
+    ValueError (naming the value) for anything else; N is an integer in [0, 2^31).
+    """
+    if plant == PLANT_NOMINAL:
+        return None
+    text = plant[len(SPREAD_PREFIX):] if isinstance(plant, str) and \
+        plant.startswith(SPREAD_PREFIX) else ''
+    if not (text.isdigit() and text.isascii()) or int(text) >= 2 ** 31:
+        raise ValueError(f"plant must be 'nominal' or 'spread:<seed>' with a seed in "
+                         f'[0, 2^31), got {plant!r}')
+    return int(text)
+
+
+def plant_name(spread_seed: int | None) -> str:
+    """Inverse of :func:`parse_plant`."""
+    return PLANT_NOMINAL if spread_seed is None else f'{SPREAD_PREFIX}{int(spread_seed)}'
+
+
+@lru_cache(maxsize=1)
+def _shipped_envelope():
+    from joint_sim.spread import load_envelope
+    return load_envelope()
+
+
+def plant_params(nominal, plant: str, envelope=None):
+    """The parameters of ``plant`` around ``nominal`` and the numbers drawn (``{}``: nominal).
+
+    ``envelope``: a :class:`joint_sim.spread.Envelope`; None: the shipped one.
+    """
+    from joint_sim.spread import draw_plant
+    seed = parse_plant(plant)
+    if seed is None:
+        return nominal, {}
+    return draw_plant(nominal, _shipped_envelope() if envelope is None else envelope, seed)
+
+
+def simulate_plant(nominal, plant: str, duration_s: float, schedule=None, envelope=None):
+    """Simulate ``plant`` (:func:`plant_params`) under the nominal controller.
+
+    ``schedule``: a :class:`joint_faults.schedule.Schedule` of plant and sensor faults (None:
+    fault-free, fully compiled).  Returns the :class:`joint_sim.simulate.SimResult` and the
+    numbers drawn for the plant.
+    """
+    from joint_sim.faults import Injector
+    from joint_sim.simulate import simulate
+    params, drawn = plant_params(nominal, plant, envelope)
+    faults = None if schedule is None else Injector(params, schedule)
+    res = simulate(params, duration_s, faults=faults,
+                   controller_params=nominal if drawn else None)
+    return res, drawn
 
 
 def recording_from_sim(result, inputs=None, source: str = 'simulation',

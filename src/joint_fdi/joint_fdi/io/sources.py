@@ -17,9 +17,26 @@ the same path as the live FDI node: messages in bag order -> ``(group, stamp_ns,
   come from one topic** (and one stamp source): a group is one message stream, as in the graph,
   so a group is valid exactly when its message is (checked when the mapping is loaded).
 - **CSV logs** (``.csv``) through a column mapping (``config/mapping_csv_example.yaml``): a
-  ``time_column`` (times ``time_scale`` gives s) or a ``sample_rate_hz``, per input a
-  ``column`` with ``scale``/``offset``.  Each row is one message per group stamped with the row
-  time; a NaN or empty cell makes that group's sample invalid.
+  ``time_column`` (times ``time_scale`` or ``time_unit`` gives s) or a ``sample_rate_hz``, per
+  input a ``column`` (or a list of columns, their mean) with ``unit`` and/or ``scale``/``offset``
+  (:mod:`joint_fdi.io.csv_log`).  Each row is one message per group; a NaN or empty cell makes
+  that group's sample invalid.  Logged velocities (``dq``, ``dtheta_m``) are kept in
+  ``Recording.extra['velocity']`` (n, 2), NaN where not logged.
+
+**Rate and clock.**  CSV logs and foreign bags are put on *their own* sample grid: the period is
+estimated from all sample times (:func:`joint_fdi.io.timing.fit_grid`: a logger clock a fraction
+of a percent off, stamp jitter and late stamps are the logger's, not message faults), every
+sample is re-stamped onto the fitted grid, and real gaps (slots without a sample) remain
+(``missing`` in the communication counts, listed in ``SourceData.timing``).  The caller then
+derives the FDI's processing for ``SourceData.timing.period_s`` with
+:func:`joint_fdi.core.rate.for_period`.  With ``period_s`` given, the recording is put on that
+period instead (refused when the fitted one differs by more than 1 %).  Graph bags are on the
+FDI's grid by construction and are read as they are.
+
+**Mappings** may hold a ``{joint}`` placeholder in column names, fields or topics (multi-joint
+logs, one joint at a time: ``joint=K``), and ``motor_angle_side: link`` (theta_m and dtheta_m
+are multiplied by the gear ratio of the FDI parameters, so the FDI sees the motor side; with a
+commissioned link-side model of gear ratio 1 that is the identity).
 
 Foreign bags and CSV logs carry the period-mean duties only (no per-PWM trace): the line-current
 observer then uses the mean duties, as the core does for any sample without a trace.
@@ -37,7 +54,6 @@ was read so far (``err.recording``).
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Mapping
-import csv
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
@@ -47,10 +63,17 @@ import numpy as np
 
 from joint_fdi.core.alignment import Aligner, AlignError, stack_samples
 from joint_fdi.core.params import FdiParams, load_fdi_params
-from joint_fdi.core.recording import COMM_OK, Recording
-from joint_fdi.core.signals import GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES, N_GROUPS
+from joint_fdi.core.recording import COMM_MISSING, COMM_OK, Recording
+from joint_fdi.core.signals import GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES
+from joint_fdi.io.csv_log import read_csv_columns
 from joint_fdi.io.errors import SourceError
-from joint_fdi.io.mapping import ForeignDecoder, InputMap, SourceMapping, load_mapping
+from joint_fdi.io.fast_align import align_sorted
+from joint_fdi.io.mapping import (
+    VELOCITY_NAMES, ForeignDecoder, InputMap, SourceMapping, load_mapping,
+)
+from joint_fdi.io.timing import (
+    GridFit, Timing, TimingError, fit_grid, graph_timing, regrid_streams,
+)
 from joint_fdi.online import topic_decoding as fdi_topics
 from joint_msgs_py import interface as itf
 from joint_msgs_py.bag import BagError, BagMessage, BagReader
@@ -60,8 +83,9 @@ RATE_TOLERANCE = 0.01
 _MALFORMED = (itf.InterfaceError, AttributeError, TypeError, ValueError, IndexError,
               OverflowError)
 
-__all__ = ['ForeignDecoder', 'InputMap', 'SourceData', 'SourceError', 'SourceMapping',
-           'comm_invalid', 'load_mapping', 'load_messages', 'load_recording', 'read_source']
+__all__ = ['ForeignDecoder', 'InputMap', 'SourceData', 'SourceError', 'SourceMapping', 'Timing',
+           'VELOCITY_NAMES', 'comm_invalid', 'load_mapping', 'load_messages', 'load_recording',
+           'read_source']
 
 
 # ============================================================================== bags
@@ -122,14 +146,17 @@ class SourceData:
     #: with the same fields; ``msg`` decoded on access), when asked for with ``keep_raw``
     raw: list = field(default_factory=list)
     error: SourceError | None = None
+    #: the sample timing: the grid the recording is on, jitter, clock ratio, gaps
+    timing: Timing | None = None
 
 
 class _Collector:
     """Aligner + the released samples stacked into arrays."""
 
-    def __init__(self, params: FdiParams, groups: Iterable[str]) -> None:
+    def __init__(self, params: FdiParams, groups: Iterable[str],
+                 period_s: float | None = None) -> None:
         self.groups = tuple(g for g in GROUP_NAMES if g in set(groups))
-        self.aligner = Aligner(period_s=params.processing.sample_period_s,
+        self.aligner = Aligner(period_s=period_s or params.processing.sample_period_s,
                                window_s=params.processing.align_window_s, expected=self.groups)
         self.samples: list = []
 
@@ -204,7 +231,7 @@ def _graph_plan(reader: BagReader, path: Path, inputs: Iterable[str] | None) -> 
 
 
 def _foreign_plan(reader: BagReader, path: Path, mapping: SourceMapping,
-                  inputs: Iterable[str] | None) -> _BagPlan:
+                  inputs: Iterable[str] | None, params: FdiParams) -> _BagPlan:
     if mapping.kind != 'bag':
         raise SourceError(f'{mapping.source}: a CSV mapping cannot read the bag {path}')
     try:
@@ -212,7 +239,7 @@ def _foreign_plan(reader: BagReader, path: Path, mapping: SourceMapping,
     except BagError as err:
         raise SourceError.from_bag_error(err) from err
     groups = _restrict(mapping.groups, inputs)
-    fdec = ForeignDecoder(mapping, reader.topics, groups)
+    fdec = ForeignDecoder(mapping, reader.topics, groups, _side_factors(mapping, params))
     return _BagPlan('foreign', sorted(fdec.plan), groups,
                     lambda m: fdec(m.topic, m.log_time_ns, m.msg))
 
@@ -221,6 +248,17 @@ def _with_malformed(rec: Recording, malformed: dict[str, int]) -> Recording:
     for g in rec.comm:
         rec.comm[g]['malformed'] = malformed.get(g, 0)
     return rec
+
+
+def _graph_timing(rec: Recording, params: FdiParams) -> Timing:
+    """A graph bag's timing: the FDI's grid; gaps are the samples no stream delivered."""
+    av = [GROUP_NAMES.index(g) for g in rec.groups]
+    none = (np.all(rec.comm_code[:, av] == COMM_MISSING, axis=1) if av and rec.n
+            else np.zeros(rec.n, dtype=bool))
+    edges = np.flatnonzero(np.diff(np.r_[0, none.astype(np.int8), 0]))
+    runs = [(int(b), float(rec.t[a - 1] - rec.t[0]) if a else 0.0, int(b - a))
+            for a, b in zip(edges[::2], edges[1::2])]
+    return graph_timing(params.processing.sample_period_s, rec.n, runs)
 
 
 def _read_fast(reader: BagReader, plan: _BagPlan, params: FdiParams, keep_raw: bool,
@@ -233,19 +271,20 @@ def _read_fast(reader: BagReader, plan: _BagPlan, params: FdiParams, keep_raw: b
     if fast is None:
         return None
     rec, raw, malformed = fast
-    return SourceData(_with_malformed(rec, malformed), plan.kind, raw)
+    return SourceData(_with_malformed(rec, malformed), plan.kind, raw,
+                      timing=_graph_timing(rec, params))
 
 
 def _read_bag(path: Path, mapping: SourceMapping | None, params: FdiParams,
-              inputs: Iterable[str] | None, keep_raw: bool) -> SourceData:
+              inputs: Iterable[str] | None, keep_raw: bool,
+              period_s: float | None) -> SourceData:
     reader = _open_bag(path)
     plan = (_graph_plan(reader, path, inputs) if mapping is None
-            else _foreign_plan(reader, path, mapping, inputs))
+            else _foreign_plan(reader, path, mapping, inputs, params))
     if plan.kind == 'graph' and reader.indexed:
         fast = _read_fast(reader, plan, params, keep_raw, path)
         if fast is not None:
             return fast
-    col = _Collector(params, plan.groups)
     keep = keep_raw and plan.kind == 'graph'
     raw, error, pending = [], None, []
     try:
@@ -263,148 +302,141 @@ def _read_bag(path: Path, mapping: SourceMapping | None, params: FdiParams,
     # stamp the bag order is kept.  A message the node got later than the alignment window (a
     # delay fault) is therefore counted 'late' live but used here -- the only difference.
     pending.sort(key=lambda item: item[0])
+    timing, col = None, _Collector(params, plan.groups)
+    if plan.kind == 'foreign' and pending:
+        pending, fit = _regrid(path, pending, period_s)
+        timing = fit.timing
+        col = _Collector(params, plan.groups, timing.period_s)
     for stamp, g, vals, topic, log_ns in pending:
         try:
             col.push(g, stamp, vals)
         except AlignError as err:
             raise SourceError(f'{path}: message on {topic} at log time {log_ns} ns: '
                               f'{err}') from err
-    return SourceData(_with_malformed(col.recording(str(path)), plan.malformed), plan.kind,
-                      raw, error)
+    rec = _with_malformed(col.recording(str(path)), plan.malformed)
+    if timing is None:
+        timing = _graph_timing(rec, params)
+    return SourceData(rec, plan.kind, raw, error, timing)
+
+
+def _fit(path: Path, t_s: np.ndarray, period_s: float | None, method: str) -> GridFit:
+    """:func:`fit_grid` of ``t_s``; a :class:`TimingError` as :class:`SourceError`."""
+    try:
+        fit = fit_grid(t_s, period_s, method)
+    except TimingError as err:
+        raise SourceError(f'{path}: {err}') from err
+    if period_s is not None:
+        _check_rate(path, fit.timing.fitted_period_s, period_s)
+    return fit
+
+
+def _regrid(path: Path, pending: list, period_s: float | None) -> tuple[list, GridFit]:
+    """A foreign bag's messages re-stamped onto the grid of its fullest stream (sorted)."""
+    stamps = np.fromiter((p[0] for p in pending), np.int64, len(pending))
+    groups = np.fromiter((p[1] for p in pending), np.int64, len(pending))
+    topics = {int(g): t for _s, g, _v, t, _l in pending}
+    try:
+        new, fit = regrid_streams(stamps, groups, period_s, topics)
+    except TimingError as err:
+        raise SourceError(f'{path}: {err}') from err
+    if period_s is not None:
+        _check_rate(path, fit.timing.fitted_period_s, period_s)
+    out = [(int(new[j]),) + tuple(pending[j][1:]) for j in range(len(pending))]
+    out.sort(key=lambda item: item[0])
+    return out, fit
+
+
+def _side_factors(mapping: SourceMapping, params: FdiParams) -> dict[str, float]:
+    """Per input the factor to the motor side (the gear ratio for a link-side motor angle)."""
+    if mapping.motor_angle_side != 'link':
+        return {}
+    n = params.model.gear_ratio
+    return {'theta_m': n, 'dtheta_m': n}
 
 
 # ============================================================================== CSV logs
-def _cell(text: str, row: int, column: str, path: Path) -> float:
-    s = text.strip()
-    if not s or s.lower() in ('nan', 'na', 'null'):
-        return math.nan
-    try:
-        return float(s)
-    except ValueError:
-        raise SourceError(f'{path}: row {row}, column {column!r}: not a number: '
-                          f'{text!r}') from None
-
-
-def _csv_table(path: Path, mapping: SourceMapping) -> tuple[list[str], Iterator, dict]:
-    """The header, the remaining rows and the index of every column the mapping names."""
-    try:
-        with path.open(newline='') as f:
-            text = f.read()
-    except (OSError, UnicodeDecodeError) as err:
-        raise SourceError(f'{path}: cannot read: {err}') from err
-    rows = csv.reader(text.splitlines(), delimiter=mapping.delimiter)
-    header = next(rows, None)
-    if not header:
-        raise SourceError(f'{path}: empty CSV (no header row)')
-    header = [h.strip() for h in header]
-    want = [e.column for e in mapping.inputs.values()]
-    if mapping.time_column:
-        want.insert(0, mapping.time_column)
-    missing = [c for c in want if c not in header]
-    if missing:
-        raise SourceError(f'{path}: no column {", ".join(repr(c) for c in missing)}; the file '
-                          f'has {header}')
-    return header, rows, {c: header.index(c) for c in want}
-
-
-class _RowTimes:
-    """Row times (s) of a CSV log, checked to rise and to match the FDI sample period."""
-
-    def __init__(self, path: Path, mapping: SourceMapping, period_s: float,
-                 index: dict[str, int]) -> None:
-        self.path, self.mapping, self.period_s, self.index = path, mapping, period_s, index
-        self.t_prev: float | None = None
-        self.dts: list[float] = []
-
-    def _read(self, r: int, row: list[str], line: int) -> float:
-        column = self.mapping.time_column
-        if not column:
-            return r / self.mapping.sample_rate_hz
-        t = _cell(row[self.index[column]], line, column, self.path)
-        if not math.isfinite(t):
-            raise SourceError(f'{self.path}: row {line}: time {column!r} is not finite')
-        return t * self.mapping.time_scale
-
-    def time_s(self, r: int, row: list[str], line: int) -> float:
-        """Time of data row ``r`` (file line ``line``)."""
-        t = self._read(r, row, line)
-        if self.t_prev is not None:
-            if not t > self.t_prev:
-                raise SourceError(f'{self.path}: row {line}: time {t!r} s does not increase '
-                                  f'(previous row {self.t_prev!r} s)')
-            if len(self.dts) < 1000:
-                self.dts.append(t - self.t_prev)
-            if len(self.dts) == 20:
-                _check_rate(self.path, float(np.median(self.dts)), self.period_s)
-        self.t_prev = t
-        return t
-
-    def finish(self) -> None:
-        """Check the rate of a log too short to have been checked while reading."""
-        if 1 <= len(self.dts) < 20:
-            _check_rate(self.path, float(np.median(self.dts)), self.period_s)
-
-
 def _read_csv(path: Path, mapping: SourceMapping, params: FdiParams,
-              inputs: Iterable[str] | None) -> SourceData:
+              inputs: Iterable[str] | None, period_s: float | None) -> SourceData:
     if mapping.kind != 'csv':
         raise SourceError(f'{mapping.source}: a topic mapping cannot read the CSV log {path}; '
                           'give time_column or sample_rate_hz and columns')
-    header, rows, idx = _csv_table(path, mapping)
     groups = _restrict(mapping.groups, inputs)
-    plan = [(g, [mapping.inputs[INPUT_NAMES[i]] for i in GROUP_INPUTS[g]])
-            for g in range(N_GROUPS) if GROUP_NAMES[g] in groups]
-    col = _Collector(params, groups)
-    times = _RowTimes(path, mapping, params.processing.sample_period_s, idx)
-    for r, row in enumerate(rows):
-        line = r + 2                                     # 1-based, after the header
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) < len(header):
-            raise SourceError(f'{path}: row {line} has {len(row)} cells, the header '
-                              f'{len(header)}')
-        stamp = int(round(times.time_s(r, row, line) * 1e9))
-        for g, ents in plan:
-            vals = tuple(e.scale * _cell(row[idx[e.column]], line, e.column, path) + e.offset
-                         for e in ents)
-            col.push(g, stamp, vals)
-    times.finish()
-    return SourceData(col.recording(str(path)), 'csv')
+    table = read_csv_columns(path, mapping, _side_factors(mapping, params))
+    fit = _fit(path, table.t_s, period_s,
+               'estimated' if mapping.time_column else 'declared')
+    stamps = fit.stamps_ns()
+    probe = Aligner(period_s=fit.timing.period_s, window_s=params.processing.align_window_s,
+                    expected=groups)
+    rows = np.arange(stamps.size, dtype=np.int64) * len(GROUP_NAMES)
+    events = []
+    for g in sorted(probe.expected):
+        names = [INPUT_NAMES[i] for i in GROUP_INPUTS[g]]
+        events.append((g, stamps, rows + g, np.column_stack([table.values[n] for n in names])))
+    out = align_sorted(probe.period_ns, probe.window, sorted(probe.expected), events)
+    extra = {'stamp_ns': out['k'] * probe.period_ns}
+    if mapping.velocities:
+        vel = np.full((out['k'].size, len(VELOCITY_NAMES)), np.nan)
+        at = fit.slots - fit.slots[0]
+        for j, name in enumerate(VELOCITY_NAMES):
+            if name in table.values:
+                vel[at, j] = table.values[name]
+        extra['velocity'] = vel
+    gs = tuple(g for g in GROUP_NAMES if g in set(groups))
+    rec = Recording(t=out['t'], u=out['u'], valid=out['valid'], groups=gs, source=str(path),
+                    comm=out['counts'], comm_code=out['code'], extra=extra, trace=None)
+    return SourceData(rec, 'csv', timing=fit.timing)
 
 
 def _check_rate(path: Path, dt: float, period: float) -> None:
     if abs(dt - period) > RATE_TOLERANCE * period:
         raise SourceError(f'{path}: the log is sampled every {dt:.6g} s but the FDI runs every '
-                          f'{period:.6g} s (processing.sample_period_s); use FDI parameters '
-                          'with the log\'s period')
+                          f'{period:.6g} s (the period given); leave the period to the '
+                          'recording (period_s=None) or use the log\'s')
+
+
+def _period(period_s: float | None) -> float | None:
+    if period_s is None:
+        return None
+    if isinstance(period_s, bool) or not isinstance(period_s, (int, float)) \
+            or not (math.isfinite(period_s) and period_s > 0.0):
+        raise SourceError(f'period_s must be a period > 0 s, got {period_s!r}')
+    return float(period_s)
 
 
 def read_source(path: str | Path, mapping: SourceMapping | str | Path | Mapping | None = None,
                 params: FdiParams | None = None, inputs: Iterable[str] | None = None,
-                keep_raw: bool = False) -> SourceData:
+                keep_raw: bool = False, joint: int | None = None,
+                period_s: float | None = None) -> SourceData:
     """Read any recording into a :class:`SourceData` (see :func:`load_recording`).
 
     A bag that breaks off does not raise here: ``SourceData.error`` holds the
     :class:`SourceError` and ``recording`` what was read before.  ``keep_raw`` keeps the input
-    messages of a graph bag (for re-writing them unchanged).
+    messages of a graph bag (for re-writing them unchanged).  ``joint`` substitutes the
+    mapping's ``{joint}`` placeholder.  ``period_s`` None: CSV logs and foreign bags are on
+    their own fitted grid (``SourceData.timing.period_s``; derive the FDI's processing with
+    :func:`joint_fdi.core.rate.for_period`); given: on that period (the fitted one may differ
+    by 1 % at most).  Graph bags are on the FDI's grid (``params``) in any case.
     """
     p = Path(path)
     params = params if params is not None else load_fdi_params()
-    m = None if mapping is None else load_mapping(mapping)
+    period_s = _period(period_s)
+    m = None if mapping is None else load_mapping(mapping).for_joint(joint)
+    if m is None and joint is not None:
+        raise SourceError(f'{p}: --joint {joint} needs a mapping with a {{joint}} placeholder')
     if p.suffix.lower() == '.csv':
         if not p.is_file():
             raise SourceError(f'{p}: no such recording')
         if m is None:
             raise SourceError(f'{p}: a CSV log needs a column mapping (--mapping, see '
                               'config/mapping_csv_example.yaml)')
-        return _read_csv(p, m, params, inputs)
-    return _read_bag(p, m, params, inputs, keep_raw)
+        return _read_csv(p, m, params, inputs, period_s)
+    return _read_bag(p, m, params, inputs, keep_raw, period_s)
 
 
 def load_recording(path: str | Path, mapping: SourceMapping | str | Path | Mapping | None = None,
-                   params: FdiParams | None = None, inputs: Iterable[str] | None = None
-                   ) -> Recording:
-    """Any recording as a :class:`Recording` on the FDI's sample grid, with comm counts.
+                   params: FdiParams | None = None, inputs: Iterable[str] | None = None,
+                   joint: int | None = None, period_s: float | None = None) -> Recording:
+    """Any recording as a :class:`Recording` on its sample grid, with comm counts.
 
     Parameters
     ----------
@@ -414,9 +446,14 @@ def load_recording(path: str | Path, mapping: SourceMapping | str | Path | Mappi
     mapping
         Topic or column mapping: a YAML file, its parsed mapping or a :class:`SourceMapping`.
     params
-        FDI parameters (sample period and alignment window); default: the shipped file.
+        FDI parameters (alignment window, the gear ratio for a link-side motor angle; the
+        sample period of graph bags); default: the shipped file.
     inputs
         Restrict to these FDI inputs (whole groups, e.g. ``q, theta_m, tau_j, i_q``).
+    joint
+        The joint substituted for the mapping's ``{joint}`` placeholder (multi-joint logs).
+    period_s
+        Put a CSV log or foreign bag on this period (s) instead of its fitted one.
 
     Raises
     ------
@@ -424,7 +461,7 @@ def load_recording(path: str | Path, mapping: SourceMapping | str | Path | Mappi
         Names the file and the problem.  For a bag that breaks off, ``err.partial`` is True and
         ``err.recording`` holds the recording of everything read before the break.
     """
-    data = read_source(path, mapping, params, inputs)
+    data = read_source(path, mapping, params, inputs, joint=joint, period_s=period_s)
     if data.error is not None:
         data.error.recording = data.recording
         raise data.error

@@ -13,6 +13,8 @@ latency_p50_ms=.. p99_ms=.. cpu_s=..``.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import time
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -23,9 +25,11 @@ from rclpy.parameter import Parameter
 
 from joint_fdi.core.detector import FdiError
 from joint_fdi.core.params import FdiParameterError, load_fdi_params
+from joint_fdi.core.rate import for_period
 from joint_fdi.core.recording import COMM_EVENTS
 from joint_fdi.core.signals import RESIDUAL_NAMES
 from joint_fdi.core.thresholds import ThresholdError, Thresholds
+from joint_fdi.io.commissioning_folder import CommissioningError, load_commissioning
 from joint_fdi.online.live_pipeline import (
     DIAGNOSTIC_GROUPS, FLAG_NAMES, LiveError, LiveFdi, MalformedMessage,
 )
@@ -41,6 +45,26 @@ class FdiNodeError(ValueError):
     """A parameter of the FDI node is invalid (bad file, unknown input topic)."""
 
 
+def _live_fdi(pfile: str, tfile: str, cfolder: str, over: dict | None, inputs) -> LiveFdi:
+    """The live FDI of the shipped or given files, or of a commissioning folder."""
+    if not cfolder:
+        return LiveFdi(load_fdi_params(pfile or None, over), Thresholds.load(tfile or None),
+                       inputs)
+    if pfile or tfile:
+        raise FdiNodeError('commissioning brings its own parameters and thresholds: leave '
+                           'params_file and thresholds_file empty')
+    comm = load_commissioning(cfolder)
+    params = comm.params
+    if over:
+        params = replace(params, processing=replace(params.processing,
+                                                    align_window_s=over[
+                                                        'processing.align_window_s']))
+    adapt = for_period(params, params.processing.sample_period_s)
+    adapt.disabled.update(comm.disabled)
+    return LiveFdi(adapt.params, comm.thresholds, inputs, spectral=adapt.spectral,
+                   disabled=adapt.disabled)
+
+
 class FdiNode(Node):
     """Thin node around :class:`LiveFdi`."""
 
@@ -53,6 +77,9 @@ class FdiNode(Node):
                 description=text, read_only=True)).value
         pfile = declare('params_file', '', 'FDI parameter YAML ("" = the shipped one)')
         tfile = declare('thresholds_file', '', 'thresholds YAML ("" = the shipped one)')
+        cfolder = declare('commissioning', '', 'commissioning folder of a real joint '
+                          '(fdi_commission --out): its parameters, thresholds and disabled '
+                          'residuals; excludes params_file and thresholds_file')
         inputs = declare('inputs', list(FDI_INPUT_TOPICS), 'input topics (subset of the '
                          'FDI input topics; decides which residuals run)')
         self.wait_for = set(declare('wait_for', Parameter.Type.STRING_ARRAY, 'nodes that must '
@@ -64,9 +91,9 @@ class FdiNode(Node):
         observers = declare_observers(self)
         try:
             over = {'processing.align_window_s': window} if window >= 0.0 else None
-            self.live = LiveFdi(load_fdi_params(pfile or None, over),
-                                Thresholds.load(tfile or None), inputs)
-        except (FdiParameterError, ThresholdError, LiveError, FdiError) as err:
+            self.live = _live_fdi(pfile, tfile, cfolder, over, inputs)
+        except (FdiParameterError, ThresholdError, LiveError, FdiError,
+                CommissioningError) as err:
             raise FdiNodeError(str(err)) from None
         self.get_logger().info('availability:\n' + self.live.core.availability.report())
         pub = self.create_publisher

@@ -63,6 +63,8 @@ class Comparison:
     proto_source: str = ''
     #: name -> (t, sim, proto) on the common time base (after the lag)
     series: dict = field(default_factory=dict, repr=False)
+    #: 'sim' / 'proto' -> the recording's timing (joint_fdi.io.timing.Timing.to_dict)
+    timing: dict = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> SignalComparison:
         """The figures of signal ``name``."""
@@ -87,6 +89,7 @@ class Comparison:
         return {'sim_source': self.sim_source, 'proto_source': self.proto_source,
                 't_start_s': self.t_start_s, 't_end_s': self.t_end_s,
                 'sample_period_s': self.sample_period_s, 'lag_s': self.lag_s,
+                **({'timing': self.timing} if self.timing else {}),
                 'signals': {k: {f: (float(v) if isinstance(v, float) else v)
                                 for f, v in asdict(s).items() if f != 'name'}
                             for k, s in self.signals.items()}}
@@ -315,23 +318,73 @@ def _estimate_lag(sim_at: _Resampler, prot: dict, tg: NDArray[np.float64], dt: f
     lo, hi = (kbest - 1) * dt, (kbest + 1) * dt
     opt = minimize_scalar(cost, bounds=(max(lo, -max_lag_s), min(hi, max_lag_s)),
                           method='bounded', options={'xatol': dt * 1e-4})
-    return float(opt.x) if float(opt.fun) < cost(lag) else lag
+    # the refinement must beat the whole-sample shift by more than rounding noise
+    return float(opt.x) if float(opt.fun) < cost(lag) - 1e-9 * len(prot) else lag
 
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='compare', description=(
         'Compare a simulated and a prototype recording signal by signal; write '
-        'comparison.yaml and one overlay PNG per signal.'))
+        'comparison.yaml and one overlay PNG per signal.  Recordings of any rate: CSV logs and '
+        'foreign bags are read on their own sample grid (the period estimated over the file).'))
     ap.add_argument('sim_recording', help='rosbag2 bag or CSV log of the simulation')
     ap.add_argument('proto_recording', help='rosbag2 bag or CSV log of the prototype')
     ap.add_argument('--mapping-sim', help='topic/column mapping YAML of the sim recording')
     ap.add_argument('--mapping-proto', help='topic/column mapping YAML of the proto recording')
+    ap.add_argument('--params', help='FDI parameter file (the gear ratio of a link-side motor '
+                    'angle, the alignment window; default: the shipped one)')
+    ap.add_argument('--joint', type=int, help='joint number of a multi-joint log (replaces '
+                    '{joint} in the mapping(s) that have it)')
     ap.add_argument('--out', default='comparison', help='output directory (default: %(default)s)')
     ap.add_argument('--signals', nargs='+', help='signals to compare (default: all common)')
     ap.add_argument('--max-lag-s', type=float, default=0.05,
                     help='lag search range (s), 0 = none (default: %(default)s)')
     ap.add_argument('--no-plots', action='store_true', help='skip the PNG files')
     return ap
+
+
+def _load(path: str, mapping: str | None, params, joint: int | None, label: str):
+    """A recording on its own grid, its rate checked against the FDI's range; its timing."""
+    from joint_fdi.core.rate import for_period
+    from joint_fdi.io.sources import load_mapping, read_source
+    m = None
+    if mapping is not None:
+        m = load_mapping(mapping)
+        if not m.templated:
+            joint = None
+    elif joint is not None:
+        joint = None
+    data = read_source(Path(path), m, params, joint=joint)
+    if data.error is not None:
+        raise data.error
+    if data.recording.n == 0:
+        raise ComparisonError(f'{label} recording {path}: no sample')
+    if data.timing is not None:
+        for_period(params, data.timing.period_s)          # a rate the FDI can take
+    return data.recording, data.timing
+
+
+def _read_inputs(args: argparse.Namespace) -> tuple[Recording, Recording, dict]:
+    """Both recordings (checked first to exist) and the timing of each."""
+    from joint_fdi.core.params import load_fdi_params
+    from joint_fdi.io.sources import load_mapping
+    for label, p in (('sim recording', args.sim_recording),
+                     ('proto recording', args.proto_recording),
+                     ('sim mapping', args.mapping_sim),
+                     ('proto mapping', args.mapping_proto),
+                     ('FDI parameter file', args.params)):
+        if p is not None and not Path(p).exists():
+            raise ComparisonError(f'{label} {p} does not exist')
+    if args.joint is not None and not any(
+            m is not None and load_mapping(m).templated
+            for m in (args.mapping_sim, args.mapping_proto)):
+        raise ComparisonError(f'--joint {args.joint}: neither mapping has a {{joint}} '
+                              'placeholder')
+    params = load_fdi_params(args.params)
+    sim, t_sim = _load(args.sim_recording, args.mapping_sim, params, args.joint, 'sim')
+    proto, t_proto = _load(args.proto_recording, args.mapping_proto, params, args.joint,
+                           'proto')
+    return sim, proto, {k: t for k, t in (('sim', t_sim), ('proto', t_proto)) if t is not None}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -341,18 +394,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     args = _parser().parse_args(argv)
     try:
-        for label, p in (('sim recording', args.sim_recording),
-                         ('proto recording', args.proto_recording),
-                         ('sim mapping', args.mapping_sim),
-                         ('proto mapping', args.mapping_proto)):
-            if p is not None and not Path(p).exists():
-                raise ComparisonError(f'{label} {p} does not exist')
-        from joint_fdi.io.sources import load_recording
-        sim = load_recording(Path(args.sim_recording), mapping=args.mapping_sim)
-        proto = load_recording(Path(args.proto_recording), mapping=args.mapping_proto)
+        sim, proto, timing = _read_inputs(args)
         result = compare(sim, proto, signals=args.signals, max_lag_s=args.max_lag_s)
-    except (ValueError, OSError, ImportError) as err:
+    except (ValueError, OSError, ImportError, RuntimeError) as err:
         return fail('compare', err)
+    result.timing = {k: t.to_dict() for k, t in timing.items()}
+    for k, t in timing.items():
+        print(f'{k}: {t.report()}')
     print(result.report())
     out = Path(args.out)
     paths: list = []

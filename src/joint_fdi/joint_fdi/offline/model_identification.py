@@ -319,6 +319,8 @@ def _parser() -> argparse.ArgumentParser:
         'recording and write an FDI parameter file.'))
     ap.add_argument('recording', help='rosbag2 bag (MCAP/sqlite3) or CSV log')
     ap.add_argument('--mapping', help='topic/column mapping YAML for foreign recordings')
+    ap.add_argument('--joint', type=int, help='joint number of a multi-joint log ({joint} in '
+                    'the mapping)')
     ap.add_argument('--params', help='base FDI parameter file (default: the shipped one)')
     ap.add_argument('--out', default='fdi_params_identified.yaml',
                     help='parameter file to write (default: %(default)s)')
@@ -347,12 +349,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ModelIdentificationError(f'--end-s {args.end_s} must be after --start-s '
                                            f'{args.start_s}')
         base = load_fdi_params(args.params)
-        from joint_fdi.io.sources import load_recording
-        rec = load_recording(path, mapping=args.mapping, params=base)
+        from joint_fdi.core.rate import for_period
+        from joint_fdi.io.sources import read_source
+        data = read_source(path, mapping=args.mapping, params=base, period_s=None,
+                           joint=args.joint)
+        if data.error is not None:
+            raise data.error
+        rec = data.recording
+        # the recording's own rate: the parameters written carry its period and filters
+        base = for_period(base, data.timing.period_s).params
         result = identify(rec, base, args.current, start_s=args.start_s, end_s=args.end_s)
         out_params = result.to_params(base, set_friction_gain=args.set_friction_gain)
     except (ValueError, OSError, ImportError) as err:
-        return fail('identify', err)
+        msg = str(err)
+        return fail('identify', msg if args.recording in msg or (
+            args.mapping and args.mapping in msg) else f'{args.recording}: {msg}')
     print(result.report() + '\n')
     out = Path(args.out)
     return write_outputs('identify', out, lambda: dump_fdi_params(out_params, out))

@@ -201,7 +201,8 @@ def filtered_run(q: NDArray[np.float64], theta_m: NDArray[np.float64],
     if np.count_nonzero(use) < MIN_USABLE_SAMPLES:
         raise ModelIdentificationError(f'recording too short: only {np.count_nonzero(use)} '
                                        f'samples remain away from gaps and ends ({pad} samples '
-                                       'filter margin)')
+                                       'filter margin); for short logs of a real joint, or '
+                                       'several files, use fdi_commission')
     fq, fthm, ftj, fiq = (sosfiltfilt(sos, _filled(v, ok)) for v in (q, theta_m, tau_j, i_q))
     dq = np.gradient(fq, period_s)
     dthm = np.gradient(fthm, period_s)

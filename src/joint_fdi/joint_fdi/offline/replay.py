@@ -27,16 +27,22 @@ import math
 from pathlib import Path
 import sys
 import time
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 import yaml
 
+from joint_fdi.core.conditions import track_conditions
 from joint_fdi.core.detector import FdiCore, FdiError, FdiOutput
-from joint_fdi.core.params import FdiParameterError, FdiParams, load_fdi_params
+from joint_fdi.core.params import FdiParameterError, FdiParams, load_fdi_params, replace_model
 from joint_fdi.core.recording import Recording
 from joint_fdi.core.signals import INPUT_NAMES, METHODS, RESIDUALS
+from joint_fdi.core.rate import RateError, for_period
 from joint_fdi.core.thresholds import ThresholdError, Thresholds
+from joint_fdi.io.commissioning_folder import (
+    CommissionedFdi, CommissioningError, load_commissioning,
+)
 from joint_fdi.io.output_bag import write_output_bag
 from joint_fdi.io.sources import SourceError, read_source
 
@@ -49,6 +55,8 @@ STEADY_S = 0.05
 PLOT_POINTS = 20000
 #: at most this many shaded flag spans per residual in the plots
 MAX_SPANS = 500
+#: a recording may differ in rate from its commissioning by this much (relative)
+COMMISSIONED_RATE_TOLERANCE = 0.01
 
 
 @dataclass(frozen=True)
@@ -83,6 +91,11 @@ class ReplayResult:
     samples_per_s: float = math.nan      # core throughput
     realtime_factor: float = math.nan    # recording time / core time
     total_s: float = math.nan            # wall time of the whole replay (read, run, write)
+    timing: Any = None                   # the recording's timing (joint_fdi.io.timing)
+    rate: Any = None                     # the rate adaptation (joint_fdi.core.rate)
+    commissioning: str = ''              # the commissioning folder used
+    #: slow physical drifts tracked (joint_fdi.core.conditions): reported, never flagged
+    conditions: Any = None
 
     @property
     def exit_code(self) -> int:
@@ -149,6 +162,8 @@ def _summary_doc(r: ReplayResult, thresholds: Thresholds) -> dict:
         'start_s': float(rec.t[0]) if rec.n else None,
         'duration_s': float(rec.t[-1] - rec.t[0]) if rec.n else 0.0,
         'signals': list(rec.groups),
+        'timing': _timing_doc(r),
+        'commissioning': r.commissioning or None,
         'torque_current_from': av.current if av else '',
         'throughput': {'samples_per_s': _num(r.samples_per_s),
                        'x_real_time': _num(r.realtime_factor),
@@ -160,8 +175,28 @@ def _summary_doc(r: ReplayResult, thresholds: Thresholds) -> dict:
         'verdicts': [{'t_s': round(t, 6), 'suspect': v or 'none'} for t, v in r.verdicts],
         'communication': rec.comm,
         'not_evaluated': dict(av.missing) if av else {},
+        'conditions': r.conditions,
         'thresholds_from': list(thresholds.sources)[:3],
     }}
+
+
+def _timing_doc(r: ReplayResult) -> dict:
+    """The grid the FDI ran on: the recording's own (rate estimated over the file)."""
+    t, doc = r.timing, {}
+    if r.rate is not None:
+        doc['fdi_period_s'] = float(r.rate.period_s)
+        doc['rate_notes'] = list(r.rate.notes)
+    if t is None:
+        doc['grid'] = 'native (graph bag at the FDI period)'
+        return doc
+    for k in ('period_s', 'rate_hz', 'n_intervals', 'jitter_rms_s', 'max_abs_jitter_s',
+              'clock_ratio'):
+        v = getattr(t, k, None)
+        if v is not None:
+            doc[k] = None if not math.isfinite(float(v)) else float(v)
+    doc['grid'] = str(getattr(t, 'grid', 'native'))
+    doc['gaps'] = len(getattr(t, 'gaps', ()) or ())
+    return doc
 
 
 def _num(x: float):
@@ -250,9 +285,43 @@ def plot_residuals(out_dir: Path, rec: Recording, out: FdiOutput,
 
 
 # ----------------------------------------------------------------------------- replay
+def _setup(path, mapping, params, thresholds, inputs, keep_raw, joint, commissioning):
+    """Read the recording and fit the FDI to its rate: (data, params, thresholds, adaptation).
+
+    A commissioned joint brings its parameters, thresholds and disabled residuals; a recording
+    at another rate than its commissioning is refused.  Otherwise the given (or shipped)
+    parameters are adapted to the recording's own rate (:func:`joint_fdi.core.rate.for_period`).
+    """
+    disabled = {}
+    if commissioning is not None:
+        comm = commissioning if isinstance(commissioning, CommissionedFdi) \
+            else load_commissioning(commissioning)
+        params, thresholds, disabled = comm.params, comm.thresholds, dict(comm.disabled)
+    if not isinstance(params, FdiParams):
+        params = load_fdi_params(params)
+    if not isinstance(thresholds, Thresholds):
+        thresholds = Thresholds.load(thresholds)
+    # a commissioned model is in the log's own coordinates (fdi_commission reads with N = 1)
+    reading = params if commissioning is None else replace_model(params, gear_ratio=1.0)
+    data = read_source(path, mapping, reading, inputs, keep_raw=keep_raw, joint=joint,
+                       period_s=None)
+    timing = getattr(data, 'timing', None)
+    period = timing.period_s if timing is not None else params.processing.sample_period_s
+    own = params.processing.sample_period_s
+    if commissioning is not None and abs(period - own) > COMMISSIONED_RATE_TOLERANCE * own:
+        raise SourceError(f'{path}: sampled every {period:.6g} s, but the joint was commissioned '
+                          f'at {own:.6g} s ({commissioning}): commission at this rate')
+    # a commissioned joint runs at its commissioning's period: a logger clock a fraction of a
+    # percent off is the logger's, not a reason to re-derive the commissioned filters
+    adapt = for_period(params, own if commissioning is not None else period)
+    adapt.disabled.update(disabled)
+    return data, adapt.params, thresholds, adapt
+
+
 def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None = None,
            thresholds: Thresholds | str | Path | None = None, out_dir: str | Path | None = None,
-           inputs=None, plots: bool = True, echo=None) -> ReplayResult:
+           inputs=None, plots: bool = True, echo=None, joint: int | None = None,
+           commissioning=None) -> ReplayResult:
     """Replay a recording through the FDI (see the module docstring).
 
     Parameters
@@ -272,6 +341,12 @@ def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None
         Write the residual plots.
     echo
         Called with each line of the report (e.g. ``print``); default: silent.
+    joint
+        Joint number of a multi-joint log (a mapping with ``{joint}`` placeholders).
+    commissioning
+        A commissioning folder (``fdi_commission --out``) or its
+        :class:`joint_fdi.io.commissioning_folder.CommissionedFdi`: its parameters,
+        thresholds and disabled residuals replace ``params`` and ``thresholds``.
 
     Raises
     ------
@@ -281,13 +356,14 @@ def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None
     """
     echo = echo or (lambda _line: None)
     t_start = time.perf_counter()
-    if not isinstance(params, FdiParams):
-        params = load_fdi_params(params)
-    if not isinstance(thresholds, Thresholds):
-        thresholds = Thresholds.load(thresholds)
-    data = read_source(path, mapping, params, inputs, keep_raw=out_dir is not None)
+    data, params, thresholds, adapt = _setup(path, mapping, params, thresholds, inputs,
+                                             out_dir is not None, joint, commissioning)
     rec = data.recording
-    result = ReplayResult(source=str(path), kind=data.kind, recording=rec, output=None, report='')
+    result = ReplayResult(source=str(path), kind=data.kind, recording=rec, output=None, report='',
+                          timing=getattr(data, 'timing', None), rate=adapt,
+                          commissioning=str(commissioning) if commissioning else '')
+    for line in adapt.report().splitlines():
+        echo(line)
     if data.error is not None:
         result.partial, result.error = True, str(data.error)
         echo(f'replay: {data.error}')
@@ -299,7 +375,8 @@ def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None
         if out_dir is not None:
             _write_summaries(Path(out_dir), result, thresholds)
         return result
-    core = FdiCore(params, thresholds, rec.groups)
+    core = FdiCore(params, thresholds, rec.groups, spectral=adapt.spectral,
+                   disabled=adapt.disabled)
     result.report = core.availability.report()
     for line in result.report.splitlines():
         echo(line)
@@ -307,6 +384,7 @@ def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None
     out = core.run_recording(rec)
     dt = max(time.perf_counter() - t0, 1e-9)
     result.output = out
+    result.conditions = track_conditions(core, rec, out).summary()
     period = params.processing.sample_period_s
     result.samples_per_s = rec.n / dt
     result.realtime_factor = rec.n * period / dt
@@ -353,7 +431,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--no-plots', action='store_true', help='do not write the PNG plots')
     ap.add_argument('--inputs', help='restrict the FDI inputs, e.g. q,theta_m,tau_j,i_q '
                     f'(known: {",".join(INPUT_NAMES)})')
+    ap.add_argument('--joint', type=int, help='joint number of a multi-joint log ({joint} '
+                    'placeholders in the mapping)')
+    ap.add_argument('--commissioning', help='commissioning folder (fdi_commission --out): its '
+                    'parameters, thresholds and disabled residuals')
     args = ap.parse_args(argv)
+    if args.commissioning and (args.params or args.thresholds):
+        print('replay: --commissioning brings its own parameters and thresholds; drop --params '
+              '/ --thresholds', file=sys.stderr)
+        return 2
     src = Path(args.recording)
     out = Path(args.out) if args.out else src.with_name(src.stem + '_fdi')
     if (out / 'fdi').exists():
@@ -363,8 +449,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         res = replay(src, mapping=args.mapping, params=args.params, thresholds=args.thresholds,
                      out_dir=out, inputs=args.inputs.split(',') if args.inputs else None,
-                     plots=not args.no_plots, echo=print)
-    except (SourceError, FdiError, FdiParameterError, ThresholdError) as err:
+                     plots=not args.no_plots, echo=print, joint=args.joint,
+                     commissioning=args.commissioning)
+    except (SourceError, FdiError, FdiParameterError, ThresholdError, RateError,
+            CommissioningError) as err:
         print(f'replay: {err}', file=sys.stderr)
         return 2
     print(f'wrote {out}/: fdi/ (bag), summary.yaml, summary.md'

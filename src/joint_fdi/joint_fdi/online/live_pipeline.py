@@ -137,7 +137,8 @@ class LiveFdi:
         can run.
     """
 
-    def __init__(self, params: FdiParams, thresholds: Thresholds, topics=None) -> None:
+    def __init__(self, params: FdiParams, thresholds: Thresholds, topics=None, *,
+                 spectral=None, disabled=None) -> None:
         topics = tuple(FDI_INPUT_TOPICS) if topics is None else tuple(topics)
         unknown = [t for t in topics if t not in FDI_INPUT_TOPICS]
         if unknown:
@@ -147,7 +148,8 @@ class LiveFdi:
             raise LiveError('the FDI needs at least one input topic')
         self.topics = topics
         self.groups = tuple(g for t in topics for g in TOPIC_GROUPS[t])
-        self.core = FdiCore(params, thresholds, self.groups)
+        self.core = FdiCore(params, thresholds, self.groups, spectral=spectral,
+                            disabled=disabled)
         proc = params.processing
         self.aligner = Aligner(proc.sample_period_s, proc.align_window_s, expected=self.groups)
         self.period_ns = self.aligner.period_ns

@@ -12,8 +12,8 @@ from joint_fdi.core.isolation import Isolator
 from joint_fdi.core.params import load_fdi_params, replace_model
 from joint_fdi.core.recording import from_signals
 from joint_fdi.core.signals import (
-    CHANGE_BASES, GROUP_NAMES, N_CHANGE, N_KERNEL, N_RES, R_CUSUM0, R_GLR0, RESIDUAL_INDEX,
-    availability,
+    CHANGE_BASE_INDEX, CHANGE_BASES, GROUP_NAMES, N_CHANGE, N_KERNEL, N_RES, R_CUSUM0, R_GLR0,
+    RESIDUAL_INDEX, availability,
 )
 from joint_fdi.core.thresholds import (
     N_OP, ThresholdError, Thresholds, block_maxima, calibrate_dynamic, fit_envelope,
@@ -198,3 +198,36 @@ def test_consequence_of_a_sensor_fault_keeps_its_verdict_for_the_hold_only():
     assert iso.run(t, rows) == ['link_encoder'] * 3 + ['mechanics'] * 2
     iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
     assert [iso2.step(a, b) for a, b in zip(t, rows)] == ['link_encoder'] * 3 + ['mechanics'] * 2
+
+
+def test_the_tolerance_term_is_a_dead_zone_of_the_change_tests():
+    """``z = sign(r) max(0, |r| - tol) / thr``: a bias within the tolerance never accumulates."""
+    n = 400
+    i = CHANGE_BASE_INDEX[0]
+    thr = np.ones((n, N_RES))
+    tol = np.zeros((n, N_RES))
+    tol[:, i] = 2.0
+    r = np.full((n, N_RES), np.nan)
+    r[:, i] = -0.9 * 2.0                      # a persistent bias inside the tolerance
+    det = ChangeDetector(FP)
+    inside = r.copy()
+    det.run(inside, thr, tol)
+    assert np.all(inside[:, R_CUSUM0] == 0.0) and np.all(inside[:, R_GLR0] == 0.0)
+    det.reset()
+    bare = r.copy()
+    det.run(bare, thr)                        # without the term: it accumulates
+    assert bare[-1, R_CUSUM0] > 100.0
+    det.reset()
+    beyond = r.copy()
+    beyond[:, i] = -(2.0 + 0.5)               # 0.5 thresholds beyond the tolerance
+    det.run(beyond, thr, tol)
+    drift = FP.processing.cusum_drift
+    np.testing.assert_allclose(beyond[:, R_CUSUM0], (0.5 - drift) * np.arange(1, n + 1))
+    # the live path agrees
+    det.reset()
+    row = r[0].copy()
+    row[i] = -2.5
+    for k in range(n):
+        x = row.copy()
+        det.step(x, thr[k], tol[k])
+        assert x[R_CUSUM0] == beyond[k, R_CUSUM0]

@@ -57,7 +57,7 @@ def test_parameters_round_trip_and_refuse_bad_values(tmp_path):
     dump_fdi_params(fp, tmp_path / 'p.yaml')
     assert load_fdi_params(tmp_path / 'p.yaml') == fp
     for dotted, value, match in (
-            ('model.gear_ratio', 0.5, 'gear_ratio'),
+            ('model.gear_ratio', 0.0, 'gear_ratio'),
             ('model.resistance_ohm', -1.0, 'resistance_ohm'),
             ('processing.current_source', 'both', 'current_source'),
             ('processing.rls_forgetting', 1.5, 'rls_forgetting'),

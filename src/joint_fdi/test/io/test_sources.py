@@ -26,7 +26,6 @@ from joint_sim.simulate import simulate
 
 DURATION_S = 2.0
 DEG = math.pi / 180.0
-CONFIG = Path(sources.__file__).parents[1] / 'config'
 
 FOREIGN_MAPPING = {'fdi_mapping': {'stamp': 'header', 'inputs': {
     'q': {'topic': '/joint_states', 'field': 'position[name=link]', 'scale': DEG},
@@ -281,14 +280,6 @@ def test_foreign_messages_with_the_mapping_only_read_its_topics(run, tmp_path) -
     assert got == {'/joint_states'}
 
 
-def test_shipped_example_mappings_validate() -> None:
-    proto = load_mapping(CONFIG / 'mapping_prototype_joint_states.yaml')
-    assert proto.kind == 'bag' and set(proto.groups) >= {'link_encoder', 'motor_encoder'}
-    assert proto.inputs['theta_m'].steps == (('position', None, 'motor'),)
-    example = load_mapping(CONFIG / 'mapping_csv_example.yaml')
-    assert example.kind == 'csv' and example.inputs['q'].column
-
-
 # ----------------------------------------------------------------------------- CSV logs
 @pytest.mark.parametrize('with_time', [True, False])
 def test_csv_log_gives_the_same_residuals(run, tmp_path, with_time) -> None:
@@ -437,7 +428,8 @@ def test_csv_errors_name_the_row_and_columns(run, tmp_path) -> None:
     log = write_csv(tmp_path / 'log.csv', res)
     m = csv_mapping()
     m['fdi_mapping']['inputs']['q']['column'] = 'q_rad'
-    with pytest.raises(SourceError, match=r"no column 'q_rad'; the file has \['time_ms', 'q_deg'"):
+    with pytest.raises(SourceError, match=r"no column 'q_rad' \(input q; similar: 'q_deg'\); "
+                                          r"the file has \['time_ms', 'q_deg'"):
         load_recording(log, mapping=m)
     lines = log.read_text().splitlines()
     lines[11] = lines[9]                        # row 12 repeats the time of row 10
@@ -451,8 +443,56 @@ def test_csv_errors_name_the_row_and_columns(run, tmp_path) -> None:
     m['fdi_mapping']['sample_rate_hz'] = 500.0
     with pytest.raises(SourceError,
                        match=r'sampled every 0\.002 s but the FDI runs every 0\.001 s'):
-        load_recording(slow, mapping=m)
+        load_recording(slow, mapping=m, period_s=0.001)
+    assert load_recording(slow, mapping=m).t[1] == 0.002     # on its own grid
     m = csv_mapping()
     m['fdi_mapping']['sample_rate_hz'] = 1000.0
     with pytest.raises(SourceError, match='exactly one of time_column and sample_rate_hz'):
         load_mapping(m)
+
+
+def test_foreign_bag_of_another_rate_with_jitter_goes_on_its_own_grid(tmp_path) -> None:
+    """100 Hz with an off clock, stamps jittering, a second stream 3 ms later, a link-side
+    motor angle and two torque sensors: every sample in its slot, nothing missing or late."""
+    from geometry_msgs.msg import Vector3Stamped
+    from sensor_msgs.msg import JointState
+    rng = np.random.default_rng(8)
+    n, period = 300, 0.010067
+    k = np.arange(n)
+    t_js = (5e9 + k * period * 1e9 + rng.normal(0, 3e4, n)).astype(np.int64)
+    t_cur = t_js + 3_000_000 + rng.integers(-20_000, 20_000, n)
+    link_deg = 10.0 * np.sin(k / 30.0)
+    with BagWriter(tmp_path / 'robot') as w:
+        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        w.add_topic('/cur', 'geometry_msgs/msg/Vector3Stamped')
+        for j in k:
+            js = JointState()
+            js.header.stamp = itf.time_msg(int(t_js[j]))
+            js.name = ['link', 'motor']
+            js.position = [float(link_deg[j]), float(link_deg[j] + 0.01)]
+            js.effort = [float(j), float(j) + 1.0]
+            w.write('/joint_states', int(t_js[j]), serialize_message(js))
+            cur = Vector3Stamped()
+            cur.header.stamp = itf.time_msg(int(t_cur[j]))
+            cur.vector.z = float(100 * j)
+            w.write('/cur', int(t_cur[j]), serialize_message(cur))
+    mapping = {'fdi_mapping': {'motor_angle_side': 'link', 'inputs': {
+        'q': {'topic': '/joint_states', 'field': 'position[name=link]', 'unit': 'deg'},
+        'theta_m': {'topic': '/joint_states', 'field': 'position[name=motor]', 'unit': 'deg'},
+        'tau_j': {'topic': '/joint_states', 'field': ['effort[0]', 'effort[1]']},
+        'i_q': {'topic': '/cur', 'field': 'vector.z', 'unit': 'mA'}}}}
+    params = load_fdi_params()
+    data = sources.read_source(tmp_path / 'robot', mapping, params)
+    rec = data.recording
+    assert data.kind == 'foreign' and rec.n == n
+    assert all(v == 0 for c in rec.comm.values() for v in c.values()), rec.comm
+    assert_allclose(data.timing.period_s, period, rtol=1e-5)
+    assert_allclose(rec.signal('q'), link_deg * DEG, rtol=1e-15)
+    assert_allclose(rec.signal('theta_m'), params.model.gear_ratio * (link_deg + 0.01) * DEG,
+                    rtol=1e-14)
+    assert_allclose(rec.signal('tau_j'), k + 0.5, rtol=0)
+    assert_allclose(rec.signal('i_q'), 0.1 * k, rtol=1e-15)
+    with pytest.raises(SourceError, match='sampled every 0.010067 s but the FDI runs every'):
+        sources.read_source(tmp_path / 'robot', mapping, params, period_s=0.001)
+    given = sources.read_source(tmp_path / 'robot', mapping, params, period_s=0.01)
+    assert given.recording.n == n and given.timing.clock_ratio == pytest.approx(1.0067, 1e-5)

@@ -145,3 +145,73 @@ def test_cli_bad_input_exit_2(tmp_path, capsys):
     assert main([str(tmp_path / 'a.csv'), str(tmp_path / 'b.csv'), '--out', str(out)]) == 2
     assert 'does not exist' in capsys.readouterr().err
     assert not out.exists()
+
+
+def _log(path, t, q, thm):
+    """A CSV log of q and a link-side theta_m (rad) at the times ``t`` (s)."""
+    np.savetxt(path, np.column_stack([t, q, thm]), delimiter=',', fmt='%.17g',
+               header='time,q_1,m_1', comments='')
+    return path
+
+
+def _mapping(path, side='motor', column='m_{joint}'):
+    path.write_text(yaml.safe_dump({'fdi_mapping': {
+        'time_column': 'time', 'motor_angle_side': side, 'inputs': {
+            'q': {'column': 'q_{joint}'}, 'theta_m': {'column': column}}}}))
+    return path
+
+
+def test_cli_compares_logs_of_other_rates_with_params_and_joint(tmp_path, capsys):
+    """A 100 Hz log (10.067 ms clock) against a 1 kHz one, link-side motor angle, --joint."""
+    from joint_fdi.core.params import dump_fdi_params, load_fdi_params, replace_model
+    t_slow = np.arange(300) * 0.010067
+    t_fast = np.arange(3000) * 0.001
+    a = _log(tmp_path / 'a.csv', t_slow, _q(t_slow), _q(t_slow))
+    b = _log(tmp_path / 'b.csv', t_fast, _q(t_fast), _q(t_fast))
+    params = tmp_path / 'p.yaml'
+    dump_fdi_params(replace_model(load_fdi_params(), gear_ratio=4.0), params)
+    m = _mapping(tmp_path / 'm.yaml', side='link')
+    out = tmp_path / 'cmp'
+    assert main([str(a), str(b), '--mapping-sim', str(m), '--mapping-proto', str(m),
+                 '--params', str(params), '--joint', '1', '--out', str(out), '--no-plots',
+                 '--max-lag-s', '0']) == 0
+    text = capsys.readouterr().out
+    assert 'sim: timing: 99.33' in text and 'proto: timing: 1000 Hz' in text
+    doc = yaml.safe_load((out / 'comparison.yaml').read_text())
+    assert doc['timing']['sim']['period_s'] == pytest.approx(0.010067, rel=1e-6)
+    assert doc['sample_period_s'] == pytest.approx(0.010067, rel=1e-6)
+    for name in ('q', 'theta_m'):
+        assert doc['signals'][name]['correlation'] > 0.9999
+    # both link-side motor angles are multiplied by the same gear ratio
+    assert doc['signals']['theta_m']['rms_proto'] == pytest.approx(
+        4.0 * doc['signals']['q']['rms_proto'], rel=1e-3)
+
+
+@pytest.mark.parametrize('case, match', [
+    ('no-joint', 'give the joint'),
+    ('joint-unused', 'neither mapping has a {joint} placeholder'),
+    ('bad-column', "no column 'motor_1' (input theta_m; similar: 'm_1'"),
+    ('params', 'p.yaml: missing parameter processing'),
+    ('rate', 'outside the FDI\'s range'),
+])
+def test_cli_bad_input_names_it_and_exits_2(tmp_path, capsys, case, match):
+    t = np.arange(100) * (2.0 if case == 'rate' else 0.01)
+    a = _log(tmp_path / 'a.csv', t, np.sin(t), np.sin(t))
+    m = _mapping(tmp_path / 'm.yaml', column='motor_{joint}' if case == 'bad-column'
+                 else 'm_{joint}')
+    argv = [str(a), str(a), '--mapping-sim', str(m), '--mapping-proto', str(m), '--out',
+            str(tmp_path / 'cmp')]
+    if case == 'joint-unused':
+        plain = tmp_path / 'plain.yaml'
+        plain.write_text(m.read_text().replace('{joint}', '1'))
+        argv[3] = argv[5] = str(plain)
+    if case != 'no-joint':
+        argv += ['--joint', '1']
+    if case == 'params':
+        bad = tmp_path / 'p.yaml'
+        bad.write_text('/**:\n  ros__parameters:\n    model: {gear_ratio: x}\n')
+        argv += ['--params', str(bad)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('compare: error: ') and match in err and 'Traceback' not in err
+    assert not (tmp_path / 'cmp').exists()

@@ -153,7 +153,13 @@ def test_bad_current_choice_raises():
 
 def _fake_sources(monkeypatch, rec):
     mod = types.ModuleType('joint_fdi.io.sources')
-    mod.load_recording = lambda path, mapping=None, params=None: rec
+    period = float(np.median(np.diff(rec.t)))
+
+    def read_source(path, mapping=None, params=None, inputs=None, keep_raw=False, joint=None,
+                    period_s=None):
+        return types.SimpleNamespace(recording=rec, error=None,
+                                     timing=types.SimpleNamespace(period_s=period))
+    mod.read_source = read_source
     monkeypatch.setitem(sys.modules, 'joint_fdi.io.sources', mod)
 
 

@@ -3,15 +3,17 @@ from __future__ import annotations
 
 from typing import Any
 
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 
 from joint_msgs_py.node_tools import REPEAT_S, NodeFactory, ReadyAnnouncer, declare, steady_clock
 from joint_msgs_py.node_tools import declare_observers as _declare_observers
 from joint_msgs_py.node_tools import run as _run
-from joint_sim.params import ParameterError
+from joint_sim.params import JointParams, ParameterError
 
-__all__ = ['REPEAT_S', 'ReadyAnnouncer', 'declare', 'declare_observers', 'follow_faults', 'run',
-           'steady_clock']
+__all__ = ['REPEAT_S', 'ReadyAnnouncer', 'declare', 'declare_observers', 'declare_spread',
+           'follow_faults', 'run', 'steady_clock']
 
 
 def declare_observers(node: Node) -> int:
@@ -20,6 +22,32 @@ def declare_observers(node: Node) -> int:
         return _declare_observers(node)
     except ValueError as err:
         raise ParameterError(str(err)) from None
+
+
+def declare_spread(node: Node, params: JointParams) -> tuple[JointParams, dict[str, float]]:
+    """Declare the read-only ``spread_seed`` and ``spread_envelope``; the plant they draw.
+
+    ``spread_seed`` -1 (default) keeps ``params`` (the nominal joint); N >= 0 draws the plant
+    from the envelope (:func:`joint_sim.spread.draw_plant`), the same draw in every node given
+    the same seed.  Returns the parameters and the numbers drawn ({} for the nominal joint);
+    ParameterError (EnvelopeError) for a bad seed or envelope file.
+    """
+    from joint_sim.spread import draw_plant, load_envelope
+    try:
+        seed = node.declare_parameter('spread_seed', -1, ParameterDescriptor(
+            description='draw the plant from the parameter envelope with this seed; -1: the '
+                        'nominal joint [-]', read_only=True,
+            integer_range=[IntegerRange(from_value=-1, to_value=2 ** 31 - 1, step=1)])).value
+        path = node.declare_parameter('spread_envelope', '', ParameterDescriptor(
+            description='parameter envelope YAML of spread_seed ("" = the shipped '
+                        'config/parameter_envelope.yaml)', read_only=True)).value
+    except (InvalidParameterValueException, InvalidParameterTypeException) as err:
+        raise ParameterError(f'spread_seed / spread_envelope: {err}') from None
+    if seed < 0:
+        if path:
+            raise ParameterError('spread_envelope needs spread_seed >= 0 (the draw)')
+        return params, {}
+    return draw_plant(params, load_envelope(path or None), seed)
 
 
 def follow_faults(node: Node, layers) -> None:

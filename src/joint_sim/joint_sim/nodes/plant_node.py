@@ -15,6 +15,12 @@ Faults: the plant follows the latched fault schedule (``/joint/faults/active``) 
 inverter, motor, mechanical and power-source faults and the late/missing-command faults
 (:class:`joint_sim.faults.PlantFaults`, :class:`~joint_sim.faults.CommandFaults`) exactly as
 the offline simulation does.
+
+Spread: with the read-only ``spread_seed`` N >= 0 (default -1: the nominal joint) the plant is
+drawn from the parameter envelope (``spread_envelope``, :mod:`joint_sim.spread`) and
+``/joint/run/parameters`` carries the drawn set; give the sensors node the same seed (its
+torque-sensor offset is part of the draw); the controller keeps the nominal model, as in
+``simulate --spread-seed N``.
 """
 from __future__ import annotations
 
@@ -29,7 +35,9 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
 from joint_msgs_py import interface as itf
-from joint_sim.nodes.common import declare, declare_observers, follow_faults, run, steady_clock
+from joint_sim.nodes.common import (
+    declare, declare_observers, declare_spread, follow_faults, run, steady_clock,
+)
 from joint_sim.params import ParameterError, to_dict
 from joint_sim.plant.core import P_LEN, PERIOD_NAMES, TR_LEN, TRUE_NAMES
 from joint_sim.ros_params import declare_joint_params
@@ -43,7 +51,9 @@ class PlantNode(Node):
                  parameter_overrides: list[Parameter] | None = None) -> None:
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         self.jp = declare_joint_params(self)
-        self.params = p = self.jp.params
+        # the plant may be drawn from the parameter spread; the joint parameters stay nominal
+        self.params, self.spread = declare_spread(self, self.jp.params)
+        p = self.params
         self.mode = declare(self, 'mode', 'lockstep', "'lockstep' or 'realtime'")
         duration = declare(self, 'duration_s', p.sim.duration_s,
                            'simulated time after which the plant ends the run [s]')
@@ -65,6 +75,9 @@ class PlantNode(Node):
         self.period_ns = self.sched.period_ns
         self.jp.frozen = True
         self.plant = PlantStepper(p)
+        if self.spread:
+            self.get_logger().info('plant drawn from the parameter spread: ' + ', '.join(
+                f'{k} {v:.4g}' for k, v in self.spread.items()))
         self._build_io()
         self.start_timer = self.create_timer(0.01, self._try_start, clock=steady_clock())
 

@@ -18,7 +18,9 @@ from rclpy.parameter import Parameter
 
 from joint_msgs_py import interface as itf
 from joint_sim.faults import TOPIC_SLOTS, CommFaults, SensorFaults
-from joint_sim.nodes.common import ReadyAnnouncer, declare, declare_observers, follow_faults, run
+from joint_sim.nodes.common import (
+    ReadyAnnouncer, declare, declare_observers, declare_spread, follow_faults, run,
+)
 from joint_sim.plant.core import TR_Q, TR_THETA_M, TRUE_NAMES
 from joint_sim.ros_params import declare_joint_params
 from joint_sim.sensors import N_MEAS, N_TRUE, bank_sample, draw_sensor_noise, new_bank_state
@@ -33,7 +35,9 @@ class SensorsNode(Node):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         self.jp = declare_joint_params(self)
         observers = declare_observers(self)
-        p = self.jp.params
+        # the sensors of a plant drawn from the parameter spread (the torque-sensor offset);
+        # give the plant node the same spread_seed
+        p, self.spread = declare_spread(self, self.jp.params)
         self.jp.frozen = True
         self.sk = p.sensors.kernel()
         self.period_ns = int(round(1e9 / p.controller.rate_hz))

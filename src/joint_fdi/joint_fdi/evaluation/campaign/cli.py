@@ -16,8 +16,9 @@ from typing import Any
 
 from joint_fdi.evaluation.campaign.runner import done_and_todo, run_campaign
 from joint_fdi.evaluation.campaign.scenarios import (
-    DURATION_S, FAULT_FREE_DURATION_S, FAULT_FREE_MINUTES, LEVELS, LOADS_NM, ONSETS_S, PRESETS,
-    SEEDS, SUMMARIES, CampaignError, Scenario, preset_grid,
+    DURATION_S, FAULT_FREE_DURATION_S, FAULT_FREE_MINUTES, FDI_MODELS, LEVELS, LOADS_NM,
+    ONSETS_S, PLANT_AXES, PRESETS, SEEDS, SPREAD_SEEDS, SUMMARIES, CampaignError, Scenario,
+    preset_grid,
 )
 
 #: the description ``campaign --help`` prints
@@ -58,7 +59,8 @@ def _parser() -> argparse.ArgumentParser:
                     help='the fault cases: catalogue (every catalogue kind, chapter 5) or '
                          'prototype (thesis Table 6.2 on the prototype inputs q, theta_m, '
                          'tau_J, i_q and its trajectory, chapter 6); default %(default)s')
-    ap.add_argument('--kinds', default='all', help='fault kinds, comma separated, or all')
+    ap.add_argument('--kinds', default='all', help='fault kinds, comma separated, all, or '
+                                                   'none (the fault-free runs only)')
     ap.add_argument('--targets', default='all', help='targets, comma separated, or all')
     ap.add_argument('--magnitudes', default=','.join(f'{x:g}' for x in LEVELS),
                     help='magnitude levels (factors on the table magnitude)')
@@ -76,6 +78,16 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--fault-free-minutes', type=float, default=FAULT_FREE_MINUTES,
                     help='simulated minutes of fault-free runs (0: none)')
     ap.add_argument('--fault-free-duration-s', type=float, default=FAULT_FREE_DURATION_S)
+    ap.add_argument('--plants', default='nominal',
+                    help=f'plant axes, comma separated: {" and/or ".join(PLANT_AXES)} (spread: '
+                         'plants drawn from the parameter envelope; the FDI keeps its nominal '
+                         'model); the fault-free minutes hold for each axis; default '
+                         '%(default)s')
+    ap.add_argument('--spread-seeds', default=f'{SPREAD_SEEDS[0]}-{SPREAD_SEEDS[-1]}',
+                    help='seeds of the spread plants, e.g. 0-29 (default: %(default)s)')
+    ap.add_argument('--fdi-model', default='nominal',
+                    help=f'the FDI\'s model: {" or ".join(FDI_MODELS)} (commissioned: not '
+                         'available yet); default %(default)s')
     ap.add_argument('--list', action='store_true', help='print the scenarios and exit')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     return ap
@@ -87,7 +99,8 @@ def _grid(args: argparse.Namespace) -> list[Scenario]:
         raise CampaignError(f'--jobs must be >= 1, got {args.jobs}')
     return preset_grid(
         args.preset,
-        kinds=None if args.kinds == 'all' else _list(args.kinds, str, 'kind'),
+        kinds=None if args.kinds in ('all', 'none') else _list(args.kinds, str, 'kind'),
+        cases=[] if args.kinds == 'none' else None,
         targets=None if args.targets == 'all' else _list(args.targets, str, 'target'),
         levels=_list(args.magnitudes, float, 'magnitude level'),
         onsets_s=_list(args.onsets, float, 'onset'),
@@ -97,14 +110,17 @@ def _grid(args: argparse.Namespace) -> list[Scenario]:
         variants=None if args.variants is None else _list(args.variants, str, 'variant'),
         duration_s=args.duration_s,
         fault_free_minutes=args.fault_free_minutes,
-        fault_free_duration_s=args.fault_free_duration_s)
+        fault_free_duration_s=args.fault_free_duration_s,
+        plants=_list(args.plants, str, 'plant axis'),
+        spread_seeds=_list(args.spread_seeds, int, 'spread seed'), fdi_model=args.fdi_model)
 
 
 def _print_grid(grid: list[Scenario]) -> None:
     for sc in grid:
         f = sc.fault or {}
         print(f'{sc.id}  {f.get("magnitude", "-")}  onset {sc.onset_s}  {sc.trajectory}  '
-              f'seed {sc.seed}  load {sc.load_nm:g} N m  {sc.duration_s:g} s  {sc.variant}')
+              f'seed {sc.seed}  load {sc.load_nm:g} N m  {sc.duration_s:g} s  {sc.variant}'
+              + ('' if sc.plant == 'nominal' else f'  plant {sc.plant}'))
     print(f'{len(grid)} scenarios, {sum(sc.duration_s for sc in grid) / 60.0:.1f} simulated '
           'minutes')
 

@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+import dataclasses
 from dataclasses import dataclass
+import json
 import os
 
 import numpy as np
@@ -25,10 +27,12 @@ def _us(x: float) -> float:
 
 def summarize(sc: Scenario, t: NDArray[np.float64], flags: NDArray[np.bool_],
               verdict: Sequence[str], comm_code: NDArray[np.int8], groups: Sequence[str],
-              enabled: Sequence[str]) -> dict:
+              enabled: Sequence[str], plant_factors: Mapping[str, float] | None = None) -> dict:
     """The summary of one run from its flags and verdicts.
 
     Written by :func:`joint_fdi.evaluation.campaign.worker.run_scenario` for each scenario.
+    ``plant_factors``: the numbers drawn for a ``spread:<seed>`` plant (entry name -> factor
+    or value, :func:`joint_sim.spread.draw_plant`), recorded as ``plant_factors``.
 
     The window "after the onset" is ``t >= onset_s``; a fault-free run has none, so all of it
     counts as "before the onset" (every flag there is a false flag).
@@ -88,6 +92,8 @@ def summarize(sc: Scenario, t: NDArray[np.float64], flags: NDArray[np.bool_],
         'verdict_changes': changes[:MAX_CHANGES],
         'verdict_changes_dropped': max(0, len(changes) - MAX_CHANGES),
         'comm_after': comm,
+        'plant': sc.plant,
+        'plant_factors': {str(k): float(v) for k, v in (plant_factors or {}).items()},
     }
 
 
@@ -108,6 +114,8 @@ class Record:
     enabled: tuple
     residual_names: tuple
     schedule_yaml: str
+    #: the numbers drawn for a spread plant (entry name -> factor or value); {} for nominal
+    plant_factors: dict = dataclasses.field(default_factory=dict)
 
 
 def load_record(path: str | os.PathLike) -> Record:
@@ -128,9 +136,13 @@ def load_record(path: str | os.PathLike) -> Record:
             groups=tuple(str(g) for g in d['groups']),
             enabled=tuple(str(g) for g in d['enabled']),
             residual_names=tuple(str(g) for g in d['residual_names']),
-            schedule_yaml=str(d['schedule_yaml']))
+            schedule_yaml=str(d['schedule_yaml']),
+            plant_factors=json.loads(str(d['plant_factors_json']))
+            if 'plant_factors_json' in d else {})
     except KeyError as err:
         raise CampaignError(f'{path} is not a campaign record (no {err.args[0]!r})') from None
+    except json.JSONDecodeError as err:
+        raise CampaignError(f'{path}: plant_factors_json is not JSON: {err}') from None
 
 
 # ----------------------------------------------------------------------------- identification

@@ -18,7 +18,11 @@ The pieces (the console script ``campaign`` is :mod:`joint_fdi.evaluation.campai
   6.2 on the prototype's inputs (q, theta_m, tau_J, i_q) and trajectory: shutdown /
   amplification / offset as software manipulations of the recorded signal
   (:data:`joint_fdi.evaluation.fault_cases.SOFTWARE_KINDS`, never fed back to the controller,
-  as on the prototype), the unplugged sensors and the friction gain.
+  as on the prototype), the unplugged sensors and the friction gain.  The mismatch axis
+  (``campaign --plants nominal,spread --spread-seeds 0-29``) runs the grid again on plants
+  drawn from the parameter envelope of joint_sim (scenario field ``plant: spread:<seed>``)
+  while the FDI keeps its nominal model and thresholds; ``--kinds none`` runs the fault-free
+  runs only.
 - :mod:`joint_fdi.evaluation.campaign.worker`: :func:`~.worker.run_scenario` simulates one
   scenario, runs the FDI, writes its record ``<out>/<id>.npz`` and returns its summary
   (:mod:`joint_fdi.evaluation.campaign.records`: per residual the first flag after the onset,

@@ -1,12 +1,14 @@
 """Campaign scenarios: the self-contained unit of work and the grid.
 
-A :class:`Scenario` is one fault (or none) at one onset on one operating point; the grid
-(:func:`campaign_grid`, :func:`preset_grid`) is what ``campaign`` runs
+A :class:`Scenario` is one fault (or none) at one onset on one operating point and one plant
+(the nominal joint, or one drawn from the parameter envelope: ``plant='spread:<seed>'``); the
+grid (:func:`campaign_grid`, :func:`preset_grid`) is what ``campaign`` runs
 (:mod:`joint_fdi.evaluation.campaign.runner`).
 """
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
+import dataclasses
 from dataclasses import dataclass
 import hashlib
 import json
@@ -20,6 +22,7 @@ from joint_fdi.evaluation.fault_cases import (
     PROTOTYPE_INPUTS, SOFTWARE_HEALTHY, SOFTWARE_KINDS, SOFTWARE_TARGETS, Case, catalogue_cases,
     prototype_cases,
 )
+from joint_fdi.evaluation.simulated_runs import PLANT_NOMINAL, parse_plant, plant_name
 
 TRAJECTORIES = ('thesis', 'prototype')
 #: FDI inputs of each variant (None: every signal the graph carries)
@@ -35,9 +38,25 @@ FAULT_FREE_DURATION_S = 8.0
 #: the false-alarm tests use 10-12, so these runs are data neither has seen
 FAULT_FREE_SEED0 = 100
 SUMMARIES = 'summaries.jsonl'
+#: the plant axes of the grid: the reference joint, or plants drawn from the parameter envelope
+PLANT_AXES = ('nominal', 'spread')
+#: spread seeds of the grid's ``spread`` axis (``campaign --spread-seeds``)
+SPREAD_SEEDS = tuple(range(30))
+#: the model the FDI runs on: the shipped one, or one commissioned (fdi_commission's
+#: :func:`joint_fdi.offline.commissioning.commission`) on a fault-free run of the scenario's
+#: plant with another noise seed (:func:`joint_fdi.evaluation.campaign.worker.commissioned`)
+FDI_MODELS = ('nominal', 'commissioned')
+FDI_MODEL_UNAVAILABLE: dict[str, str] = {}
+#: the commissioning run of a scenario uses noise seed ``seed + COMMISSION_SEED_OFFSET``
+COMMISSION_SEED_OFFSET = 5000
+#: duration of the commissioning run [s]
+COMMISSION_DURATION_S = 8.0
 #: verdict vocabulary of the records: index i is VERDICTS[i]; the last one is "no verdict"
 VERDICTS = tuple(COMPONENTS) + ('',)
 _FIELDS = ('id', 'fault', 'onset_s', 'trajectory', 'seed', 'load_nm', 'duration_s', 'variant')
+#: fields added later, with their defaults: a scenario at the default is written without them
+#: into its id, so the ids (and records) of nominal scenarios stay what they were
+_AXES = {'plant': PLANT_NOMINAL, 'fdi_model': 'nominal'}
 
 
 class CampaignError(ValueError):
@@ -84,6 +103,15 @@ class Scenario:
         Simulated time in s, in (0, 3600].
     variant
         FDI inputs: ``'full'`` every signal, ``'prototype'`` q, theta_m, tau_J and i_q.
+    plant
+        ``'nominal'`` (the reference joint, the FDI's own model) or ``'spread:<seed>'``: a
+        plant drawn from the parameter envelope with that seed
+        (:func:`joint_fdi.evaluation.simulated_runs.plant_params`); the controller and the
+        FDI keep the nominal model and thresholds.
+    fdi_model
+        ``'nominal'``: the shipped FDI parameters and thresholds.  ``'commissioned'``: a model
+        commissioned on a fault-free run of the same plant, trajectory and load with another
+        noise seed (:data:`COMMISSION_SEED_OFFSET`).
     id
         Derived from the content (kind, target and a hash); a given id must match it.
     """
@@ -95,6 +123,8 @@ class Scenario:
     load_nm: float = 0.0
     duration_s: float = DURATION_S
     variant: str = 'full'
+    plant: str = PLANT_NOMINAL
+    fdi_model: str = 'nominal'
     id: str = ''
 
     def __post_init__(self) -> None:
@@ -109,6 +139,7 @@ class Scenario:
         seed = self.seed
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 31:
             raise CampaignError(f'seed must be an integer in [0, 2^31), got {seed!r}')
+        self._check_plant_and_model()
         object.__setattr__(self, 'duration_s', dur)
         object.__setattr__(self, 'load_nm', _num('load_nm', self.load_nm))
         fault = self.fault
@@ -142,13 +173,32 @@ class Scenario:
                                 f'{expected!r}); drop the id to derive it')
         object.__setattr__(self, 'id', expected)
 
+    def _check_plant_and_model(self) -> None:
+        """Validate ``plant`` (kept in its canonical spelling) and ``fdi_model``."""
+        try:
+            object.__setattr__(self, 'plant', plant_name(parse_plant(self.plant)))
+        except ValueError as err:
+            raise CampaignError(str(err)) from None
+        if self.fdi_model not in FDI_MODELS:
+            raise CampaignError(f'unknown fdi_model {self.fdi_model!r} (one of '
+                                f'{", ".join(FDI_MODELS)})')
+        if self.fdi_model in FDI_MODEL_UNAVAILABLE:
+            raise CampaignError(FDI_MODEL_UNAVAILABLE[self.fdi_model])
+
     def _content_id(self) -> str:
         body = {f: getattr(self, f) for f in _FIELDS if f != 'id'}
         body['seed'] = int(self.seed)
+        body.update({f: getattr(self, f) for f, default in _AXES.items()
+                     if getattr(self, f) != default})
         digest = hashlib.sha256(json.dumps(_canonical(body), sort_keys=True).encode()).hexdigest()
         head = ('fault_free' if self.fault is None
                 else f'{self.fault["kind"]}-{self.fault.get("target", "default")}')
         return f'{head}-{digest[:12]}'
+
+    @property
+    def spread_seed(self) -> int | None:
+        """The seed the plant is drawn with (None: the nominal plant)."""
+        return parse_plant(self.plant)
 
     @property
     def software(self) -> bool:
@@ -169,17 +219,18 @@ class Scenario:
 
     def to_dict(self) -> dict:
         """Plain mapping (YAML/JSON safe); :meth:`from_dict` gives the scenario back."""
-        return {f: getattr(self, f) for f in _FIELDS}
+        return {f: getattr(self, f) for f in _FIELDS + tuple(_AXES)}
 
     @classmethod
     def from_dict(cls, d: Any) -> Scenario:
         """A scenario from :meth:`to_dict`'s mapping (CampaignError on unknown/missing fields)."""
         if not isinstance(d, dict):
             raise CampaignError(f'a scenario must be a mapping, got {type(d).__name__}')
-        unknown = sorted(set(d) - set(_FIELDS))
+        known = _FIELDS + tuple(_AXES)
+        unknown = sorted(set(d) - set(known))
         if unknown:
             raise CampaignError(f'unknown scenario field {unknown[0]!r} (known: '
-                                f'{", ".join(_FIELDS)})')
+                                f'{", ".join(known)})')
         for f in ('fault', 'onset_s'):
             if f not in d:
                 raise CampaignError(f'scenario field {f!r} missing (null for a fault-free run)')
@@ -235,15 +286,15 @@ def preset_grid(preset: str = 'catalogue', **kwargs: Any) -> list[Scenario]:
     """:func:`campaign_grid` of a preset (:data:`PRESETS`).
 
     ``kwargs`` override its defaults (``trajectories=None`` / ``variants=None`` keep the
-    preset's).
+    preset's; ``cases=[]``: no fault scenarios, the fault-free runs only).
     """
     if preset not in PRESETS:
         raise CampaignError(f'unknown preset {preset!r} (one of {", ".join(PRESETS)})')
     p = PRESETS[preset]
-    for key in ('trajectories', 'variants'):
+    for key in ('trajectories', 'variants', 'cases'):
         if kwargs.get(key) is None:
-            kwargs[key] = p[key]
-    return campaign_grid(cases=p['cases'](), **kwargs)
+            kwargs[key] = p[key]() if key == 'cases' else p[key]
+    return campaign_grid(**kwargs)
 
 
 def campaign_grid(kinds: Iterable[str] | None = None, targets: Iterable[str] | None = None,
@@ -253,8 +304,10 @@ def campaign_grid(kinds: Iterable[str] | None = None, targets: Iterable[str] | N
                   duration_s: float = DURATION_S,
                   fault_free_minutes: float = FAULT_FREE_MINUTES,
                   fault_free_duration_s: float = FAULT_FREE_DURATION_S,
-                  cases: Sequence[Case] | None = None) -> list[Scenario]:
-    """The scenarios of a campaign (faults first, then the fault-free runs).
+                  cases: Sequence[Case] | None = None, plants: Sequence[str] = ('nominal',),
+                  spread_seeds: Sequence[int] = SPREAD_SEEDS,
+                  fdi_model: str = 'nominal') -> list[Scenario]:
+    """The scenarios of a campaign (faults first, then the fault-free runs; per plant axis).
 
     Parameters
     ----------
@@ -276,6 +329,18 @@ def campaign_grid(kinds: Iterable[str] | None = None, targets: Iterable[str] | N
     cases
         The fault cases (:class:`joint_fdi.evaluation.fault_cases.Case`); None: every catalogue kind
         (:func:`joint_fdi.evaluation.fault_cases.catalogue_cases`).  See also :func:`preset_grid`.
+    plants
+        The plant axes (:data:`PLANT_AXES`): ``'nominal'`` runs the grid on the reference
+        joint (the scenarios and ids of a campaign without this axis); ``'spread'`` runs it
+        again on plants drawn from the parameter envelope.  There each fault scenario gets
+        one spread seed of ``spread_seeds``, picked by the hash of its nominal content (so
+        the pairing does not depend on which kinds are chosen), and the k-th fault-free run
+        of each trajectory x load x variant the seed ``spread_seeds[k % len]``;
+        ``fault_free_minutes`` holds for each axis.
+    spread_seeds
+        Seeds of the ``'spread'`` axis, integers in [0, 2^31).
+    fdi_model
+        The FDI's model in every scenario (:data:`FDI_MODELS`; only ``'nominal'`` runs yet).
     """
     cases = _select_cases(catalogue_cases() if cases is None else list(cases), kinds, targets)
     for name, values in (('levels', levels), ('onsets', onsets_s),
@@ -289,16 +354,52 @@ def campaign_grid(kinds: Iterable[str] | None = None, targets: Iterable[str] | N
     ff_min = _num('fault_free_minutes', fault_free_minutes)
     if ff_min < 0.0:
         raise CampaignError(f'fault_free_minutes must be >= 0, got {ff_min:g}')
+    axes = _plant_axes(plants, spread_seeds)
     points = [(tr, s, ld, v) for tr in trajectories for s in seeds for ld in loads_nm
               for v in variants]
+    faulty = list(_fault_scenarios(cases, levels, onsets_s, points, duration_s))
+    free = list(_fault_free_scenarios(ff_min, fault_free_duration_s, trajectories, loads_nm,
+                                      variants)) if ff_min > 0.0 else []
     out: dict[str, Scenario] = {}
-    for sc in _fault_scenarios(cases, levels, onsets_s, points, duration_s):
-        out.setdefault(sc.id, sc)
-    if ff_min > 0.0:
-        for sc in _fault_free_scenarios(ff_min, fault_free_duration_s, trajectories, loads_nm,
-                                        variants):
-            out.setdefault(sc.id, sc)
+    for group, pick in ((faulty, _hashed_seed), (free, _cycled_seed)):
+        for axis in axes:
+            for sc in group:
+                plant = 'nominal' if axis is None else plant_name(pick(sc, axis))
+                if plant != sc.plant or fdi_model != sc.fdi_model:
+                    sc = dataclasses.replace(sc, plant=plant, fdi_model=fdi_model, id='')
+                out.setdefault(sc.id, sc)
     return list(out.values())
+
+
+def _plant_axes(plants: Sequence[str], spread_seeds: Sequence[int]
+                ) -> list[tuple[int, ...] | None]:
+    """The plant axes: None for the nominal one, the spread seeds for the spread one."""
+    plants = list(plants)
+    if not plants:
+        raise CampaignError('no plants given')
+    bad = [p for p in plants if p not in PLANT_AXES]
+    if bad:
+        raise CampaignError(f'unknown plant axis {bad[0]!r} (one of {", ".join(PLANT_AXES)})')
+    if len(set(plants)) != len(plants):
+        raise CampaignError(f'a plant axis is given twice in {", ".join(plants)}')
+    if 'spread' in plants:
+        seeds = list(spread_seeds)
+        if not seeds:
+            raise CampaignError('no spread seeds given')
+        for s in seeds:
+            if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s < 2 ** 31:
+                raise CampaignError(f'spread seeds must be integers in [0, 2^31), got {s!r}')
+    return [None if p == 'nominal' else tuple(spread_seeds) for p in plants]
+
+
+def _hashed_seed(sc: Scenario, seeds: tuple[int, ...]) -> int:
+    """The spread seed of a fault scenario: picked by its (nominal) content hash."""
+    return seeds[int(sc.id.rsplit('-', 1)[1], 16) % len(seeds)]
+
+
+def _cycled_seed(sc: Scenario, seeds: tuple[int, ...]) -> int:
+    """The spread seed of the k-th fault-free run of its operating point."""
+    return seeds[(sc.seed - FAULT_FREE_SEED0) % len(seeds)]
 
 
 def _select_cases(cases: list[Case], kinds: Iterable[str] | None,

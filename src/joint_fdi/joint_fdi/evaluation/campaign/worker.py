@@ -13,11 +13,18 @@ trajectory, load and duration, cached per worker process) against the faulty one
 signal the largest deviation after the onset in noise levels
 (:func:`joint_fdi.evaluation.observability.deviations`).  A scenario that fails becomes an
 error entry (:func:`error_entry`), never an exception.
+
+A scenario on a ``spread:<seed>`` plant simulates the plant drawn from the parameter envelope
+under the nominal controller (:func:`joint_fdi.evaluation.simulated_runs.simulate_plant`; its
+twin is the same plant without the fault), while the FDI keeps the shipped model and
+thresholds; the numbers drawn go into the record (``plant_factors_json``) and the summary
+(``plant_factors``).
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 from functools import lru_cache
+import json
 import os
 from pathlib import Path
 import time
@@ -28,7 +35,9 @@ import numpy as np
 
 from joint_fdi.core.signals import RESIDUAL_NAMES
 from joint_fdi.evaluation.campaign.records import summarize
-from joint_fdi.evaluation.campaign.scenarios import VARIANTS, VERDICTS, CampaignError, Scenario
+from joint_fdi.evaluation.campaign.scenarios import (
+    COMMISSION_DURATION_S, COMMISSION_SEED_OFFSET, VARIANTS, VERDICTS, CampaignError, Scenario,
+)
 from joint_fdi.evaluation.fault_cases import apply_software_fault
 from joint_fdi.evaluation.observability import (
     applied_thresholds, deviations, fixed_thresholds, peak_ratios, signal_levels,
@@ -73,23 +82,41 @@ def _sim_params(trajectory: str, seed: int, load_nm: float):
 
 
 @lru_cache(maxsize=TWIN_CACHE)
-def fault_free_twin(trajectory: str, seed: int, load_nm: float, duration_s: float):
+def fault_free_twin(trajectory: str, seed: int, load_nm: float, duration_s: float,
+                    plant: str = 'nominal'):
     """The fault-free run of an operating point as the FDI sees it (every input), cached.
 
-    Same seed, trajectory, load and duration as a fault scenario: the same noise sample for
-    sample, so ``faulty - twin`` is exactly what the fault changed.  Returns the
+    Same seed, trajectory, load, duration and plant as a fault scenario: the same noise sample
+    for sample, so ``faulty - twin`` is exactly what the fault changed.  Returns the
     :class:`joint_fdi.core.recording.Recording` (read-only arrays: shared by the scenarios of a
     worker process).
     """
-    from joint_fdi.evaluation.simulated_runs import recording_from_sim
-    from joint_sim.simulate import simulate
-    rec = recording_from_sim(simulate(_sim_params(trajectory, seed, load_nm), duration_s))
+    from joint_fdi.evaluation.simulated_runs import recording_from_sim, simulate_plant
+    res, _ = simulate_plant(_sim_params(trajectory, seed, load_nm), plant, duration_s)
+    rec = recording_from_sim(res)
     for a in (rec.u, rec.valid, rec.comm_code):
         a.setflags(write=False)
     return rec
 
 
 @lru_cache(maxsize=1)
+@lru_cache(maxsize=TWIN_CACHE)
+def commissioned(trajectory: str, seed: int, load_nm: float, plant: str, variant: str):
+    """The FDI commissioned on a fault-free run of the plant (another noise seed), cached.
+
+    The commissioning of a real joint (:func:`joint_fdi.offline.commissioning.commission`)
+    on :data:`COMMISSION_DURATION_S` of the scenario's plant, trajectory and load with noise
+    seed ``seed + COMMISSION_SEED_OFFSET``, seen through the variant's inputs.
+    """
+    from joint_fdi.core.params import load_fdi_params
+    from joint_fdi.evaluation.simulated_runs import recording_from_sim, simulate_plant
+    from joint_fdi.offline.commissioning import commission
+    p = _sim_params(trajectory, seed + COMMISSION_SEED_OFFSET, load_nm)
+    res, _ = simulate_plant(p, plant, COMMISSION_DURATION_S)
+    rec = recording_from_sim(res, inputs=VARIANTS[variant])
+    return commission([rec], load_fdi_params(), link_side=False)
+
+
 def _fdi_setup():
     """The shipped FDI parameters and thresholds (frozen; parsed once per process)."""
     from joint_fdi.core.params import load_fdi_params
@@ -127,7 +154,7 @@ def _as_sensor_fault(sc: Scenario) -> Scenario:
         return sc
     fault = dict(sc.fault, kind='sensor_' + sc.fault['kind'].removeprefix('software_'))
     return Scenario(fault, sc.onset_s, sc.trajectory, sc.seed, sc.load_nm, sc.duration_s,
-                    sc.variant)
+                    sc.variant, sc.plant, sc.fdi_model)
 
 
 def _identification(**available: Any) -> dict | None:
@@ -165,22 +192,25 @@ def _identification(**available: Any) -> dict | None:
 def _run(sc: Scenario, out_dir: Path, t0: float) -> dict:
     from joint_faults.schedule import Schedule
     from joint_fdi.core.detector import FdiCore
-    from joint_fdi.evaluation.simulated_runs import recording_from_sim
-    from joint_sim.faults import Injector
-    from joint_sim.simulate import simulate
+    from joint_fdi.evaluation.simulated_runs import recording_from_sim, simulate_plant
 
     p = _sim_params(sc.trajectory, sc.seed, sc.load_nm)
     sched = Schedule.from_dict(sc.schedule_dict())
     plant_fault = sc.fault is not None and not sc.software
-    res = simulate(p, sc.duration_s, faults=Injector(p, sched) if plant_fault else None)
+    res, drawn = simulate_plant(p, sc.plant, sc.duration_s, sched if plant_fault else None)
     t_sim = time.perf_counter()
     rec = recording_from_sim(res, inputs=VARIANTS[sc.variant])
     if sc.software:
         f = sc.fault
         apply_software_fault(rec.t, rec.u, f['kind'], f['target'], f.get('magnitude'),
                              sc.onset_s)
-    fdi_params, thresholds = _fdi_setup()
-    core = FdiCore(fdi_params, thresholds, rec.groups)
+    if sc.fdi_model == 'commissioned':
+        comm = commissioned(sc.trajectory, sc.seed, sc.load_nm, sc.plant, sc.variant)
+        fdi_params, thresholds = comm.params, comm.thresholds
+        core = FdiCore(fdi_params, thresholds, rec.groups, disabled=comm.disabled)
+    else:
+        fdi_params, thresholds = _fdi_setup()
+        core = FdiCore(fdi_params, thresholds, rec.groups)
     out = core.run_recording(rec)
     enabled = tuple(core.availability.enabled)
     code = {v: i for i, v in enumerate(VERDICTS)}
@@ -197,6 +227,7 @@ def _run(sc: Scenario, out_dir: Path, t0: float) -> dict:
         'groups': np.array(rec.groups), 'enabled': np.array(enabled, dtype=str),
         'residual_names': np.array(RESIDUAL_NAMES),
         'scenario_yaml': np.array(sc.to_yaml()), 'schedule_yaml': np.array(sched.to_yaml()),
+        'plant_factors_json': np.array(json.dumps(drawn)),
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / f'{sc.id}.npz'
@@ -204,13 +235,14 @@ def _run(sc: Scenario, out_dir: Path, t0: float) -> dict:
     with open(tmp, 'wb') as fh:
         np.savez_compressed(fh, **arrays)
     os.replace(tmp, final)        # a record is either complete or absent
-    summary = summarize(sc, out.t, out.flags, out.verdict, rec.comm_code, rec.groups, enabled)
+    summary = summarize(sc, out.t, out.flags, out.verdict, rec.comm_code, rec.groups, enabled,
+                        plant_factors=drawn)
     n = out.t.size
     summary['peak_ratio'] = peak_ratios(out.t, out.residuals,
                                         applied_thresholds(thresholds, out, n), sc.onset_s,
                                         enabled, fixed_thresholds(thresholds, out, n))
     if sc.fault is not None:
-        twin = fault_free_twin(sc.trajectory, sc.seed, sc.load_nm, sc.duration_s)
+        twin = fault_free_twin(sc.trajectory, sc.seed, sc.load_nm, sc.duration_s, sc.plant)
         tu, tv, tc = _select_groups(twin, rec.groups)
         summary['observability'] = deviations(out.t, sc.onset_s, rec.groups, rec.u, rec.valid,
                                               rec.comm_code, tu, tv, tc, sensor_levels())

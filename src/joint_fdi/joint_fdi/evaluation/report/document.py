@@ -20,6 +20,9 @@ Reads what a campaign wrote (``summaries.jsonl``, one JSON object per scenario, 
   fault's scenarios, ``✓*`` detected but mostly a short peak only, ``-``; with the share of
   scenarios detected), the detection delay per fault, its distribution, the isolation
   confusion matrix;
+- with plants drawn from the parameter envelope (the campaign's ``spread`` axis), their
+  false-alarm and detection figures beside the nominal ones, which the rest of the report
+  shows (:mod:`joint_fdi.evaluation.report.plant_axes`);
 - fault identification (estimated against injected size and onset) where the summaries carry
   it, fault management (``--reactions`` JSON of ``fdi_reaction_benchmark``), the campaign's
   wall time.
@@ -40,6 +43,7 @@ from joint_fdi.evaluation.detection_tables import NONE
 from joint_fdi.evaluation.report import sections as sec
 from joint_fdi.evaluation.report.explanation_texts import ExplanationsError
 from joint_fdi.evaluation.report.html_page import figure_delays, figure_observability, render_html
+from joint_fdi.evaluation.report.plant_axes import mismatch_section, split_plants
 from joint_fdi.evaluation.report.scenario_summary import (
     delays, detected_steady, expected_component, false_flags, fault_key, isolated_right, mark_of,
     residual_class, variant,
@@ -92,7 +96,8 @@ def analyse(summaries: list[dict], meta: dict | None = None) -> dict:
     anon = []
     for s in ok:
         (latest.__setitem__(s['id'], s) if 'id' in s else anon.append(s))
-    ok = list(latest.values()) + anon
+    # the figures below are the nominal plants'; the spread ones go beside them
+    ok, mismatched = split_plants(list(latest.values()) + anon)
     faulty: dict[tuple, list] = defaultdict(list)
     fault_free = []
     for s in ok:
@@ -141,7 +146,8 @@ def analyse(summaries: list[dict], meta: dict | None = None) -> dict:
             'steady_share': n_steady / n_faulty if n_faulty else math.nan,
             'isolated_share': isolated / n_faulty if n_faulty else math.nan,
             'median_delay_s': float(np.median(all_delays)) if all_delays else math.nan,
-            'targets': targets(runs_all, fault_free, meta or {}), 'meta': meta or {}}
+            'targets': targets(runs_all, fault_free, meta or {}), 'meta': meta or {},
+            'mismatched': mismatched}
 
 
 # ----------------------------------------------------------------------------- Markdown
@@ -170,6 +176,7 @@ def render_markdown(a: dict, reactions: dict | None = None) -> str:
            f"{a['n_fault_free']} fault-free runs ({a['fault_free_hours'] * 60:.1f} simulated "
            f"minutes), {len(a['errors'])} failed.", '']
     out += sec.targets_section(a['targets'])
+    out += mismatch_section(a['runs'] + a['fault_free'] + a.get('mismatched', []))
     out += ['## Headline figures', '', '| figure | achieved |', '|---|---|',
             f"| false alarms per fault-free hour | {rate:.2f} "
             f"({a['fault_free_alarm_runs']} runs with a flag) |",

@@ -1,0 +1,275 @@
+"""Commissioning: the FDI of a real joint from its fault-free recordings, in one command.
+
+``fdi_commission REC... --mapping M --out DIR [--joint K]``
+
+1. Read every recording on its own grid (:func:`joint_fdi.io.sources.read_source`, the period
+   estimated over the whole file) and derive the FDI's processing from the rate
+   (:func:`joint_fdi.core.rate.for_period`).  Several files are one data set with gaps.
+2. Identify the model (:mod:`.commission_fit`): parameters with standard errors; what the data
+   do not identify is reported and the residuals needing it are disabled.
+3. Thresholds by cross-validation: the data are split into folds (the files, or with one file
+   ``FOLDS`` interleaved sets of ``FOLD_BLOCK_S`` blocks); for each fold the model is identified
+   and the thresholds calibrated (fixed, operating-point envelope and change tests, margin 1) on
+   the other folds, and the held-back fold's largest ``|r| / threshold`` is the margin that
+   residual needs. The margin written is ``max(MIN_MARGIN, SAFETY x needed)``, per residual.
+   Residuals resting on the spring's zero (``obs_q``, ``par_iso_tau_j``) get the gear's lost
+   motion on top: the zero moves between recordings by it, and a recording in one direction
+   cannot show how much.
+4. Write ``DIR``: ``fdi_params.yaml``, ``fdi_thresholds.yaml``, ``commissioning.yaml`` (what was
+   identified, disabled and why, the folds' margins) and ``report.md`` with plots of the fits
+   and of each residual against its threshold.
+
+``replay REC --mapping M --commissioning DIR`` and the FDI node's ``commissioning`` parameter
+then run on it.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from joint_fdi.core.detector import FdiCore
+from joint_fdi.core.params import FdiParams
+from joint_fdi.core.recording import Recording
+from joint_fdi.core.signals import CHANGE_SLICE, N_KERNEL, N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES
+from joint_fdi.core.thresholds import CHANGE_FLOOR, Thresholds, calibrate_dynamic
+from joint_fdi.offline.commission_fit import ModelFit, fit_model
+from joint_fdi.offline.model_regressions import ModelIdentificationError
+
+#: contiguous folds of a single recording
+FOLDS = 3
+#: blocks of one recording dealt to the folds in turn [s], at least FOLD_BLOCK_MIN samples:
+#: long against the correlation time of the filtered residuals (1 / (2 f_c), 25 ms at 20 Hz),
+#: so that a held-back block is not predicted by its neighbours
+FOLD_BLOCK_S = 0.2
+FOLD_BLOCK_MIN = 8
+MIN_MARGIN = 1.5
+SAFETY = 1.25
+#: the gear's lost motion (hysteresis + backlash) the spring's zero can move by between
+#: recordings: 2 arcmin, the upper end of harmonic drives' datasheets; --lost-motion-rad
+LOST_MOTION_RAD = 2.0 * math.pi / (180.0 * 60.0)
+
+
+@dataclass
+class Commissioning:
+    """The commissioned FDI: model, thresholds, disabled residuals, and how they were found."""
+
+    model: ModelFit
+    thresholds: Thresholds
+    disabled: dict
+    margins: dict                       # residual name -> margin written
+    needed: dict                        # residual name -> largest held-back |r|/threshold
+    folds: list
+    lost_motion_rad: float
+    #: per recording: residuals (n, N_RES), applied thresholds, flags of the final FDI
+    runs: list = field(default_factory=list)
+
+    @property
+    def params(self) -> FdiParams:
+        """The commissioned FDI parameters."""
+        return self.model.params
+
+
+def _infinite() -> Thresholds:
+    return Thresholds(values=np.full(N_RES, np.inf))
+
+
+def _run(params: FdiParams, thr: Thresholds, rec: Recording, disabled: dict, spectral=None):
+    core = FdiCore(params, thr, rec.groups, spectral=spectral, disabled=disabled)
+    return core.run_recording(rec)
+
+
+def _fold_masks(recs: Sequence[Recording], n_folds: int, period_s: float
+                ) -> list[list[np.ndarray]]:
+    """Per fold, per recording: the held-back samples.
+
+    Several recordings: one fold per recording.  One recording: blocks of ``FOLD_BLOCK_S``
+    dealt to the folds in turn, so that every fold holds back every part of the motion (rest,
+    acceleration, constant speed) -- contiguous thirds would ask the thresholds of one regime
+    to cover another that the recording shows only once.
+    """
+    if len(recs) >= 2:
+        return [[np.full(r.n, i == j) for j, r in enumerate(recs)] for i in range(len(recs))]
+    n = recs[0].n
+    block = max(FOLD_BLOCK_MIN, int(round(FOLD_BLOCK_S / period_s)))
+    which = (np.arange(n) // block) % n_folds
+    return [[which == f] for f in range(n_folds)]
+
+
+def _masked(r: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    out = r.copy()
+    out[~keep] = np.nan
+    return out
+
+
+def _calibrate(params, outs, keeps, sources=()) -> Thresholds:
+    runs = [(_masked(o.residuals, k), o.op, o.used_trace) for o, k in zip(outs, keeps)]
+    return calibrate_dynamic(runs, params, margin=1.0, sources=sources)
+
+
+def _needed_margins(recs, base, link_side, lost_motion, n_folds, disabled, spectral) -> tuple:
+    """Per residual, the largest held-back |r| / threshold over the folds."""
+    needed = np.zeros(N_RES)
+    folds = []
+    for held in _fold_masks(recs, n_folds, base.processing.sample_period_s):
+        train = [~h for h in held]
+        try:
+            mf = fit_model(recs, base, link_side, lost_motion, keeps=train)
+        except ModelIdentificationError as err:
+            folds.append({'skipped': str(err)})
+            continue
+        dis = {**disabled, **mf.disabled}
+        outs = [_run(mf.params, _infinite(), r, dis, spectral) for r in recs]
+        thr = _calibrate(mf.params, outs, train)
+        outs = [_run(mf.params, thr, r, dis, spectral) for r in recs]
+        ratio = np.zeros(N_RES)
+        for o, h in zip(outs, held):
+            with np.errstate(invalid='ignore', divide='ignore'):
+                q = np.abs(o.residuals[h]) / o.applied[h]
+            q = np.where(np.isfinite(q), q, 0.0)
+            if q.size:
+                ratio = np.maximum(ratio, q.max(axis=0))
+        needed = np.maximum(needed, ratio)
+        folds.append({'held_back_samples': int(sum(int(h.sum()) for h in held)),
+                      'worst': _worst(ratio)})
+    return needed, folds
+
+
+def _worst(ratio: np.ndarray, k: int = 5) -> dict:
+    idx = np.argsort(-ratio)[:k]
+    return {RESIDUAL_NAMES[i]: round(float(ratio[i]), 4) for i in idx if ratio[i] > 0.0}
+
+
+def _scaled(thr: Thresholds, margins: np.ndarray) -> Thresholds:
+    """``thr`` with each residual's fixed and envelope thresholds times its margin."""
+    vals = thr.values * margins
+    nt = thr.values_no_trace * margins
+    base = None if thr.dyn_base is None else thr.dyn_base * margins
+    slopes = None if thr.dyn_slopes is None else thr.dyn_slopes * margins[:, None]
+    return Thresholds(values=vals, margin=float(np.max(margins[np.isfinite(vals)],
+                                                        initial=MIN_MARGIN)),
+                      fault_free_max=thr.fault_free_max, sources=thr.sources,
+                      values_no_trace=nt, dyn_base=base, dyn_slopes=slopes)
+
+
+def _with_lost_motion(thr: Thresholds, k_nm_per_rad: float, lost_motion: float) -> Thresholds:
+    """Widen the residuals on the spring's zero by the lost motion (both threshold kinds)."""
+    vals, nt = thr.values.copy(), thr.values_no_trace.copy()
+    base = None if thr.dyn_base is None else thr.dyn_base.copy()
+    for name, amount in (('obs_q', lost_motion), ('par_iso_tau_j', k_nm_per_rad * lost_motion)):
+        i = RESIDUAL_INDEX[name]
+        if not math.isfinite(amount):
+            continue
+        vals[i] += amount
+        nt[i] += amount
+        if base is not None and math.isfinite(base[i]):
+            base[i] += amount
+    return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
+                      sources=thr.sources, values_no_trace=nt, dyn_base=base,
+                      dyn_slopes=thr.dyn_slopes)
+
+
+def disabled_with_change_tests(disabled: dict) -> dict:
+    """``disabled`` and the change tests (cusum_*, glr_*) of every disabled base residual."""
+    out = dict(disabled)
+    for name in disabled:
+        for kind in ('cusum', 'glr'):
+            if f'{kind}_{name}' in RESIDUAL_INDEX:
+                out.setdefault(f'{kind}_{name}', f'its base residual {name} is disabled')
+    return out
+
+
+def _off(thr: Thresholds, disabled: dict) -> Thresholds:
+    """Disabled residuals (and the change tests on them) never flag, whatever the core does."""
+    vals, nt = thr.values.copy(), thr.values_no_trace.copy()
+    base = None if thr.dyn_base is None else thr.dyn_base.copy()
+    for name in disabled_with_change_tests(disabled):
+        i = RESIDUAL_INDEX.get(name)
+        if i is None:
+            continue
+        vals[i] = nt[i] = np.inf
+        if base is not None:
+            base[i] = np.inf
+    return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
+                      sources=thr.sources, values_no_trace=nt, dyn_base=base,
+                      dyn_slopes=thr.dyn_slopes)
+
+
+def _spectra_unexcited(recs: Sequence[Recording], spectral) -> dict:
+    """The order spectra, when the data do not turn the motor through one spectral window."""
+    from joint_fdi.core.signals import IN_THETA_M
+    from joint_fdi.core.spectral_params import SpectralParams
+    sp = spectral if spectral is not None else SpectralParams()
+    revs = max(float(np.nansum(np.abs(np.diff(r.u[:, IN_THETA_M])))) for r in recs) / (2 * math.pi)
+    if revs >= sp.window_rev:
+        return {}
+    why = (f'order spectra need {sp.window_rev:g} motor revolutions per window; the '
+           f'commissioning data turn the motor {revs:.3g} revolutions')
+    return {'spec_pos_amp': why, 'spec_dir_amp': why}
+
+
+def commission(recs: Sequence[Recording], base: FdiParams, link_side: bool, *,
+               disabled: dict | None = None, lost_motion_rad: float = LOST_MOTION_RAD,
+               n_folds: int = FOLDS, min_margin: float = MIN_MARGIN,
+               safety: float = SAFETY, sources: Sequence[str] = (),
+               spectral=None) -> Commissioning:
+    """Commission the FDI on fault-free recordings (all on ``base``'s sample period).
+
+    ``disabled``: residuals already known not to run (e.g. from the rate), name -> reason;
+    ``spectral``: the order-spectrum settings for the rate (``RateAdaptation.spectral``).
+
+    Raises
+    ------
+    ModelIdentificationError
+        Missing signals, recordings too short for the filter or the regressions.
+    """
+    disabled = dict(disabled or {})
+    disabled.update(_spectra_unexcited(recs, spectral))
+    model = fit_model(recs, base, link_side, lost_motion_rad)
+    dis = {**disabled, **model.disabled}
+    needed, folds = _needed_margins(recs, base, link_side, lost_motion_rad, n_folds, dis,
+                                    spectral)
+    margins = np.maximum(min_margin, safety * needed)
+    outs = [_run(model.params, _infinite(), r, dis, spectral) for r in recs]
+    keeps = [np.ones(r.n, dtype=bool) for r in recs]
+    thr = _calibrate(model.params, outs, keeps, sources)
+    # the change tests normalize by the applied thresholds: recalibrate them on the scaled ones
+    scaled = _scaled(thr, np.where(np.arange(N_RES) < N_KERNEL, margins, 1.0))
+    runs = [(o.residuals, o.op, o.used_trace) for o in outs]
+    final = _change_from(scaled, model.params, runs, margins)
+    lost = max(lost_motion_rad, _offset_spread(model))
+    final = _off(_with_lost_motion(final, model.estimates['K'].value, lost), dis)
+    runs = [_run(model.params, final, r, dis, spectral) for r in recs]
+    return Commissioning(model, final, dis, {RESIDUAL_NAMES[i]: float(margins[i])
+                                             for i in range(N_RES)},
+                         {RESIDUAL_NAMES[i]: float(needed[i]) for i in range(N_RES)},
+                         folds, lost, runs)
+
+
+def _offset_spread(model: ModelFit) -> float:
+    """How far the spring's zero moved between the recordings (0 for one recording)."""
+    offs = model.spring_offsets_rad
+    return float(max(offs) - min(offs)) if len(offs) > 1 else 0.0
+
+
+def _change_from(scaled: Thresholds, params, runs, margins) -> Thresholds:
+    """The change-test thresholds calibrated on the residuals normalized by ``scaled``."""
+    from joint_fdi.core.change_detection import ChangeDetector
+    peak = np.full(N_RES, -np.inf)
+    for r, op, u in runs:
+        rc = r.copy()
+        ChangeDetector(params).run(rc, scaled.applied(u, op))
+        with np.errstate(invalid='ignore'):
+            peak = np.fmax(peak, np.nanmax(np.abs(rc), axis=0, initial=-np.inf))
+    vals, nt = scaled.values.copy(), scaled.values_no_trace.copy()
+    change = np.zeros(N_RES, dtype=bool)
+    change[CHANGE_SLICE] = True
+    seen = np.isfinite(peak) & change
+    vals[change] = np.where(seen[change], np.maximum(margins[change] * np.maximum(
+        peak[change], 0.0), CHANGE_FLOOR[change]), np.inf)
+    nt[change] = vals[change]
+    return Thresholds(values=vals, margin=scaled.margin, fault_free_max=scaled.fault_free_max,
+                      sources=scaled.sources, values_no_trace=nt, dyn_base=scaled.dyn_base,
+                      dyn_slopes=scaled.dyn_slopes)
