@@ -115,7 +115,7 @@ def _spring(segs, link_side, disabled, est, lost_motion_rad):
                 f'not excited enough: 3 standard errors of {e.name} over the commissioning data '
                 f'({3.0 * e.std_error:.3g}) exceed the smallest change it should see '
                 f'({smallest:.1%} of {e.name})'))
-    d_min = min(float(np.min(np.abs(s.theta / (n_hat or 1.0) - s.q - c / (n_hat or 1.0))[s.use]))
+    d_min = min(float(np.min(np.abs(s.theta_m / (n_hat or 1.0) - s.q - c / (n_hat or 1.0))[s.use]))
                 for s, c in zip(segs, offs))
     if d_min < lost_motion_rad:
         _disable(disabled, QUOTIENTS,

@@ -38,7 +38,7 @@ from scipy.signal import butter, sosfiltfilt
 
 from joint_fdi.core.recording import Recording
 from joint_fdi.core.signals import G_IQ, G_Q, G_THM, G_TJ, IN_IQ, IN_Q, IN_TAU_J, IN_THETA_M
-from joint_fdi.offline.model_regressions import Estimate, ModelIdentificationError
+from joint_fdi.offline.model_regressions import Estimate, FilteredRun, ModelIdentificationError
 
 #: a parameter whose standard error exceeds this fraction of its value is not identified
 MAX_REL_SE = 0.5
@@ -53,21 +53,9 @@ MOTOR_EQUATION = 'tau_J = k_m i_q - B_m ddtheta - d Dr - F_c tanh(dtheta/v_s) - 
 LINK_EQUATION = 'tau_J = M ddq + a sin q + b cos q + F_cl tanh(dq/v_s) + F_vl dq - d Dr'
 
 
-@dataclass(frozen=True)
-class Segment:
-    """One recording, filtered: positions (rad), torque (N m), current (A) and derivatives."""
-
-    q: NDArray[np.float64]
-    theta: NDArray[np.float64]       # theta_m as given (motor or link side)
-    tau_j: NDArray[np.float64]
-    i_q: NDArray[np.float64]
-    dq: NDArray[np.float64]
-    ddq: NDArray[np.float64]
-    dtheta: NDArray[np.float64]
-    ddtheta: NDArray[np.float64]
-    use: NDArray[np.bool_]
-    #: n / n_eff = f_s / (2 f_c): the filtered noise is correlated over this many samples
-    n_per_eff: float = 1.0
+#: one recording, filtered and differentiated (positions, torque, current, derivatives and the
+#: samples used), as the model identification's: ``theta_m`` as given (motor or link side)
+Segment = FilteredRun
 
 
 @dataclass
@@ -138,8 +126,8 @@ def segment(rec: Recording, cutoff_hz: float, period_s: float,
     q, th, tj, iq = filt
     dq = np.gradient(q, period_s)
     dth = np.gradient(th, period_s)
-    return Segment(q, th, tj, iq, dq, np.gradient(dq, period_s), dth,
-                   np.gradient(dth, period_s), use, max(1.0, 0.5 / (cutoff_hz * period_s)))
+    return FilteredRun(q, th, tj, iq, dq, np.gradient(dq, period_s), dth,
+                       np.gradient(dth, period_s), use, max(1.0, 0.5 / (cutoff_hz * period_s)))
 
 
 def _solve(psi: NDArray[np.float64], y: NDArray[np.float64], lower: NDArray[np.float64],
@@ -201,8 +189,8 @@ def spring_fit(segs: Sequence[Segment], link_side: bool) -> RegressionFit:
         onehot = np.zeros((s.q.shape[0], n_seg))
         onehot[:, i] = 1.0
         if link_side:
-            return np.column_stack([s.tau_j, onehot]), s.theta - s.q
-        return np.column_stack([s.q, s.tau_j, onehot]), s.theta
+            return np.column_stack([s.tau_j, onehot]), s.theta_m - s.q
+        return np.column_stack([s.q, s.tau_j, onehot]), s.theta_m
     if link_side:
         names = ('1/K',) + offs
         lower = np.r_[0.0, np.full(n_seg, -np.inf)]
@@ -219,12 +207,12 @@ def _sign_speed(segs: Sequence[Segment], attr: str) -> float:
 
 def motor_fit(segs: Sequence[Segment], gear_ratio: float) -> RegressionFit:
     """Motor-side torque balance in link coordinates (see the module docstring)."""
-    vs = _sign_speed(segs, 'dtheta') / gear_ratio
+    vs = _sign_speed(segs, 'dtheta_m') / gear_ratio
 
     def rows(_i, s):
-        dth = s.dtheta / gear_ratio
+        dth = s.dtheta_m / gear_ratio
         dr = dth - s.dq
-        return np.column_stack([s.i_q, -s.ddtheta / gear_ratio, -dr, -np.tanh(dth / vs), -dth,
+        return np.column_stack([s.i_q, -s.ddtheta_m / gear_ratio, -dr, -np.tanh(dth / vs), -dth,
                                 -np.ones_like(dth)]), s.tau_j
     names = ('k_m', 'B_m', 'd', 'F_c', 'F_v', 'b')
     lower = np.array([0.0, 0.0, 0.0, -np.inf, -np.inf, -np.inf])
@@ -236,7 +224,7 @@ def link_fit(segs: Sequence[Segment], gear_ratio: float, damping: float) -> Regr
     vs = _sign_speed(segs, 'dq')
 
     def rows(_i, s):
-        dr = s.dtheta / gear_ratio - s.dq
+        dr = s.dtheta_m / gear_ratio - s.dq
         return (np.column_stack([s.ddq, np.sin(s.q), np.cos(s.q), np.tanh(s.dq / vs), s.dq]),
                 s.tau_j + damping * dr)
     names = ('M', 'a', 'b', 'F_cl', 'F_vl')
