@@ -8,8 +8,10 @@
 # sample, by the sum over the entries of the largest deviation the bounds give (adaptive
 # thresholds, Emami-Naeini et al. 1988).  fdi_calibrate embeds the tolerances it used into the
 # thresholds file (its change tests are calibrated on the residuals beyond these terms).
-# The spread is a real joint's (issue 13): a commissioned joint replaces the entries it
-# identified by its own k-sigma intervals (ModelTolerances.from_covariance).
+# The spread is a real joint's (issue 13).  Entries marked `drifts: true` move while a joint
+# works (temperature, wear, a battery): fdi_commission keeps them around the joint's
+# commissioned model (ModelTolerances.after_commissioning); the others it identifies, and its
+# cross-validated thresholds cover what the identification leaves uncertain.
 fdi_tolerances:
   source: declared (issue 13 envelope)
   parameters:
@@ -29,10 +31,12 @@ fdi_tolerances:
       doc: x0.7 .. x1.5
     winding_resistance:
       fields: [resistance_ohm]
+      drifts: true
       relative: [0.0, 0.25]
       doc: a warm winding (copper +0.39 %/K, up to about +65 K)
     magnet_constant:
       fields: [torque_constant_nm_per_a, bemf_constant_vs_per_rad]
+      drifts: true
       relative: [-0.05, 0.02]
       doc: one magnet flux for both constants (a warm magnet loses some)
     gravity:
@@ -41,10 +45,12 @@ fdi_tolerances:
       doc: m l_c (payload, cabling)
     bus_voltage:
       fields: [bus_voltage_v]
+      drifts: true
       absolute: [42.0, 54.0]
       doc: a 48 V battery bus between empty and full (V)
     torque_sensor_offset:
       input: tau_j
+      drifts: true
       offset: [-0.1, 0.1]
       doc: joint-torque sensor zero (N m)
     lost_motion:
@@ -57,6 +63,7 @@ fdi_tolerances:
         turning over relaxation_rad of deflection (the reference joint: hysteresis torque
         A/alpha = 4.5 N m over K = 30200 N m/rad, 1/alpha = 2.5e-4 rad)
     motor_friction:
+      drifts: true
       friction: [-0.30, 0.50]
       level_nm: 0.09
       doc: >-

@@ -62,6 +62,10 @@ class Tolerance:
     level_nm: float = math.nan
     #: hysteresis only: the deflection (rad) over which the offset turns to the other bound
     relaxation_rad: float = math.nan
+    #: the parameter moves while the joint works (temperature, wear, a battery): a
+    #: commissioning measures the joint once and keeps this tolerance around what it found
+    #: (:meth:`ModelTolerances.after_commissioning`); the others it identifies
+    drifts: bool = False
 
     def __post_init__(self) -> None:
         where = f'tolerance {self.name!r}'
@@ -132,6 +136,8 @@ class Tolerance:
         for key in ('level_nm', 'relaxation_rad'):
             if math.isfinite(getattr(self, key)):
                 d[key] = float(getattr(self, key))
+        if self.drifts:
+            d['drifts'] = True
         if self.doc:
             d['doc'] = self.doc
         return d
@@ -207,6 +213,42 @@ class ModelTolerances:
                      and e.name not in other.names)
         return ModelTolerances(keep + other.entries, source=f'{self.source} + {other.source}')
 
+    def after_commissioning(self, params: FdiParams) -> tuple[ModelTolerances, dict]:
+        """The tolerances of a commissioned joint: the drifting entries around its own model.
+
+        A commissioning identifies the joint's parameters once (its cross-validated thresholds
+        cover what the identification left uncertain); what moves while the joint works after
+        that -- a winding warming up, a magnet losing flux, grease warming, a battery sagging,
+        a torque sensor's zero -- keeps its declared tolerance (entries marked ``drifts``),
+        now around the commissioned values.  A friction entry tracks this joint's own level
+        (its ``level_nm`` belongs to the declared joint).  An absolute range that does not
+        contain the commissioned value (another joint's bus) is left out.  Returns the
+        tolerances and, per entry left out or changed, why.
+        """
+        keep: list[Tolerance] = []
+        notes: dict[str, str] = {}
+        for e in self.entries:
+            if not e.drifts:
+                notes[e.name] = ('the commissioning widens the spring-zero residuals by the '
+                                 'gear\'s lost motion instead' if e.kind == 'hysteresis' else
+                                 'identified by the commissioning (cross-validated thresholds)')
+                continue
+            if e.kind == 'friction' and math.isfinite(e.level_nm):
+                e = Tolerance(e.name, e.kind, e.lo, e.hi, doc=e.doc, drifts=True)
+                notes[e.name] = 'kept, around the friction level tracked on this joint'
+            elif e.kind == 'absolute':
+                v = getattr(params.model, e.fields[0])
+                if not e.lo <= v <= e.hi:
+                    notes[e.name] = (f'left out: the declared range [{e.lo:g}, {e.hi:g}] does '
+                                     f'not contain this joint\'s {e.fields[0]} = {v:g}')
+                    continue
+                notes[e.name] = 'kept'
+            else:
+                notes[e.name] = 'kept'
+            keep.append(e)
+        return ModelTolerances(tuple(keep), source=f'{self.source}, drifting entries after '
+                                                   'commissioning'), notes
+
     # ------------------------------------------------------------------ YAML
     def to_mapping(self) -> dict:
         """The ``fdi_tolerances`` body (also embedded in a thresholds file)."""
@@ -273,7 +315,8 @@ def _entry(name: str, ent, where: str) -> Tolerance:
         flds = [flds]
     if not isinstance(flds, list):
         raise ToleranceError(f'{where}.fields must be a list of model fields')
-    unknown = sorted(set(ent) - {kind, 'fields', 'input', 'doc', 'level_nm', 'relaxation_rad'})
+    unknown = sorted(set(ent) - {kind, 'fields', 'input', 'doc', 'level_nm', 'relaxation_rad',
+                                 'drifts'})
     if unknown:
         raise ToleranceError(f'{where}: unknown key {unknown[0]!r}')
     extra = {}
@@ -282,10 +325,13 @@ def _entry(name: str, ent, where: str) -> Tolerance:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ToleranceError(f'{where}.{key} must be a number, got {v!r}')
         extra[key] = float(v)
+    drifts = ent.get('drifts', False)
+    if not isinstance(drifts, bool):
+        raise ToleranceError(f'{where}.drifts must be true or false, got {drifts!r}')
     try:
         return Tolerance(name, kind, float(bounds[0]), float(bounds[1]),
                          fields=tuple(str(f) for f in flds), input=str(ent.get('input', '')),
-                         doc=str(ent.get('doc', '')), **extra)
+                         doc=str(ent.get('doc', '')), drifts=drifts, **extra)
     except ToleranceError as err:
         raise ToleranceError(f'{where}: {err}') from err
 

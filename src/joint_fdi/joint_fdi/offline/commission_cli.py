@@ -20,6 +20,7 @@ from joint_fdi.core.params import FdiParameterError, load_fdi_params, replace_mo
 from joint_fdi.core.rate import RateError, for_period
 from joint_fdi.core.signals import RESIDUAL_NAMES
 from joint_fdi.core.thresholds import ThresholdError
+from joint_fdi.core.tolerances import ModelTolerances, ToleranceError
 from joint_fdi.io.commissioning_folder import write_commissioning
 from joint_fdi.io.mapping import load_mapping
 from joint_fdi.io.sources import SourceError, read_source
@@ -73,6 +74,8 @@ def info_doc(c: Commissioning, paths, mapping_path, joint, adapt, datas) -> dict
         'link_angle_range_rad': [float(x) for x in c.model.q_range_rad],
         'spring_offsets_rad': [float(x) for x in c.model.spring_offsets_rad],
         'lost_motion_rad': float(c.lost_motion_rad),
+        'tolerances': {'applied': list(c.tolerances.names) if c.tolerances is not None else [],
+                       'notes': dict(c.tolerance_notes)},
         'cross_validation': {'folds': c.folds,
                              'margins': {k: round(v, 4) for k, v in c.margins.items()
                                          if k not in c.disabled and v > 0.0}},
@@ -109,6 +112,11 @@ def report_md(c: Commissioning, info: dict, plots: Sequence[str]) -> str:
     lines += ['', f'Gravity: first harmonic over link angles {info["link_angle_range_rad"]} rad '
               '(valid there only).', '', '## Residuals not evaluated', '']
     lines += [f'- `{k}`: {v}' for k, v in c.disabled.items()] or ['- none']
+    lines += ['', '## Model tolerances kept after commissioning', '',
+              'What moves while the joint works keeps its declared tolerance around the '
+              'commissioned model; the FDI widens the thresholds by it per sample.', '']
+    lines += [f'- `{k}`: {v}' for k, v in c.tolerance_notes.items()] or \
+        ['- none (--tolerances none)']
     lines += ['', '## Thresholds (cross-validated)', '',
               f'Margin per residual = max(1.5, 1.25 x the largest held-back |r| / threshold); '
               f'lost motion {c.lost_motion_rad:.3g} rad added to obs_q and par_iso_tau_j.', '',
@@ -162,6 +170,11 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--params', help='base FDI parameter file (processing settings only)')
     ap.add_argument('--lost-motion-rad', type=float, default=LOST_MOTION_RAD,
                     help='the gear\'s lost motion the spring zero may move by (default 2 arcmin)')
+    ap.add_argument('--tolerances', default='declared',
+                    help='model tolerances whose drifting entries (drifts: true) the '
+                         'commissioned FDI keeps: "declared" (the shipped '
+                         'config/fdi_tolerances.yaml), a tolerances YAML, or "none" '
+                         '(default %(default)s)')
     ap.add_argument('--no-plots', action='store_true', help='do not write the PNG plots')
     return ap
 
@@ -172,14 +185,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (a.lost_motion_rad >= 0.0 and np.isfinite(a.lost_motion_rad)):
         return fail(PROG, f'--lost-motion-rad must be >= 0, got {a.lost_motion_rad}')
     try:
+        tol = None if a.tolerances == 'none' else ModelTolerances.load(
+            None if a.tolerances == 'declared' else a.tolerances)
+    except ToleranceError as err:
+        return fail(PROG, f'--tolerances {a.tolerances}: {err}')
+    try:
         base = load_fdi_params(a.params)
         mapping = load_mapping(a.mapping)
         recs, adapt, datas = read_recordings(a.recordings, mapping, base, a.joint)
         link = getattr(mapping, 'motor_angle_side', 'motor') == 'link'
         c = commission(recs, adapt.params, link, disabled=adapt.disabled, spectral=adapt.spectral,
-                       lost_motion_rad=a.lost_motion_rad, sources=tuple(a.recordings))
+                       lost_motion_rad=a.lost_motion_rad, sources=tuple(a.recordings),
+                       tolerances=tol)
     except (SourceError, FdiParameterError, RateError, ModelIdentificationError, FdiError,
-            ThresholdError) as err:
+            ThresholdError, ToleranceError) as err:
         msg = str(err)
         named = any(p in msg for p in [*a.recordings, a.mapping, a.params or ''] if p)
         return fail(PROG, msg if named else f'{", ".join(a.recordings)}: {msg}')

@@ -9,7 +9,7 @@ written as neutral placeholders (1 in SI units), never as the simulated referenc
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 
 import numpy as np
@@ -133,6 +133,13 @@ def _motor(segs, gear, est, disabled):
         est[n] = estimate(mo, n, u)
     if not est['k_m'].identifiable:
         _disable(disabled, MOTOR_RESIDUALS, f'torque constant not identified: {est["k_m"].note}')
+        # the regression's other parameters move with k_m along the direction the data do
+        # not pin down (its scale): none of them is identified either
+        for n in ('B_m', 'd', 'F_c', 'F_v', 'b'):
+            e = est[n]
+            est[n] = replace(e, identifiable=False, note='; '.join(
+                x for x in (e.note, 'the motor-side regression is not identified (its torque '
+                            'constant is not): its parameters scale with k_m') if x))
     if not est['d'].identifiable:
         disabled.setdefault('obs_tau_d', f'damping not identified: {est["d"].note}')
     return mo
@@ -171,6 +178,8 @@ def _model_fields(base: FdiParams, est: dict, gravity_phase: float, recs, used: 
             ok = math.isfinite(e.value) and (e.value > 0.0 or e.model_field in (
                 'damping_nms_per_rad', 'gravity_mass_length_kgm'))
             model[e.model_field] = e.value if ok else 1.0
+    if 'd' in est and not est['d'].identifiable:
+        model['damping_nms_per_rad'] = 0.0          # neglected (see fit_model)
     model['stiffness_a2_nm_per_rad3'] = 0.0
     model['stiffness_a3_nm_per_rad5'] = 0.0
     model['gravity_m_s2'] = G_STD
@@ -223,7 +232,10 @@ def fit_model(recs: Sequence[Recording], base: FdiParams, link_side: bool,
     sp, offs = _spring(segs, link_side, disabled, est, lost_motion_rad)
     gear = est['N'].value if est['N'].value > 0.0 else 1.0
     mo = _motor(segs, gear, est, disabled)
-    li = _link(segs, gear, est['d'].value, est, disabled)
+    # a damping the data do not identify is neglected (0) in the link balance and tau_ext^;
+    # the cross-validated thresholds cover what it leaves
+    damping = est['d'].value if est['d'].identifiable else 0.0
+    li = _link(segs, gear, damping, est, disabled)
     if any('line_currents' in r.groups for r in recs):
         _disable(disabled, LINE_OBSERVER,
                  'line-current observer: R, L and the BEMF constant are not identified by '

@@ -28,7 +28,7 @@ torque is mostly inertial) show as a high correlation and a large standard error
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 
 import numpy as np
@@ -73,6 +73,8 @@ class RegressionFit:
     at_bound: tuple = ()
     #: per segment: (y, fitted) on the used samples (for the report's fit plots)
     curves: list = field(default_factory=list)
+    #: parameter name -> what else the fit found about it (said in the estimate's note)
+    notes: dict = field(default_factory=dict)
 
     def value(self, name: str) -> float:
         """The estimate of parameter ``name``."""
@@ -87,7 +89,8 @@ class RegressionFit:
         """The largest |correlation| of ``name`` with another parameter, and that parameter."""
         i = self.names.index(name)
         sd = np.sqrt(np.maximum(np.diag(self.cov), 1e-300))
-        corr = self.cov[i] / (sd[i] * sd)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            corr = np.nan_to_num(self.cov[i] / (sd[i] * sd), nan=0.0, posinf=0.0, neginf=0.0)
         corr[i] = 0.0
         j = int(np.argmax(np.abs(corr)))
         return float(abs(corr[j])), self.names[j]
@@ -206,7 +209,16 @@ def _sign_speed(segs: Sequence[Segment], attr: str) -> float:
 
 
 def motor_fit(segs: Sequence[Segment], gear_ratio: float) -> RegressionFit:
-    """Motor-side torque balance in link coordinates (see the module docstring)."""
+    """Motor-side torque balance in link coordinates (see the module docstring).
+
+    The torque constant is checked for errors in the regressors: the joint torque is often a
+    small difference of large terms (the motor's torque, its inertia's and its friction's --
+    the torque sensor sees little more than the link's inertia), and then the regression
+    of tau_J on i_q shrinks k_m while the reverse regression (i_q on tau_J and the rest)
+    inflates it -- the true value lies between the two (Frisch's bounds for errors in the
+    variables).  k_m's standard error is at least half that bracket, so that a torque constant
+    the data cannot pin down is reported as not identified.
+    """
     vs = _sign_speed(segs, 'dtheta_m') / gear_ratio
 
     def rows(_i, s):
@@ -216,7 +228,36 @@ def motor_fit(segs: Sequence[Segment], gear_ratio: float) -> RegressionFit:
                                 -np.ones_like(dth)]), s.tau_j
     names = ('k_m', 'B_m', 'd', 'F_c', 'F_v', 'b')
     lower = np.array([0.0, 0.0, 0.0, -np.inf, -np.inf, -np.inf])
-    return _fit('motor', MOTOR_EQUATION, names, segs, rows, lower)
+    fit = _fit('motor', MOTOR_EQUATION, names, segs, rows, lower)
+    psi, y, _ = _stack(segs, rows)
+    return _bracket_torque_constant(fit, psi, y)
+
+
+def _bracket_torque_constant(fit: RegressionFit, psi: NDArray, y: NDArray) -> RegressionFit:
+    """``fit`` with k_m's standard error at least half its errors-in-variables bracket."""
+    k_fwd = fit.value('k_m')
+    # reverse: i_q = (tau_J + B_m ddtheta + d Dr + F_c tanh + F_v dtheta + b) / k_m
+    x = np.column_stack([y, -psi[:, 1:]])
+    scale = np.sqrt(np.sum(x * x, axis=0))
+    scale = np.where(scale > 0.0, scale, 1.0)
+    coef = np.linalg.lstsq(x / scale, psi[:, 0], rcond=None)[0] / scale
+    k_rev = 1.0 / coef[0] if coef[0] > 0.0 else math.inf
+    half = 0.5 * abs(k_rev - k_fwd)
+    se = fit.std_error('k_m')
+    notes = dict(fit.notes)
+    notes['k_m'] = (f'errors-in-variables bracket [{min(k_fwd, k_rev):.4g}, '
+                    f'{max(k_fwd, k_rev):.4g}] (tau_J on i_q / i_q on tau_J)')
+    if not half > se:
+        return replace(fit, notes=notes)
+    cov = fit.cov.copy()
+    f = half / se if se > 0.0 else math.inf
+    if not math.isfinite(f):
+        cov[0, :] = cov[:, 0] = 0.0
+        cov[0, 0] = math.inf
+    else:
+        cov[0, :] *= f
+        cov[:, 0] *= f
+    return replace(fit, cov=cov, notes=notes)
 
 
 def link_fit(segs: Sequence[Segment], gear_ratio: float, damping: float) -> RegressionFit:
@@ -238,6 +279,8 @@ def estimate(fit: RegressionFit, name: str, unit: str, model_field: str = '',
     """An :class:`Estimate` of a fitted parameter, judged identified or not."""
     v = fit.value(name) if value is None else value
     se = fit.std_error(name) if std_error is None else std_error
+    if name in fit.notes:
+        note = '; '.join(x for x in (note, fit.notes[name]) if x)
     why = []
     if name in fit.at_bound:
         why.append('at its physical bound (the data do not support a positive value)')

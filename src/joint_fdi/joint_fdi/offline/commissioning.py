@@ -14,7 +14,11 @@
    residual needs. The margin written is ``max(MIN_MARGIN, SAFETY x needed)``, per residual.
    Residuals resting on the spring's zero (``obs_q``, ``par_iso_tau_j``) get the gear's lost
    motion on top: the zero moves between recordings by it, and a recording in one direction
-   cannot show how much.
+   cannot show how much.  What moves after the commissioning (a warm winding, a warm magnet,
+   warm grease, a battery bus, a torque sensor's zero: the declared tolerances marked
+   ``drifts``) keeps its tolerance around the commissioned model
+   (:meth:`joint_fdi.core.tolerances.ModelTolerances.after_commissioning`); the thresholds are
+   calibrated beyond those terms, which the FDI adds per sample.
 4. Write ``DIR``: ``fdi_params.yaml``, ``fdi_thresholds.yaml``, ``commissioning.yaml`` (what was
    identified, disabled and why, the folds' margins) and ``report.md`` with plots of the fits
    and of each residual against its threshold.
@@ -35,6 +39,7 @@ from joint_fdi.core.params import FdiParams
 from joint_fdi.core.recording import Recording
 from joint_fdi.core.signals import CHANGE_SLICE, N_KERNEL, N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES
 from joint_fdi.core.thresholds import CHANGE_FLOOR, Thresholds, calibrate_dynamic
+from joint_fdi.core.tolerances import ModelTolerances
 from joint_fdi.offline.commission_fit import ModelFit, fit_model
 from joint_fdi.offline.model_regressions import ModelIdentificationError
 
@@ -63,6 +68,9 @@ class Commissioning:
     needed: dict                        # residual name -> largest held-back |r|/threshold
     folds: list
     lost_motion_rad: float
+    #: the model tolerances the FDI adds (None: none) and, per declared entry, what became of it
+    tolerances: ModelTolerances | None = None
+    tolerance_notes: dict = field(default_factory=dict)
     #: per recording: residuals (n, N_RES), applied thresholds, flags of the final FDI
     runs: list = field(default_factory=list)
 
@@ -76,9 +84,16 @@ def _infinite() -> Thresholds:
     return Thresholds(values=np.full(N_RES, np.inf))
 
 
-def _run(params: FdiParams, thr: Thresholds, rec: Recording, disabled: dict, spectral=None):
-    core = FdiCore(params, thr, rec.groups, spectral=spectral, disabled=disabled)
+def _run(params: FdiParams, thr: Thresholds, rec: Recording, disabled: dict, spectral=None,
+         tol: ModelTolerances | None = None):
+    core = FdiCore(params, thr, rec.groups, spectral=spectral, disabled=disabled,
+                   tolerances=tol if tol is not None else ModelTolerances())
     return core.run_recording(rec)
+
+
+def _tol(o) -> np.ndarray | None:
+    """The tolerance terms of a run (None: none)."""
+    return None if o.tolerance is None or not np.any(o.tolerance) else o.tolerance
 
 
 def _fold_masks(recs: Sequence[Recording], n_folds: int, period_s: float
@@ -104,13 +119,22 @@ def _masked(r: np.ndarray, keep: np.ndarray) -> np.ndarray:
     return out
 
 
-def _calibrate(params, outs, keeps, sources=()) -> Thresholds:
-    runs = [(_masked(o.residuals, k), o.op, o.used_trace) for o, k in zip(outs, keeps)]
-    return calibrate_dynamic(runs, params, margin=1.0, sources=sources)
+def _calibrate(params, outs, keeps, sources=(), tol=None) -> Thresholds:
+    runs = [(_masked(o.residuals, k), o.op, o.used_trace, _tol(o)) for o, k in zip(outs, keeps)]
+    return calibrate_dynamic(runs, params, margin=1.0, sources=sources, tolerances=tol)
 
 
-def _needed_margins(recs, base, link_side, lost_motion, n_folds, disabled, spectral) -> tuple:
-    """Per residual, the largest held-back |r| / threshold over the folds."""
+def _beyond_tolerance(o, held: np.ndarray) -> np.ndarray:
+    """Per sample of ``held``: ``max(|r| - tol, 0) / (applied - tol)`` (the threshold's share)."""
+    tol = o.tolerance[held] if o.tolerance is not None else 0.0
+    with np.errstate(invalid='ignore', divide='ignore'):
+        q = np.maximum(np.abs(o.residuals[held]) - tol, 0.0) / (o.applied[held] - tol)
+    return np.where(np.isfinite(q), q, 0.0)
+
+
+def _needed_margins(recs, base, link_side, lost_motion, n_folds, disabled, spectral,
+                    tol=None) -> tuple:
+    """Per residual, the largest held-back |r| / threshold over the folds (beyond ``tol``)."""
     needed = np.zeros(N_RES)
     folds = []
     for held in _fold_masks(recs, n_folds, base.processing.sample_period_s):
@@ -120,15 +144,16 @@ def _needed_margins(recs, base, link_side, lost_motion, n_folds, disabled, spect
         except ModelIdentificationError as err:
             folds.append({'skipped': str(err)})
             continue
-        dis = {**disabled, **mf.disabled}
-        outs = [_run(mf.params, _infinite(), r, dis, spectral) for r in recs]
-        thr = _calibrate(mf.params, outs, train)
-        outs = [_run(mf.params, thr, r, dis, spectral) for r in recs]
+        # the final model's residuals, whatever this fold's smaller data set identifies: the
+        # held-back part tests the structure that will run (a residual this fold would
+        # disable still gets its margin measured)
+        dis = disabled
+        outs = [_run(mf.params, _infinite(), r, dis, spectral, tol) for r in recs]
+        thr = _calibrate(mf.params, outs, train, tol=tol)
+        outs = [_run(mf.params, thr, r, dis, spectral, tol) for r in recs]
         ratio = np.zeros(N_RES)
         for o, h in zip(outs, held):
-            with np.errstate(invalid='ignore', divide='ignore'):
-                q = np.abs(o.residuals[h]) / o.applied[h]
-            q = np.where(np.isfinite(q), q, 0.0)
+            q = _beyond_tolerance(o, h)
             if q.size:
                 ratio = np.maximum(ratio, q.max(axis=0))
         needed = np.maximum(needed, ratio)
@@ -151,7 +176,8 @@ def _scaled(thr: Thresholds, margins: np.ndarray) -> Thresholds:
     return Thresholds(values=vals, margin=float(np.max(margins[np.isfinite(vals)],
                                                         initial=MIN_MARGIN)),
                       fault_free_max=thr.fault_free_max, sources=thr.sources,
-                      values_no_trace=nt, dyn_base=base, dyn_slopes=slopes)
+                      values_no_trace=nt, dyn_base=base, dyn_slopes=slopes,
+                      tolerances=thr.tolerances)
 
 
 def _with_lost_motion(thr: Thresholds, k_nm_per_rad: float, lost_motion: float) -> Thresholds:
@@ -168,7 +194,7 @@ def _with_lost_motion(thr: Thresholds, k_nm_per_rad: float, lost_motion: float) 
             base[i] += amount
     return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
                       sources=thr.sources, values_no_trace=nt, dyn_base=base,
-                      dyn_slopes=thr.dyn_slopes)
+                      dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
 
 
 def disabled_with_change_tests(disabled: dict) -> dict:
@@ -194,7 +220,7 @@ def _off(thr: Thresholds, disabled: dict) -> Thresholds:
             base[i] = np.inf
     return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
                       sources=thr.sources, values_no_trace=nt, dyn_base=base,
-                      dyn_slopes=thr.dyn_slopes)
+                      dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
 
 
 def _spectra_unexcited(recs: Sequence[Recording], spectral) -> dict:
@@ -214,11 +240,14 @@ def commission(recs: Sequence[Recording], base: FdiParams, link_side: bool, *,
                disabled: dict | None = None, lost_motion_rad: float = LOST_MOTION_RAD,
                n_folds: int = FOLDS, min_margin: float = MIN_MARGIN,
                safety: float = SAFETY, sources: Sequence[str] = (),
-               spectral=None) -> Commissioning:
+               spectral=None, tolerances: ModelTolerances | None | str = 'declared'
+               ) -> Commissioning:
     """Commission the FDI on fault-free recordings (all on ``base``'s sample period).
 
     ``disabled``: residuals already known not to run (e.g. from the rate), name -> reason;
-    ``spectral``: the order-spectrum settings for the rate (``RateAdaptation.spectral``).
+    ``spectral``: the order-spectrum settings for the rate (``RateAdaptation.spectral``);
+    ``tolerances``: the declared model tolerances whose drifting entries the commissioned FDI
+    keeps (``'declared'``: the shipped ones; None: no tolerance terms).
 
     Raises
     ------
@@ -229,23 +258,29 @@ def commission(recs: Sequence[Recording], base: FdiParams, link_side: bool, *,
     disabled.update(_spectra_unexcited(recs, spectral))
     model = fit_model(recs, base, link_side, lost_motion_rad)
     dis = {**disabled, **model.disabled}
+    if isinstance(tolerances, str):
+        tolerances = ModelTolerances.load()
+    tol, notes = (None, {}) if tolerances is None else \
+        tolerances.after_commissioning(model.params)
+    if tol is not None and not tol.entries:
+        tol = None
     needed, folds = _needed_margins(recs, base, link_side, lost_motion_rad, n_folds, dis,
-                                    spectral)
+                                    spectral, tol)
     margins = np.maximum(min_margin, safety * needed)
-    outs = [_run(model.params, _infinite(), r, dis, spectral) for r in recs]
+    outs = [_run(model.params, _infinite(), r, dis, spectral, tol) for r in recs]
     keeps = [np.ones(r.n, dtype=bool) for r in recs]
-    thr = _calibrate(model.params, outs, keeps, sources)
+    thr = _calibrate(model.params, outs, keeps, sources, tol)
     # the change tests normalize by the applied thresholds: recalibrate them on the scaled ones
     scaled = _scaled(thr, np.where(np.arange(N_RES) < N_KERNEL, margins, 1.0))
-    runs = [(o.residuals, o.op, o.used_trace) for o in outs]
+    runs = [(o.residuals, o.op, o.used_trace, _tol(o)) for o in outs]
     final = _change_from(scaled, model.params, runs, margins)
     lost = max(lost_motion_rad, _offset_spread(model))
     final = _off(_with_lost_motion(final, model.estimates['K'].value, lost), dis)
-    runs = [_run(model.params, final, r, dis, spectral) for r in recs]
+    runs = [_run(model.params, final, r, dis, spectral, tol) for r in recs]
     return Commissioning(model, final, dis, {RESIDUAL_NAMES[i]: float(margins[i])
                                              for i in range(N_RES)},
                          {RESIDUAL_NAMES[i]: float(needed[i]) for i in range(N_RES)},
-                         folds, lost, runs)
+                         folds, lost, tolerances=tol, tolerance_notes=notes, runs=runs)
 
 
 def _offset_spread(model: ModelFit) -> float:
@@ -258,11 +293,14 @@ def _change_from(scaled: Thresholds, params, runs, margins) -> Thresholds:
     """The change-test thresholds calibrated on the residuals normalized by ``scaled``."""
     from joint_fdi.core.change_detection import ChangeDetector
     peak = np.full(N_RES, -np.inf)
-    for r, op, u in runs:
-        rc = r.copy()
-        ChangeDetector(params).run(rc, scaled.applied(u, op))
-        with np.errstate(invalid='ignore'):
-            peak = np.fmax(peak, np.nanmax(np.abs(rc), axis=0, initial=-np.inf))
+    for r, op, u, tol in runs:
+        # with and without the tolerance terms: a joint that uses up its tolerance leaves
+        # the full noise beyond it (as joint_fdi.core.thresholds calibrates them)
+        for t in ((None,) if tol is None else (None, tol)):
+            rc = r.copy()
+            ChangeDetector(params).run(rc, scaled.applied(u, op), t)
+            with np.errstate(invalid='ignore'):
+                peak = np.fmax(peak, np.nanmax(np.abs(rc), axis=0, initial=-np.inf))
     vals, nt = scaled.values.copy(), scaled.values_no_trace.copy()
     change = np.zeros(N_RES, dtype=bool)
     change[CHANGE_SLICE] = True
@@ -272,4 +310,5 @@ def _change_from(scaled: Thresholds, params, runs, margins) -> Thresholds:
     nt[change] = vals[change]
     return Thresholds(values=vals, margin=scaled.margin, fault_free_max=scaled.fault_free_max,
                       sources=scaled.sources, values_no_trace=nt, dyn_base=scaled.dyn_base,
-                      dyn_slopes=scaled.dyn_slopes)
+                      dyn_slopes=scaled.dyn_slopes,
+                      tolerances=scaled.tolerances)

@@ -46,6 +46,8 @@ def test_shipped_file_round_trips_and_fits_the_shipped_model():
     ('fdi_tolerances: {parameters: {k: {fields: [resistance_ohm], relative: [-0.1, 0.1], '
      'sigma: 3}}}', "unknown key 'sigma'"),
     ('fdi_tolerances: {parameters: {k: {friction: [-1.0, 0.5]}}}', 'must be > -1'),
+    ('fdi_tolerances: {parameters: {k: {friction: [-0.1, 0.5], drifts: yes please}}}',
+     'drifts must be true or false'),
     ('tolerances: {}', 'fdi_tolerances'),
     ('fdi_tolerances: [', 'not YAML'),
 ])
@@ -86,3 +88,24 @@ def test_thresholds_carry_their_tolerances_through_yaml():
     text = th.to_yaml().replace('relative:\n        - -0.1', 'relative:\n        - 0.05', 1)
     with pytest.raises(ThresholdError, match='model_tolerances: stiffness: .*contain 0'):
         Thresholds.from_yaml(text, 'th.yaml')
+
+
+def test_after_commissioning_keeps_what_drifts_around_the_joint():
+    """A commissioned joint keeps the drifting entries (warm winding, magnet, grease, battery,
+    torque-sensor zero) and leaves the identified ones to the commissioning, saying why."""
+    from joint_fdi.core.params import replace_model
+    tol = ModelTolerances.load()
+    drifting = {'winding_resistance', 'magnet_constant', 'bus_voltage', 'torque_sensor_offset',
+                'motor_friction'}
+    assert {e.name for e in tol.entries if e.drifts} == drifting
+    kept, notes = tol.after_commissioning(FP)
+    assert set(kept.names) == drifting and set(notes) == set(tol.names)
+    assert 'identified by the commissioning' in notes['stiffness']
+    assert 'lost motion' in notes['lost_motion']
+    # the friction follows this joint's own level, not the declared joint's
+    assert np.isnan(kept['motor_friction'].level_nm) and np.isfinite(
+        tol['motor_friction'].level_nm)
+    # another joint's bus: the declared battery range does not apply
+    kept_600, notes_600 = tol.after_commissioning(replace_model(FP, bus_voltage_v=600.0))
+    assert 'bus_voltage' not in kept_600.names and '600' in notes_600['bus_voltage']
+    assert ModelTolerances.from_yaml(kept.to_yaml()) == kept

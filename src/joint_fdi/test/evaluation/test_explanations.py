@@ -174,6 +174,23 @@ def test_undetected_generic_reason_with_and_without_a_moved_signal(ctx) -> None:
         'closest came to - of it.')
 
 
+def test_drive_faults_on_the_prototype_inputs_get_their_own_reason(ctx) -> None:
+    """A drive fault missed on the prototype's four signals is explained as undetectable on
+    them; the same miss in the full variant is not (there the command and currents see it)."""
+    from joint_fdi.evaluation.campaign.scenarios import VARIANTS
+    from joint_fdi.evaluation.report.explanation_texts import VARIANTS as RULE_VARIANTS
+    assert set(RULE_VARIANTS) == set(VARIANTS)
+    names = ('obs_q', 'par_none')
+    runs = [_run('inverter_shutdown', 'inverter', {'obs_q': 'none', 'par_none': 'none'},
+                 peaks={'obs_q': (0.3, 0.2, 0.3), 'par_none': (0.6, 0.5, 0.6)},
+                 signals={'theta_m': (27.5, 8.7e4)}, strongest='theta_m')]
+    ev = explain.evidence(runs, names)
+    proto = explain.undetected_reason(('inverter_shutdown', 'inverter'), ev, ctx, 'prototype')
+    full = explain.undetected_reason(('inverter_shutdown', 'inverter'), ev, ctx, 'full')
+    assert 'No redundancy relation of these four signals' in proto
+    assert full.startswith('`theta_m` moved by 27.5')
+
+
 # ----------------------------------------------------------------------------- evidence
 def test_evidence_sentences_of_detected_cells() -> None:
     steady = [_run(classes={'obs_q': 'steady'}, delay_s=d, peaks={'obs_q': (p, 0.1, p)})

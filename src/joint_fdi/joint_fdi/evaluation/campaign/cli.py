@@ -86,8 +86,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--spread-seeds', default=f'{SPREAD_SEEDS[0]}-{SPREAD_SEEDS[-1]}',
                     help='seeds of the spread plants, e.g. 0-29 (default: %(default)s)')
     ap.add_argument('--fdi-model', default='nominal',
-                    help=f'the FDI\'s model: {" or ".join(FDI_MODELS)} (commissioned: not '
-                         'available yet); default %(default)s')
+                    help=f'the FDI\'s model: {" or ".join(FDI_MODELS)} (commissioned: the FDI '
+                         'is commissioned (fdi_commission) on a fault-free run of each '
+                         'scenario\'s plant, another noise seed); default %(default)s')
     ap.add_argument('--list', action='store_true', help='print the scenarios and exit')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     return ap

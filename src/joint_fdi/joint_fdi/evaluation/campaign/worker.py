@@ -99,7 +99,6 @@ def fault_free_twin(trajectory: str, seed: int, load_nm: float, duration_s: floa
     return rec
 
 
-@lru_cache(maxsize=1)
 @lru_cache(maxsize=TWIN_CACHE)
 def commissioned(trajectory: str, seed: int, load_nm: float, plant: str, variant: str):
     """The FDI commissioned on a fault-free run of the plant (another noise seed), cached.

@@ -28,8 +28,10 @@ import yaml
 STATUSES = ('agree', 'partial', 'ours_detects', 'ours_misses')
 #: the rule lists: the thesis cells take every pattern, the two fault lists kind and target
 RULE_KEYS = {'thesis_cells': ('tables', 'columns', 'kinds', 'targets', 'status'),
-             'unobservable': ('kinds', 'targets'),
-             'undetected': ('kinds', 'targets')}
+             'unobservable': ('kinds', 'targets', 'variants'),
+             'undetected': ('kinds', 'targets', 'variants')}
+#: the signal variants a fault rule may name (joint_fdi.evaluation.campaign.scenarios.VARIANTS)
+VARIANTS = ('full', 'prototype')
 _SAMPLE = {float: 1.0, int: 1, str: 'x'}
 
 FieldTypes = Mapping[str, type]
@@ -58,12 +60,14 @@ class Rule:
     kinds: str = '*'
     targets: str = '*'
     status: str = '*'
+    variants: str = '*'
 
-    def applies(self, table: str, column: str, key: tuple[str, str], status: str) -> bool:
+    def applies(self, table: str, column: str, key: tuple[str, str], status: str,
+                variant: str = '*') -> bool:
         """Whether the rule speaks about this cell (``'*'`` arguments match any pattern)."""
         return all(value == '*' or _match(pattern, value) for pattern, value in (
             (self.tables, table), (self.columns, column), (self.kinds, key[0]),
-            (self.targets, key[1]), (self.status, status)))
+            (self.targets, key[1]), (self.status, status), (self.variants, variant)))
 
 
 @dataclass(frozen=True)
@@ -196,7 +200,7 @@ def _check_rules(where: str, items: Any, keys: tuple[str, ...], reasons: Mapping
     if not isinstance(items, list) or not items:
         raise ExplanationsError(f'{where}: expected a list of rules')
     known = {'tables': vocab.tables, 'columns': vocab.columns, 'kinds': vocab.kinds,
-             'targets': None, 'status': STATUSES}
+             'targets': None, 'status': STATUSES, 'variants': VARIANTS}
     out = []
     for i, item in enumerate(items):
         at = f'{where}[{i}]'

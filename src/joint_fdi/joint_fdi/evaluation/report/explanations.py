@@ -412,21 +412,22 @@ def cell_reasons(table: str, column: str, key: tuple[str, str], status: str, ev:
     return evidence_text(status, ev), out
 
 
-def _fault_reason(which: str, key: tuple[str, str], ev: Ev, ctx: Ctx) -> str:
+def _fault_reason(which: str, key: tuple[str, str], ev: Ev, ctx: Ctx,
+                  variant: str = '*') -> str:
     ev = dict(ev, kind=key[0])
     for rule in rules(which):
-        if rule.applies('*', '*', key, '*'):
+        if rule.applies('*', '*', key, '*', variant):
             text = reason_text(rule.reason, ev, ctx)
             if text is not None:
                 return text
     return ''
 
 
-def unobservable_reason(key: tuple[str, str], ev: Ev, ctx: Ctx) -> str:
+def unobservable_reason(key: tuple[str, str], ev: Ev, ctx: Ctx, variant: str = '*') -> str:
     """Why no method can see the fault ``key`` (the first ``unobservable`` rule that applies)."""
-    return _fault_reason('unobservable', key, ev, ctx)
+    return _fault_reason('unobservable', key, ev, ctx, variant)
 
 
-def undetected_reason(key: tuple[str, str], ev: Ev, ctx: Ctx) -> str:
+def undetected_reason(key: tuple[str, str], ev: Ev, ctx: Ctx, variant: str = '*') -> str:
     """Why the FDI misses the observable fault ``key`` (the first ``undetected`` rule)."""
-    return _fault_reason('undetected', key, ev, ctx)
+    return _fault_reason('undetected', key, ev, ctx, variant)

@@ -263,6 +263,16 @@ reasons:
       the amount shown), but the FDI gets every message back on its stamp: the measured
       signals stay consistent with each other, so every model residual holds for the motion
       that happened.
+  drive_unseen_prototype:
+    text: >-
+      physics: the prototype's inputs (q, theta_m, tau_J, i_q) hold neither the controller's
+      command nor the line currents, the duty cycles or the bus: a drive that stops driving
+      (or drives late) leaves a motor whose current and motion still satisfy the model -- the
+      motor balance with the friction the observers estimate closes with i_q as measured.
+      No redundancy relation of these four signals contains the drive's fault, so it is not
+      detectable on them (the full variant, with the command and the line currents, sees
+      it); with the model's friction not known exactly (its tolerance x0.7-1.5), the friction
+      observers' transient when the motor stops is no evidence either.
   generic_undetected:
     fields: strongest_signal
     text: >-
@@ -385,4 +395,7 @@ rules:
     - {reason: peak_transient, kinds: 'sensor_peak'}
     - {reason: reorder_motor, kinds: 'msg_reorder'}
     - {reason: iq_small, kinds: 'software_*', targets: 'i_q'}
+    - reason: drive_unseen_prototype
+      kinds: 'inverter_*|switch_*|balanced_*|phase_*|bus_shutdown|command_*'
+      variants: 'prototype'
     - {reason: generic_undetected}

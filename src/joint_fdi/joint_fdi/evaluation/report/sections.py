@@ -88,7 +88,7 @@ def observability_sections(a: dict) -> list[str]:
         s = ev['strongest']
         big = (f"`{s}` {explain.format_or_dash(ev['signal'].get(s, (None, None))[1], '.2g')} x"
                if s else '-')
-        why = explain.unobservable_reason((kind, target), ev, ctx)
+        why = explain.unobservable_reason((kind, target), ev, ctx, var)
         out.append(f'| {var} | `{kind}` | `{target}` | {_fmt_mag(mag)} | {len(bad)}/{len(rs)} '
                    f'| {big} | {cell(why)} |')
     if not unobs:
@@ -110,7 +110,7 @@ def observability_sections(a: dict) -> list[str]:
         s = ev['strongest']
         big = (f"`{s}` {explain.format_or_dash(ev['signal'].get(s, (None, None))[1], '.3g')} x"
                if s else 'comm')
-        why = explain.undetected_reason((kind, target), ev, ctx)
+        why = explain.undetected_reason((kind, target), ev, ctx, var)
         trans = '' if all(lasting_change(x) for x in bad) else ' (transient change)'
         out.append(f'| {var} | `{kind}` | `{target}` | {_fmt_mag(mag)} | {len(bad)}/{len(rs)}'
                    f'{trans} | {big} | {best} | '
