@@ -109,6 +109,7 @@ fdi_thresholds:
         - 0.0
         - 0.25
         doc: a warm winding (copper +0.39 %/K, up to about +65 K)
+        drifts: true
       magnet_constant:
         fields:
         - torque_constant_nm_per_a
@@ -117,6 +118,7 @@ fdi_thresholds:
         - -0.05
         - 0.02
         doc: one magnet flux for both constants (a warm magnet loses some)
+        drifts: true
       gravity:
         fields:
         - gravity_mass_length_kgm
@@ -131,12 +133,14 @@ fdi_thresholds:
         - 42.0
         - 54.0
         doc: a 48 V battery bus between empty and full (V)
+        drifts: true
       torque_sensor_offset:
         input: tau_j
         offset:
         - -0.1
         - 0.1
         doc: joint-torque sensor zero (N m)
+        drifts: true
       lost_motion:
         input: q
         hysteresis:
@@ -153,6 +157,7 @@ fdi_thresholds:
         - -0.3
         - 0.5
         level_nm: 0.09
+        drifts: true
         doc: 'motor Coulomb/static friction x0.7 .. x1.5 around the level the friction
           observer finds on the reference joint (0.09 N m at the motor while it moves);
           no model field: the friction observers estimate the friction, the tolerance

@@ -178,15 +178,31 @@ def test_report_shows_the_spread_axis_beside_nominal() -> None:
     nominal, spread = split_plants(runs)
     assert len(nominal) == 2 and len(spread) == 3
     rows = plant_axis_rows(runs)
-    assert list(rows) == ['nominal', 'spread']
-    assert rows['nominal']['free_alarm'] == 0 and rows['spread']['free_alarm'] == 2
+    assert list(rows) == [('nominal', 'nominal', 'full'), ('spread', 'nominal', 'full')]
+    assert rows[('nominal', 'nominal', 'full')]['free_alarm'] == 0
+    assert rows[('spread', 'nominal', 'full')]['free_alarm'] == 2
     t = mismatch_targets(spread)
     assert t[0]['met'] is False and t[1]['met'] is None       # no fault runs: no data
     fa = {r['residual']: r for r in false_alarm_factors(spread)}
     assert fa['obs_i1']['runs'] == 1 and fa['obs_i1']['evaluated'] == 3
     assert fa['obs_i1']['ends'] == {} and fa['obs_i1']['plants'] == 1   # too few plants
     md = '\n'.join(mismatch_section(runs))
-    assert '| spread | 2 of 3 |' in md and '| nominal | 0 of 2 |' in md
+    assert '| spread | nominal | full | 2 of 3 |' in md
+    assert '| nominal | nominal | full | 0 of 2 |' in md
+    # a commissioned FDI and a second variant get rows of their own, the pair a total
+    proto = dict(_free('spread:7', ['obs_i1'], cold))
+    proto['scenario'] = dict(proto['scenario'], variant='prototype', fdi_model='commissioned')
+    comm = dict(_free('spread:8', [], cold))
+    comm['scenario'] = dict(comm['scenario'], fdi_model='commissioned')
+    rows = plant_axis_rows(runs + [proto, comm])
+    assert list(rows)[2:] == [('spread', 'commissioned', 'all'), ('spread', 'commissioned',
+                                                                  'full'),
+                              ('spread', 'commissioned', 'prototype')]
+    assert rows[('spread', 'commissioned', 'all')]['free_alarm'] == 1
+    assert rows[('spread', 'nominal', 'full')]['n_free'] == 3
+    nominal_again, others = split_plants(runs + [dict(comm, scenario=dict(
+        comm['scenario'], plant='nominal'))])
+    assert len(nominal_again) == 2 and len(others) == 4     # a commissioned FDI is not nominal
     # three warm plants (and the same one twice): the drawn resistance is at its upper end
     hot = [_free(f'spread:{k}', ['obs_i1'], dict(warm, winding_resistance=w))
            for k, w in ((4, 1.24), (5, 1.2), (6, 1.22), (6, 1.22))]
@@ -207,7 +223,8 @@ def test_report_figures_are_the_nominal_plants() -> None:
     assert a['n_fault_free'] == 1 and a['fault_free_alarm_runs'] == 0
     assert a['targets'][0]['met'] is True
     md = render_markdown(a)
-    assert '## Mismatched plants (parameter spread)' in md and '| spread | 1 of 1 |' in md
+    assert '## Mismatched plants (parameter spread)' in md
+    assert '| spread | nominal | full | 1 of 1 |' in md
 
 
 def test_commissioned_fdi_runs_on_its_plant(tmp_path) -> None:

@@ -11,6 +11,7 @@ alarms on which drawn numbers (:func:`false_alarm_factors`).
 """
 from __future__ import annotations
 
+from collections import defaultdict
 from collections.abc import Sequence
 from functools import lru_cache
 
@@ -34,10 +35,21 @@ def plant_axis(s: dict) -> str:
     return 'nominal' if plant == 'nominal' else plant.split(':', 1)[0]
 
 
+def fdi_model(s: dict) -> str:
+    """``'nominal'`` (the shipped model and thresholds) or ``'commissioned'``."""
+    return str((s.get('scenario') or {}).get('fdi_model') or 'nominal')
+
+
+def variant(s: dict) -> str:
+    """The signal variant of a summary (``'full'``, ``'prototype'``)."""
+    return str((s.get('scenario') or {}).get('variant') or 'full')
+
+
 def split_plants(summaries: Sequence[dict]) -> tuple[list[dict], list[dict]]:
-    """The summaries of nominal plants, and the others."""
-    nominal = [s for s in summaries if plant_axis(s) == 'nominal']
-    return nominal, [s for s in summaries if plant_axis(s) != 'nominal']
+    """The summaries of nominal plants watched by the nominal FDI, and the others."""
+    def base(s):
+        return plant_axis(s) == 'nominal' and fdi_model(s) == 'nominal'
+    return [s for s in summaries if base(s)], [s for s in summaries if not base(s)]
 
 
 def _pct(k: int, n: int) -> str:
@@ -54,10 +66,21 @@ def _axis_figures(runs: Sequence[dict]) -> dict:
             'n_obs': len(obs), 'detected': sum(map(detected_as_asked, obs))}
 
 
-def plant_axis_rows(summaries: Sequence[dict]) -> dict[str, dict]:
-    """Per plant axis (nominal first): the false-alarm and detection figures."""
-    axes = sorted({plant_axis(s) for s in summaries}, key=lambda a: (a != 'nominal', a))
-    return {a: _axis_figures([s for s in summaries if plant_axis(s) == a]) for a in axes}
+def plant_axis_rows(summaries: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
+    """Per (plant axis, FDI model, variant), nominal first: the false-alarm and detection figures.
+
+    With both variants, an ``'all'`` row of the pair comes first.
+    """
+    groups: dict[tuple[str, str, str], list[dict]] = defaultdict(list)
+    for s in summaries:
+        groups[(plant_axis(s), fdi_model(s), variant(s))].append(s)
+    for a, m in {k[:2] for k in list(groups)}:
+        parts = [groups[k] for k in list(groups) if k[:2] == (a, m)]
+        if len(parts) > 1:
+            groups[(a, m, 'all')] = [s for p in parts for s in p]
+    order = sorted(groups, key=lambda k: (k[0] != 'nominal', k[0], k[1] != 'nominal', k[1],
+                                          k[2] != 'all', k[2]))
+    return {k: _axis_figures(groups[k]) for k in order}
 
 
 def mismatch_targets(spread: Sequence[dict]) -> list[dict]:
@@ -127,23 +150,30 @@ def false_alarm_factors(spread_free: Sequence[dict]) -> list[dict]:
 
 def mismatch_section(summaries: Sequence[dict]) -> list[str]:
     """Markdown: the plant axes side by side, the spread targets, the false alarms' factors."""
-    _, spread = split_plants(summaries)
-    if not spread:
+    _, others = split_plants(summaries)
+    if not others:
         return []
+    spread = [s for s in others if plant_axis(s) != 'nominal' and fdi_model(s) == 'nominal']
     out = ['## Mismatched plants (parameter spread)', '',
            'Plants drawn from the parameter envelope (`config/parameter_envelope.yaml` of '
-           'joint_sim) while the FDI keeps its nominal model and thresholds; the other '
-           "sections of this report are the nominal plants' figures.", '',
-           '| plant | fault-free runs with a false alarm | fault-free minutes | fault runs '
-           'flagged before the onset | observable faults detected |', '|---|---|---|---|---|']
-    for axis, f in plant_axis_rows(summaries).items():
-        out.append(f"| {axis} | {f['free_alarm']} of {f['n_free']} | {f['free_min']:.1f} | "
-                   f"{f['pre_onset']} of {f['n_faulty']} | {_pct(f['detected'], f['n_obs'])} |")
-    out += ['', '| target | required | achieved | |', '|---|---|---|---|']
+           'joint_sim) while the FDI keeps its nominal model and thresholds (FDI `nominal`), '
+           'or with the FDI commissioned (`fdi_commission`) on a fault-free 8 s run of each '
+           "plant (FDI `commissioned`); the other sections of this report are the nominal "
+           "plants' figures with the nominal FDI (the first rows here).", '',
+           '| plant | FDI | variant | fault-free runs with a false alarm | fault-free minutes | '
+           'fault runs flagged before the onset | observable faults detected |',
+           '|---|---|---|---|---|---|---|']
+    for (axis, model, var), f in plant_axis_rows(summaries).items():
+        out.append(f"| {axis} | {model} | {var} | {f['free_alarm']} of {f['n_free']} | "
+                   f"{f['free_min']:.1f} | {f['pre_onset']} of {f['n_faulty']} | "
+                   f"{_pct(f['detected'], f['n_obs'])} |")
+    out += ['', '| target (spread plants, nominal FDI) | required | achieved | |',
+            '|---|---|---|---|']
     for t in mismatch_targets(spread):
         met = {True: 'met', False: '**not met**', None: 'no data'}[t['met']]
         out.append(f"| {t['name']} | {t['target']} | {t['achieved']} | {met} |")
-    rows = false_alarm_factors([s for s in spread if fault_key(s) is None])
+    rows = false_alarm_factors([s for s in others if plant_axis(s) != 'nominal'
+                                and fault_key(s) is None])
     if rows:
         out += ['', 'Residuals with false alarms in the fault-free spread runs, and the drawn '
                 'numbers at one end of their bounds on the plants they fired on (mean position '
