@@ -144,13 +144,12 @@ def _needed_margins(recs, base, link_side, lost_motion, n_folds, disabled, spect
         except ModelIdentificationError as err:
             folds.append({'skipped': str(err)})
             continue
-        # the final model's residuals, whatever this fold's smaller data set identifies: the
-        # held-back part tests the structure that will run (a residual this fold would
-        # disable still gets its margin measured)
-        dis = disabled
-        outs = [_run(mf.params, _infinite(), r, dis, spectral, tol) for r in recs]
+        # the final model's residuals (``disabled``), whatever this fold's smaller data set
+        # identifies: the held-back part tests the structure that will run (a residual this
+        # fold would disable still gets its margin measured)
+        outs = [_run(mf.params, _infinite(), r, disabled, spectral, tol) for r in recs]
         thr = _calibrate(mf.params, outs, train, tol=tol)
-        outs = [_run(mf.params, thr, r, dis, spectral, tol) for r in recs]
+        outs = [_run(mf.params, thr, r, disabled, spectral, tol) for r in recs]
         ratio = np.zeros(N_RES)
         for o, h in zip(outs, held):
             q = _beyond_tolerance(o, h)

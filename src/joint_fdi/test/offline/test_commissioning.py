@@ -88,8 +88,11 @@ def test_friction_anomaly_is_found_on_its_axis(tmp_path):
     assert all(v == 0 for j, v in flagged.items() if j != 1), flagged
 
 
-@pytest.mark.xfail(strict=True, reason='issue 13 open: commissioned on sample 1702 the '
-                   'cross-validated margins of joint 1 (its acceleration phase) hide the anomaly')
+@pytest.mark.xfail(strict=True, reason='commissioned on sample 1702 (1 s) joint 1\'s torque '
+                   'constant is not identified (its errors-in-variables bracket is wider than '
+                   'the value), so its motor-side residuals are disabled, and the '
+                   'cross-validated margins of the rest (its acceleration phase) hide the '
+                   'anomaly')
 def test_friction_anomaly_is_found_from_the_other_commissioning(tmp_path):
     """The same from a commissioning on sample 1702."""
     flagged = _flagged_joints(tmp_path, NORMAL[1])
