@@ -178,8 +178,6 @@ def _model_fields(base: FdiParams, est: dict, gravity_phase: float, recs, used: 
             ok = math.isfinite(e.value) and (e.value > 0.0 or e.model_field in (
                 'damping_nms_per_rad', 'gravity_mass_length_kgm'))
             model[e.model_field] = e.value if ok else 1.0
-    if 'd' in est and not est['d'].identifiable:
-        model['damping_nms_per_rad'] = 0.0          # neglected (see fit_model)
     model['stiffness_a2_nm_per_rad3'] = 0.0
     model['stiffness_a3_nm_per_rad5'] = 0.0
     model['gravity_m_s2'] = G_STD
@@ -232,10 +230,7 @@ def fit_model(recs: Sequence[Recording], base: FdiParams, link_side: bool,
     sp, offs = _spring(segs, link_side, disabled, est, lost_motion_rad)
     gear = est['N'].value if est['N'].value > 0.0 else 1.0
     mo = _motor(segs, gear, est, disabled)
-    # a damping the data do not identify is neglected (0) in the link balance and tau_ext^;
-    # the cross-validated thresholds cover what it leaves
-    damping = est['d'].value if est['d'].identifiable else 0.0
-    li = _link(segs, gear, damping, est, disabled)
+    li = _link(segs, gear, est['d'].value, est, disabled)
     if any('line_currents' in r.groups for r in recs):
         _disable(disabled, LINE_OBSERVER,
                  'line-current observer: R, L and the BEMF constant are not identified by '
