@@ -174,8 +174,8 @@ def _stack(segs: Sequence[Segment], rows) -> tuple[NDArray, NDArray, list]:
 
 
 def _fit(name: str, equation: str, names: tuple, segs: Sequence[Segment], rows,
-         lower: NDArray[np.float64]) -> RegressionFit:
-    psi, y, spans = _stack(segs, rows)
+         lower: NDArray[np.float64], stacked: tuple | None = None) -> RegressionFit:
+    psi, y, spans = stacked if stacked is not None else _stack(segs, rows)
     th, cov, r2, rms, bound = _solve(psi, y, lower, name, names)
     cov = cov * segs[0].n_per_eff          # the textbook figure, for coloured residuals
     fitted = psi @ th
@@ -228,9 +228,9 @@ def motor_fit(segs: Sequence[Segment], gear_ratio: float) -> RegressionFit:
                                 -np.ones_like(dth)]), s.tau_j
     names = ('k_m', 'B_m', 'd', 'F_c', 'F_v', 'b')
     lower = np.array([0.0, 0.0, 0.0, -np.inf, -np.inf, -np.inf])
-    fit = _fit('motor', MOTOR_EQUATION, names, segs, rows, lower)
-    psi, y, _ = _stack(segs, rows)
-    return _bracket_torque_constant(fit, psi, y)
+    stacked = _stack(segs, rows)
+    fit = _fit('motor', MOTOR_EQUATION, names, segs, rows, lower, stacked)
+    return _bracket_torque_constant(fit, stacked[0], stacked[1])
 
 
 def _bracket_torque_constant(fit: RegressionFit, psi: NDArray, y: NDArray) -> RegressionFit:
