@@ -24,7 +24,7 @@ Kinds of entries:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from importlib import resources
 import math
 from pathlib import Path
@@ -234,7 +234,7 @@ class ModelTolerances:
                                  'identified by the commissioning (cross-validated thresholds)')
                 continue
             if e.kind == 'friction' and math.isfinite(e.level_nm):
-                e = Tolerance(e.name, e.kind, e.lo, e.hi, doc=e.doc, drifts=True)
+                e = replace(e, level_nm=math.nan)
                 notes[e.name] = 'kept, around the friction level tracked on this joint'
             elif e.kind == 'absolute':
                 v = getattr(params.model, e.fields[0])
