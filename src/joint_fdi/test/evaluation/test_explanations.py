@@ -175,8 +175,9 @@ def test_undetected_generic_reason_with_and_without_a_moved_signal(ctx) -> None:
 
 
 def test_drive_faults_on_the_prototype_inputs_get_their_own_reason(ctx) -> None:
-    """A drive fault missed on the prototype's four signals is explained as undetectable on
-    them; the same miss in the full variant is not (there the command and currents see it)."""
+    """A drive fault on the prototype's four signals is explained as not observable on them
+    (the structure leaves it out of every redundancy relation); the same fault in the full
+    variant gets no such reason (there the command, duties and currents see it)."""
     from joint_fdi.evaluation.campaign.scenarios import VARIANTS
     from joint_fdi.evaluation.report.explanation_texts import VARIANTS as RULE_VARIANTS
     assert set(RULE_VARIANTS) == set(VARIANTS)
@@ -185,10 +186,12 @@ def test_drive_faults_on_the_prototype_inputs_get_their_own_reason(ctx) -> None:
                  peaks={'obs_q': (0.3, 0.2, 0.3), 'par_none': (0.6, 0.5, 0.6)},
                  signals={'theta_m': (27.5, 8.7e4)}, strongest='theta_m')]
     ev = explain.evidence(runs, names)
-    proto = explain.undetected_reason(('inverter_shutdown', 'inverter'), ev, ctx, 'prototype')
-    full = explain.undetected_reason(('inverter_shutdown', 'inverter'), ev, ctx, 'full')
-    assert 'No redundancy relation of these four signals' in proto
-    assert full.startswith('`theta_m` moved by 27.5')
+    proto = explain.unobservable_reason(('inverter_shutdown', 'inverter'), ev, ctx, 'prototype')
+    full = explain.unobservable_reason(('inverter_shutdown', 'inverter'), ev, ctx, 'full')
+    assert 'still satisfy every relation of these four signals' in proto
+    assert 'these four signals' not in full
+    missed = explain.undetected_reason(('inverter_shutdown', 'inverter'), ev, ctx, 'full')
+    assert missed.startswith('`theta_m` moved by 27.5')
 
 
 # ----------------------------------------------------------------------------- evidence

@@ -266,13 +266,13 @@ reasons:
   drive_unseen_prototype:
     text: >-
       physics: the prototype's inputs (q, theta_m, tau_J, i_q) hold neither the controller's
-      command nor the line currents, the duty cycles or the bus: a drive that stops driving
-      (or drives late) leaves a motor whose current and motion still satisfy the model -- the
-      motor balance with the friction the observers estimate closes with i_q as measured.
-      No redundancy relation of these four signals contains the drive's fault, so it is not
-      detectable on them (the full variant, with the command and the line currents, sees
-      it); with the model's friction not known exactly (its tolerance x0.7-1.5), the friction
-      observers' transient when the motor stops is no evidence either.
+      command nor the duty cycles, the line currents or the bus: a drive that stops driving,
+      drives late or from a sagging bus changes the voltage the motor gets, and with it the
+      current and the motion -- but the current and the motion it leaves still satisfy every
+      relation of these four signals (the motor balance closes with i_q as measured). The full
+      variant, with the command, the duties and the line currents, sees it. A flag on such a
+      run comes from a range check (a current beyond the rated range) or from where the model
+      stops holding, not from a redundancy relation.
   generic_undetected:
     fields: strongest_signal
     text: >-
@@ -385,6 +385,9 @@ rules:
 
   # a fault no method can see (the first rule that applies): kinds and targets only
   unobservable:
+    - reason: drive_unseen_prototype
+      kinds: 'inverter_*|switch_*|balanced_*|bus_*|command_*'
+      variants: 'prototype'
     - {reason: reorder, kinds: 'msg_reorder'}
     - {reason: hold_constant, kinds: 'sensor_hold|sensor_zero|adc_bit_stuck', targets: 'u_dc'}
     - {reason: generic_unobservable}
@@ -395,7 +398,4 @@ rules:
     - {reason: peak_transient, kinds: 'sensor_peak'}
     - {reason: reorder_motor, kinds: 'msg_reorder'}
     - {reason: iq_small, kinds: 'software_*', targets: 'i_q'}
-    - reason: drive_unseen_prototype
-      kinds: 'inverter_*|switch_*|balanced_*|phase_*|bus_shutdown|command_*'
-      variants: 'prototype'
     - {reason: generic_undetected}

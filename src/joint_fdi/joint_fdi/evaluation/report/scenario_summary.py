@@ -118,10 +118,37 @@ def false_flags(s: dict) -> int:
     return int(ff.get('count', 0) if isinstance(ff, dict) else ff)
 
 
+def structurally_detectable(s: dict) -> bool | None:
+    """Whether the scenario's fault is structurally detectable with its variant's signals.
+
+    :func:`joint_fdi.evaluation.structural_model.detectable` (None: a communication fault, an
+    unknown variant or fault -- the structure says nothing then).
+    """
+    from joint_fdi.evaluation.campaign.scenarios import VARIANTS
+    from joint_fdi.evaluation.structural_model import StructuralModelError, detectable
+    sc = s.get('scenario') or {}
+    f = sc.get('fault') or {}
+    var = sc.get('variant', 'full')
+    if not f.get('kind') or var not in VARIANTS:
+        return None
+    try:
+        return detectable(f['kind'], f.get('target', ''), VARIANTS[var])
+    except StructuralModelError:
+        return None
+
+
 def observable(s: dict) -> bool | None:
-    """Whether the fault changed a measured signal beyond noise (None: not recorded)."""
+    """Whether the fault can be seen at all (None: not recorded).
+
+    It changed a measured signal beyond noise (the fault-free twin's comparison), and it is
+    structurally detectable with the variant's signals (:func:`structurally_detectable`): a
+    fault whose equations all lie outside the over-determined part of the model moves the
+    signals, but consistently with the model for some value of the unknowns.
+    """
     ob = s.get('observability')
-    return None if not isinstance(ob, dict) else bool(ob.get('observable'))
+    if not isinstance(ob, dict):
+        return None
+    return bool(ob.get('observable')) and structurally_detectable(s) is not False
 
 
 def lasting_change(s: dict) -> bool:

@@ -22,7 +22,8 @@ from joint_fdi.evaluation.detection_tables import NONE
 from joint_fdi.evaluation.fault_cases import PROTOTYPE_ROWS
 from joint_fdi.evaluation.report import explanations as explain
 from joint_fdi.evaluation.report.scenario_summary import (
-    detected_as_asked, fault_key, lasting_change, magnitude, mark_of, observable, variant,
+    detected_as_asked, fault_key, lasting_change, magnitude, mark_of, observable,
+    structurally_detectable, variant,
 )
 from joint_fdi.evaluation.thesis_reference import (
     ALTERNATIVES, INTERPRETED, SIMULATED_KEYS, TABLES, ThesisTable, compare, row_name,
@@ -52,9 +53,10 @@ def targets_section(targets: Sequence[dict]) -> list[str]:
     return out + ['', 'A fault is *observable* when it moves a measured signal (q, theta_m, '
                   'tau_J, the line currents, i_q, U_dc) by more than 5 x its noise / '
                   'resolution level against the same run without the fault (same seed), or '
-                  'changes what the communication checks see; a change that lasts asks for a '
-                  'steady flag, a transient one (a single-sample peak) for at least a short '
-                  'peak.', '']
+                  'changes what the communication checks see, and it is structurally '
+                  'detectable with the variant\'s signals (section "Structural '
+                  'detectability"); a change that lasts asks for a steady flag, a transient '
+                  'one (a single-sample peak) for at least a short peak.', '']
 
 
 # ----------------------------------------------------------------------------- observability
@@ -65,6 +67,77 @@ def _groups(runs: Sequence[dict]) -> dict[tuple, list]:
     return g
 
 
+def _structural_reason(var: str, kind: str, target: str) -> str:
+    from joint_fdi.evaluation.campaign.scenarios import VARIANTS
+    from joint_fdi.evaluation.structural_model import fault_equations, known_signals
+    known = ', '.join(known_signals(VARIANTS[var]))
+    eqs = ', '.join(f'`{e}`' for e in fault_equations(kind, target) or ())
+    return (f'structure: not detectable at any size with the {var} signals ({known}): the '
+            f'fault enters {eqs}, outside the over-determined part of the model (every signal '
+            'stays consistent with it for some value of the unknowns).')
+
+
+def _fixed_reason(which: str, key: tuple[str, str], var: str) -> str:
+    """The first curated reason for ``key`` that quotes no run figures ('' if none)."""
+    texts = explain.curated_texts()
+    for rule in explain.rules(which):
+        if rule.applies('*', '*', key, '*', var):
+            r = texts.reasons[rule.reason]
+            return '' if r.fields or '{' in r.text else r.text
+    return ''
+
+
+def structural_section(runs: Sequence[dict]) -> list[str]:
+    """What the structural model allows per variant (faultdiagnosistoolbox), and the runs."""
+    from joint_fdi.evaluation.campaign.scenarios import VARIANTS
+    from joint_fdi.evaluation.structural_model import (
+        analyse, fault_equations, known_signals, redundancy,
+    )
+    groups: list[tuple] = []
+    seen = sorted({(s.get('scenario') or {}).get('variant', 'full') for s in runs} & set(VARIANTS))
+    if not seen:
+        return []
+    out = ['## Structural detectability', '',
+           'The diagnosis model of the joint as structure (`joint_fdi.evaluation.'
+           'structural_model`: mechanics, motor, inverter, bus, the drive\'s ADCs, its i_q and '
+           'torque control, the sensors), analysed with the Linkoping Fault Diagnosis Toolbox '
+           '(`faultdiagnosistoolbox`, Dulmage-Mendelsohn decomposition with mixed causality). '
+           'A fault is detectable only where one of its equations lies in the over-determined '
+           'part. Faults that are not count as not observable in the figures above, whatever '
+           'the signals did; a run flagged all the same was flagged by a range check or where '
+           'the model stops holding (e.g. a current beyond the sensors\' range), and is listed '
+           'here, not counted.', '',
+           '| variant | known signals | redundancy | catalogue faults not detectable | runs '
+           '| of them flagged |', '|---|---|---|---|---|---|']
+    for var in seen:
+        known = tuple(sorted(known_signals(VARIANTS[var])))
+        st = analyse(known)
+        und = st.undetectable()
+        rs = [s for s in runs if (s.get('scenario') or {}).get('variant', 'full') == var
+              and structurally_detectable(s) is False]
+        flagged = sum(detected_as_asked(s) for s in rs)
+        out.append(f"| {var} | {', '.join(known_signals(VARIANTS[var]))} | "
+                   f"{redundancy(known)} | {len(und)} of {len(st.faults)} | {len(rs)} | "
+                   f"{flagged} |")
+        by_eq: dict[tuple, list] = defaultdict(list)
+        for k, t in und:
+            by_eq[fault_equations(k, t)].append((k, t))
+        groups.extend((var, eqs, fs) for eqs, fs in by_eq.items())
+    if groups:
+        out += ['', '| variant | faults not detectable | their equations | why |',
+                '|---|---|---|---|']
+        for var, eqs, fs in groups:
+            on: dict[str, list] = defaultdict(list)
+            for k, t in fs:
+                on[k].append(t)
+            names = ', '.join(f"`{k}` ({' '.join(ts)})" for k, ts in on.items())
+            why = (_fixed_reason('unobservable', fs[0], var)
+                   or _structural_reason(var, *fs[0]))
+            out.append(f"| {var} | {names} | {', '.join(f'`{e}`' for e in eqs)} | "
+                       f"{cell(why)} |")
+    return out + ['']
+
+
 def observability_sections(a: dict) -> list[str]:
     """Unobservable faults and observable-but-undetected faults, with reasons."""
     runs = [s for s in a['runs'] if observable(s) is not None]
@@ -72,10 +145,12 @@ def observability_sections(a: dict) -> list[str]:
         return ['## Observability', '', 'The summaries carry no observability (a campaign '
                 'run before the fault-free twins were recorded): rerun the campaign.', '']
     ctx = explain.physics_context((a.get('meta') or {}).get('levels'))
-    out = ['## Faults no method can see', '',
+    out = structural_section(a['runs'] + a.get('mismatched', []))
+    out += ['## Faults no method can see', '',
            'Fault runs whose measured signals stayed within 5 noise levels of the fault-free '
-           'twin (and whose messages arrived as without the fault): no method can detect them '
-           'from these signals.', '',
+           'twin (and whose messages arrived as without the fault), and fault runs that are '
+           'not structurally detectable with their variant\'s signals (see above): no method '
+           'can detect them from these signals.', '',
            '| variant | fault | target | magnitude | runs | largest change | reason |',
            '|---|---|---|---|---|---|---|']
     unobs = 0
@@ -89,6 +164,8 @@ def observability_sections(a: dict) -> list[str]:
         big = (f"`{s}` {explain.format_or_dash(ev['signal'].get(s, (None, None))[1], '.2g')} x"
                if s else '-')
         why = explain.unobservable_reason((kind, target), ev, ctx, var)
+        if structurally_detectable(bad[0]) is False:
+            why = f'{_structural_reason(var, kind, target)} {why}'.strip()
         out.append(f'| {var} | `{kind}` | `{target}` | {_fmt_mag(mag)} | {len(bad)}/{len(rs)} '
                    f'| {big} | {cell(why)} |')
     if not unobs:
