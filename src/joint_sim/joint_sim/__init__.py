@@ -1,1 +1,6 @@
 """Simulated flexible torque-controlled joint: plant, drive, sensors, controller, offline run."""
+from pathlib import Path as _Path
+
+from joint_msgs_py.numba_cache import drop_stale as _drop_stale
+
+_drop_stale(_Path(__file__).parent)

@@ -30,6 +30,7 @@
       friction_gain_per_s: 50.0          # L_f
       rls_forgetting: 0.998
       rls_min_deflection_rad: 0.0
+      rls_min_speed_rad_s: 0.03          # the RLS estimators learn while the joint moves
       warmup_s: 0.3
       recovery_s: 0.1
       current_source: auto

@@ -108,8 +108,8 @@ fdi_thresholds:
         relative:
         - 0.0
         - 0.25
-        doc: a warm winding (copper +0.39 %/K, up to about +65 K)
         drifts: true
+        doc: a warm winding (copper +0.39 %/K, up to about +65 K)
       magnet_constant:
         fields:
         - torque_constant_nm_per_a
@@ -117,8 +117,8 @@ fdi_thresholds:
         relative:
         - -0.05
         - 0.02
-        doc: one magnet flux for both constants (a warm magnet loses some)
         drifts: true
+        doc: one magnet flux for both constants (a warm magnet loses some)
       gravity:
         fields:
         - gravity_mass_length_kgm
@@ -132,15 +132,15 @@ fdi_thresholds:
         absolute:
         - 42.0
         - 54.0
-        doc: a 48 V battery bus between empty and full (V)
         drifts: true
+        doc: a 48 V battery bus between empty and full (V)
       torque_sensor_offset:
         input: tau_j
         offset:
         - -0.1
         - 0.1
-        doc: joint-torque sensor zero (N m)
         drifts: true
+        doc: joint-torque sensor zero (N m)
       lost_motion:
         input: q
         hysteresis:
@@ -205,29 +205,29 @@ fdi_thresholds:
       unit: '-'
       fault_free_max: 516.3678566567291
     est_k_rls:
-      threshold: 42171.119279171166
+      threshold: 43171.34184439914
       unit: N m/rad
-      fault_free_max: 28114.07951944744
+      fault_free_max: 28780.894562932757
       dynamic:
-        base: 30331.815439587786
+        base: 29345.21204060871
         slopes:
         - 0.0
-        - 773.5977571251508
-        - 683.2252935265859
-        - 11633.977540161315
+        - 12518.204001088585
         - 0.0
+        - 18510.72779228355
+        - 2150.6558065877543
     est_n_rls:
-      threshold: 0.7355669179579252
+      threshold: 0.3047241971735133
       unit: '-'
-      fault_free_max: 0.49037794530528345
+      fault_free_max: 0.2031494647823422
       dynamic:
-        base: 0.08371402208030758
+        base: 0.0684331660594525
         slopes:
         - 0.0
-        - 0.7745120514119148
+        - 0.2862610533418807
         - 0.0
-        - 0.07203197159053737
-        - 0.05960951735810713
+        - 0.0
+        - 0.04552442914145706
     obs_tau_d:
       threshold: 0.36135609197840424
       unit: N m
@@ -492,9 +492,9 @@ fdi_thresholds:
       unit: '-'
       fault_free_max: 0.6063218390804597
     cusum_est_n_rls:
-      threshold: 119.53446529572754
+      threshold: 359.5283199183925
       unit: '-'
-      fault_free_max: 79.68964353048503
+      fault_free_max: 239.6855466122617
     glr_obs_q:
       threshold: 19.870856577437177
       unit: '-'
@@ -548,9 +548,9 @@ fdi_thresholds:
       unit: '-'
       fault_free_max: 1.683282550535013
     glr_est_n_rls:
-      threshold: 15.388866431145512
+      threshold: 18.218576338700025
       unit: '-'
-      fault_free_max: 10.259244287430342
+      fault_free_max: 12.14571755913335
     spec_pos_amp:
       threshold: 0.00616859353895743
       unit: N m

@@ -88,6 +88,11 @@ class ProcessingParams(Validated):
     rls_forgetting: float = _f('-', 0.5, 1.0, doc='forgetting factor of the RLS estimators')
     rls_min_deflection_rad: float = _f(
         'rad', 0.0, doc='RLS of K updates only while |theta_m/N - q| exceeds this')
+    rls_min_speed_rad_s: float = _f(
+        'rad/s', 0.0, 100.0,
+        doc='both RLS estimators update only while the link, or the motor at the link side, '
+            'moves at least this fast (0: always): at rest the regressor is constant and, '
+            'with forgetting, the estimate drifts along the direction it does not excite')
     warmup_s: float = _f('s', 0.0, 100.0, doc='no residual is evaluated before this time')
     recovery_s: float = _f('s', 0.0, 10.0,
                            doc='residuals using a signal stay off this long after it was missing')

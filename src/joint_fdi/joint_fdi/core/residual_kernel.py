@@ -65,8 +65,9 @@ ZETA = 1.0 / math.sqrt(2.0)      # Butterworth damping of the low-pass different
  P_GOFF, P_T, P_LF, P_LAMBDA, P_RLS_MIN, P_WARMUP_N, P_RECOVERY_N, P_CURRENT_MODE,
  P_OBS_A, P_OBS_B, P_NSUB, P_OBS_AS, P_OBS_BS,
  P_VF_A00, P_VF_A01, P_VF_A10, P_VF_A11, P_VF_B0, P_VF_B1, P_VF_W,
- P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W, P_KO, P_VREST) = range(43)
-P_LEN = 43
+ P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W, P_KO, P_VREST,
+ P_RLS_SPEED) = range(44)
+P_LEN = 44
 TRACE_MAX = 256                  # PWM periods per sample the state can hold
 CURRENT_LINE = 1.0
 CURRENT_IQ = 2.0
@@ -167,6 +168,7 @@ def parameter_vector(params: FdiParams, current_mode: float) -> NDArray[np.float
     pv[P_MF_A00:P_MF_W + 1] = svf_coefficients(pr.model_filter_hz, t)
     pv[P_KO] = pr.momentum_gain_per_s
     pv[P_VREST] = pr.rest_speed_rad_s
+    pv[P_RLS_SPEED] = pr.rls_min_speed_rad_s
     return pv
 
 
@@ -455,10 +457,14 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
     den = defl_t + q
     r[R_EST_N] = thm / den - n if den != 0.0 else np.nan
     lam = pv[P_LAMBDA]
-    if abs(defl) >= pv[P_RLS_MIN]:
+    # excitation: the estimators learn only while the joint moves (at rest their regressor
+    # is constant, and with forgetting the estimate wanders along the unexcited direction)
+    moving = max(r[R_LIM_DQ], r[R_LIM_DTHM] / n) >= pv[P_RLS_SPEED]
+    if moving and abs(defl) >= pv[P_RLS_MIN]:
         rls_update(st, S_RLS_K, tj, phi, 1.0, lam, RLS_K_P0[0], RLS_K_P0[1])
     r[R_EST_K_RLS] = st[S_RLS_K] - k
-    rls_update(st, S_RLS_N, thm, den, 1.0, lam, RLS_N_P0[0], RLS_N_P0[1])
+    if moving:
+        rls_update(st, S_RLS_N, thm, den, 1.0, lam, RLS_N_P0[0], RLS_N_P0[1])
     r[R_EST_N_RLS] = st[S_RLS_N] - n
 
     # ---- filtered signals for observers and parity equations
