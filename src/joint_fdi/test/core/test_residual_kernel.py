@@ -119,6 +119,38 @@ def test_rls_tracks_a_stiffness_change_the_quotient_sees_too():
     np.testing.assert_allclose(r[-100:, RI['est_k_rls']], -0.2 * k, rtol=1.5 * lam_weight)
 
 
+def _at_rest_after_motion(fp):
+    """1.5 s of the synthetic joint, then 2.5 s at rest with a noisy torque reading."""
+    t, sig, _ = synthetic(fp, duration=4.0)
+    rest = t >= 1.5
+    k0 = int(np.argmax(rest))
+    rng = np.random.default_rng(3)
+    for name in sig:
+        sig[name] = np.where(rest, sig[name][k0], sig[name])
+    sig['tau_j'] = sig['tau_j'] + np.where(rest, 0.5 * rng.standard_normal(t.size), 0.0)
+    return t, sig, rest
+
+
+def test_rls_estimators_learn_only_while_the_joint_moves():
+    """At rest (constant regressor) the gated estimates stay where the motion left them; with
+    the gate off, the noise of the held joint walks them along the direction rest does not
+    excite (forgetting 0.998: a memory of 0.5 s)."""
+    import dataclasses
+    fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+    t, sig, rest = _at_rest_after_motion(fp)
+    assert fp.processing.rls_min_speed_rad_s > 0.0
+    r = run(fp, t, sig)
+    k0 = int(np.argmax(rest)) + 100           # the velocity filters have seen the stop
+    for name in ('est_k_rls', 'est_n_rls'):
+        np.testing.assert_array_equal(r[k0:, RI[name]], r[k0, RI[name]])
+    ungated = dataclasses.replace(fp, processing=dataclasses.replace(
+        fp.processing, rls_min_speed_rad_s=0.0))
+    r0 = run(ungated, t, sig)
+    wander = np.ptp(r0[k0:, RI['est_n_rls']])
+    assert wander > 1e-3
+    assert abs(r[-1, RI['est_n_rls']]) < 0.1 * wander
+
+
 def test_nonlinear_spring_inverse_and_quotient():
     fp = load_fdi_params()
     m = fp.model
