@@ -96,19 +96,34 @@ def _tol(o) -> np.ndarray | None:
     return None if o.tolerance is None or not np.any(o.tolerance) else o.tolerance
 
 
-def _fold_masks(recs: Sequence[Recording], n_folds: int, period_s: float
+def fold_block_s(duration_s: float, memory_s: float, n_folds: int = FOLDS) -> float:
+    """The length of the blocks one recording is dealt to the folds in (s).
+
+    At least :data:`FOLD_BLOCK_S`; and twice the longest memory among the residuals (the RLS
+    estimators': ``T / (1 - lambda)``), so that a held-back block is not predicted by the
+    estimators' memory of its neighbours -- as long as the recording still gives every fold
+    two blocks.
+    """
+    return max(FOLD_BLOCK_S, min(2.0 * memory_s, duration_s / (2.0 * n_folds)))
+
+
+def _fold_masks(recs: Sequence[Recording], n_folds: int, params: FdiParams
                 ) -> list[list[np.ndarray]]:
     """Per fold, per recording: the held-back samples.
 
-    Several recordings: one fold per recording.  One recording: blocks of ``FOLD_BLOCK_S``
-    dealt to the folds in turn, so that every fold holds back every part of the motion (rest,
-    acceleration, constant speed) -- contiguous thirds would ask the thresholds of one regime
-    to cover another that the recording shows only once.
+    Several recordings: one fold per recording.  One recording: blocks of
+    :func:`fold_block_s` dealt to the folds in turn, so that every fold holds back every part
+    of the motion (rest, acceleration, constant speed) -- contiguous thirds would ask the
+    thresholds of one regime to cover another that the recording shows only once.
     """
     if len(recs) >= 2:
         return [[np.full(r.n, i == j) for j, r in enumerate(recs)] for i in range(len(recs))]
     n = recs[0].n
-    block = max(FOLD_BLOCK_MIN, int(round(FOLD_BLOCK_S / period_s)))
+    pr = params.processing
+    period_s = pr.sample_period_s
+    memory_s = period_s / max(1.0 - pr.rls_forgetting, 1e-9)
+    block_s = fold_block_s(n * period_s, memory_s, n_folds)
+    block = max(FOLD_BLOCK_MIN, int(round(block_s / period_s)))
     which = (np.arange(n) // block) % n_folds
     return [[which == f] for f in range(n_folds)]
 
@@ -137,7 +152,7 @@ def _needed_margins(recs, base, link_side, lost_motion, n_folds, disabled, spect
     """Per residual, the largest held-back |r| / threshold over the folds (beyond ``tol``)."""
     needed = np.zeros(N_RES)
     folds = []
-    for held in _fold_masks(recs, n_folds, base.processing.sample_period_s):
+    for held in _fold_masks(recs, n_folds, base):
         train = [~h for h in held]
         try:
             mf = fit_model(recs, base, link_side, lost_motion, keeps=train)
