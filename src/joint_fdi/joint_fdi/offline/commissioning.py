@@ -8,7 +8,7 @@
 2. Identify the model (:mod:`.commission_fit`): parameters with standard errors; what the data
    do not identify is reported and the residuals needing it are disabled.
 3. Thresholds by cross-validation: the data are split into folds (the files, or with one file
-   ``FOLDS`` interleaved sets of ``FOLD_BLOCK_S`` blocks); for each fold the model is identified
+   ``FOLDS`` interleaved sets of blocks, :func:`fold_block_s` long); for each fold the model is identified
    and the thresholds calibrated (fixed, operating-point envelope and change tests, margin 1) on
    the other folds, and the held-back fold's largest ``|r| / threshold`` is the margin that
    residual needs. The margin written is ``max(MIN_MARGIN, SAFETY x needed)``, per residual.

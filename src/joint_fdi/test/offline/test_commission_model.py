@@ -10,7 +10,7 @@ from joint_fdi.core.params import load_fdi_params
 from joint_fdi.core.rate import for_period
 from joint_fdi.core.recording import Recording
 from joint_fdi.core.signals import (
-    G_IQ, G_Q, G_THM, G_TJ, IN_IQ, IN_Q, IN_TAU_J, IN_THETA_M, N_GROUPS, N_IN,
+    G_IQ, G_Q, G_THM, G_TJ, GROUP_NAMES, IN_IQ, IN_Q, IN_TAU_J, IN_THETA_M, N_GROUPS, N_IN,
 )
 from joint_fdi.offline.commission_fit import fit_model
 from joint_fdi.offline.model_regressions import ModelIdentificationError
@@ -87,3 +87,23 @@ def test_short_recording_is_refused_with_the_reason():
     base = for_period(load_fdi_params(), 0.01).params
     with pytest.raises(ModelIdentificationError, match='long enough|usable samples'):
         fit_model([_joint(0.01, 0.15)], base, True, 5.8e-4)
+
+
+def test_fold_blocks_outlast_the_estimators_memory_where_the_recording_allows():
+    """Blocks of twice the RLS memory (0.5 s at forgetting 0.998 and 1 kHz), never below 0.2 s,
+    and short enough that each of the three folds still gets two blocks."""
+    from joint_fdi.offline import commissioning as cm
+    fp = load_fdi_params()
+    memory = fp.processing.sample_period_s / (1.0 - fp.processing.rls_forgetting)
+    assert memory == pytest.approx(0.5)
+    assert cm.fold_block_s(8.0, memory) == pytest.approx(1.0)
+    assert cm.fold_block_s(3.0, memory) == pytest.approx(0.5)        # 3 s / 6 blocks
+    assert cm.fold_block_s(1.0, memory) == pytest.approx(cm.FOLD_BLOCK_S)
+    # the masks: one 8 s recording at 1 kHz, blocks of 1000 samples dealt in turn
+    n = 8000
+    rec = Recording(t=np.arange(n) * 1e-3, u=np.zeros((n, N_IN)),
+                    valid=np.ones((n, N_GROUPS), dtype=np.uint8), groups=GROUP_NAMES)
+    masks = cm._fold_masks([rec], cm.FOLDS, fp)
+    assert [int(m[0].sum()) for m in masks] == [3000, 3000, 2000]
+    assert masks[0][0][:1000].all() and masks[1][0][1000:2000].all()
+    assert sum(m[0].astype(int) for m in masks).max() == 1
