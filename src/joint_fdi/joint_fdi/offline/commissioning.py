@@ -8,14 +8,14 @@
 2. Identify the model (:mod:`.commission_fit`): parameters with standard errors; what the data
    do not identify is reported and the residuals needing it are disabled.
 3. Thresholds by cross-validation: the data are split into folds (the files, or with one file
-   ``FOLDS`` interleaved sets of blocks, :func:`fold_block_s` long); for each fold the model is identified
-   and the thresholds calibrated (fixed, operating-point envelope and change tests, margin 1) on
-   the other folds, and the held-back fold's largest ``|r| / threshold`` is the margin that
-   residual needs. The margin written is ``max(MIN_MARGIN, SAFETY x needed)``, per residual.
-   Residuals resting on the spring's zero (``obs_q``, ``par_iso_tau_j``) get the gear's lost
-   motion on top: the zero moves between recordings by it, and a recording in one direction
-   cannot show how much.  What moves after the commissioning (a warm winding, a warm magnet,
-   warm grease, a battery bus, a torque sensor's zero: the declared tolerances marked
+   ``FOLDS`` interleaved sets of blocks, :func:`fold_block_s` long); for each fold the model is
+   identified and the thresholds calibrated (fixed, operating-point envelope and change tests,
+   margin 1) on the other folds, and the held-back fold's largest ``|r| / threshold`` is the
+   margin that residual needs. The margin written is ``max(MIN_MARGIN, SAFETY x needed)``, per
+   residual.  Residuals resting on the spring's zero (``obs_q``, ``par_iso_tau_j``) get the
+   gear's lost motion on top: the zero moves between recordings by it, and a recording in one
+   direction cannot show how much.  What moves after the commissioning (a warm winding, a warm
+   magnet, warm grease, a battery bus, a torque sensor's zero: the declared tolerances marked
    ``drifts``) keeps its tolerance around the commissioned model
    (:meth:`joint_fdi.core.tolerances.ModelTolerances.after_commissioning`); the thresholds are
    calibrated beyond those terms, which the FDI adds per sample.
