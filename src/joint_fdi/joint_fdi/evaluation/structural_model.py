@@ -201,8 +201,9 @@ class Structure:
     over_determined: tuple[str, ...]
     #: number of MSO sets (minimal testable subsystems; None when not computed)
     n_mso: int | None
-    #: isolability matrix: ``isolable[i][j]`` fault i can be isolated from fault j
-    isolable: tuple
+    #: isolability matrix: ``isolable[i][j]`` fault i can be isolated from fault j (None when
+    #: not computed: one decomposition per fault, seconds)
+    isolable: tuple | None
 
     def undetectable(self) -> tuple[tuple[str, str], ...]:
         return tuple(f for f in self.faults if not self.detectable[f])
@@ -233,8 +234,9 @@ def diagnosis_model(known: Sequence[str], faults: Sequence[tuple[str, str]] | No
 
 
 @lru_cache(maxsize=8)
-def analyse(known: tuple[str, ...], with_mso: bool = False) -> Structure:
-    """Structural detectability (and isolability) of every catalogue fault with ``known``."""
+def analyse(known: tuple[str, ...], with_mso: bool = False,
+            with_isolability: bool = False) -> Structure:
+    """Structural detectability (optionally isolability, MSO count) of the faults, ``known``."""
     from faultdiagnosistoolbox import dmperm
     import numpy as np
     faults = tuple(f for f in catalogue_faults() if fault_equations(*f))
@@ -245,11 +247,12 @@ def analyse(known: tuple[str, ...], with_mso: bool = False) -> Structure:
     for f in faults:
         rows = np.flatnonzero(model.F[:, col[fault_name(*f)]])
         det[f] = bool(any(int(r) in plus for r in rows))
-    im = model.IsolabilityAnalysis()
+    im = model.IsolabilityAnalysis() if with_isolability else None
     n_mso = len(model.MSO()) if with_mso else None
     return Structure(known=known, faults=faults, detectable=det,
                      over_determined=tuple(eq_names[i] for i in sorted(plus)), n_mso=n_mso,
-                     isolable=tuple(tuple(int(x) for x in row) for row in im))
+                     isolable=None if im is None else tuple(tuple(int(x) for x in row)
+                                                            for row in im))
 
 
 def detectable(kind: str, target: str, inputs: Iterable[str] | None) -> bool | None:

@@ -423,6 +423,16 @@ def _fault_reason(which: str, key: tuple[str, str], ev: Ev, ctx: Ctx,
     return ''
 
 
+def fixed_reason(which: str, key: tuple[str, str], variant: str = '*') -> str:
+    """The first ``which`` reason for ``key`` that quotes no run figures ('' if none)."""
+    texts = curated_texts()
+    for rule in rules(which):
+        if rule.applies('*', '*', key, '*', variant):
+            r = texts.reasons[rule.reason]
+            return '' if r.fields or '{' in r.text else r.text
+    return ''
+
+
 def unobservable_reason(key: tuple[str, str], ev: Ev, ctx: Ctx, variant: str = '*') -> str:
     """Why no method can see the fault ``key`` (the first ``unobservable`` rule that applies)."""
     return _fault_reason('unobservable', key, ev, ctx, variant)

@@ -77,16 +77,6 @@ def _structural_reason(var: str, kind: str, target: str) -> str:
             'stays consistent with it for some value of the unknowns).')
 
 
-def _fixed_reason(which: str, key: tuple[str, str], var: str) -> str:
-    """The first curated reason for ``key`` that quotes no run figures ('' if none)."""
-    texts = explain.curated_texts()
-    for rule in explain.rules(which):
-        if rule.applies('*', '*', key, '*', var):
-            r = texts.reasons[rule.reason]
-            return '' if r.fields or '{' in r.text else r.text
-    return ''
-
-
 def structural_section(runs: Sequence[dict]) -> list[str]:
     """What the structural model allows per variant (faultdiagnosistoolbox), and the runs."""
     from joint_fdi.evaluation.campaign.scenarios import VARIANTS
@@ -131,7 +121,7 @@ def structural_section(runs: Sequence[dict]) -> list[str]:
             for k, t in fs:
                 on[k].append(t)
             names = ', '.join(f"`{k}` ({' '.join(ts)})" for k, ts in on.items())
-            why = (_fixed_reason('unobservable', fs[0], var)
+            why = (explain.fixed_reason('unobservable', fs[0], var)
                    or _structural_reason(var, *fs[0]))
             out.append(f"| {var} | {names} | {', '.join(f'`{e}`' for e in eqs)} | "
                        f"{cell(why)} |")
