@@ -23,6 +23,8 @@
       gravity_mass_length_kgm: 3.53      # beyond the thesis: gravity subtracted from tau_ext
       gravity_m_s2: 9.81
       gravity_angle_offset_rad: 0.0
+      tau_j_noise_std_nm: 0.03           # sensor noise levels (references of sig_noise_*)
+      bus_voltage_noise_std_v: 0.02
     processing:
       sample_period_s: 0.001
       velocity_filter_hz: 100.0
@@ -41,3 +43,4 @@
       cusum_drift: 0.25                  # CUSUM drift, in thresholds (change detection)
       change_clip: 3.0                   # change tests clip r/threshold to +- this
       glr_window_s: 0.128                # longest GLR window (4 samples, doubling)
+      noise_window_s: 0.05               # window of the noise-level estimates (sig_noise_*)

@@ -559,3 +559,19 @@ fdi_thresholds:
       threshold: 0.0064512247415860514
       unit: N m
       fault_free_max: 0.004300816494390701
+    sig_noise_tau_j:
+      threshold: 0.5980008309949347
+      unit: '-'
+      fault_free_max: 0.39866722066328986
+    sig_noise_u_dc:
+      threshold: 0.766061234594744
+      unit: '-'
+      fault_free_max: 0.5107074897298293
+    sig_jump_tau_j:
+      threshold: 7.220282414353505
+      unit: '-'
+      fault_free_max: 4.813521609569004
+    sig_jump_u_dc:
+      threshold: 6.420617128917977
+      unit: '-'
+      fault_free_max: 4.280411419278651

@@ -29,9 +29,11 @@ from numpy.typing import NDArray
 from joint_fdi.core import residual_kernel as kn
 from joint_fdi.core.change_detection import ChangeDetector
 from joint_fdi.core.isolation import Isolator
+from joint_fdi.core.noise_level import N_NOISE, NoiseDetector
 from joint_fdi.core.params import FdiParams
 from joint_fdi.core.signals import (
-    GROUP_NAMES, N_CHANGE, N_GROUPS, N_IN, N_RES, N_SPEC, R_CUSUM0, R_SPEC0, RESIDUAL_INDEX,
+    GROUP_NAMES, N_CHANGE, N_GROUPS, N_IN, N_RES, N_SPEC, R_CUSUM0, R_NOISE0, R_SPEC0,
+    RESIDUAL_INDEX,
     RESIDUAL_NAMES, RESIDUALS, Availability, availability, residual_groups,
 )
 from joint_fdi.core.spectral import SpectralDetector
@@ -127,6 +129,11 @@ class FdiCore:
         #: the order-spectrum detector (signal models), when its signals are there
         self.spectral = SpectralDetector(params, spectral or SpectralParams()) \
             if {'spec_pos_amp', 'spec_dir_amp'} & set(av.enabled) else None
+        #: the noise-level checks of the analog readings (signal-based), when one is enabled
+        noise_on = np.array([RESIDUAL_NAMES[R_NOISE0 + j] in set(av.enabled)
+                             for j in range(2 * N_NOISE)])
+        self.noise = NoiseDetector(params) if noise_on.any() else None
+        self._noise_off = ~noise_on
         #: residuals disabled by name that the kernel or the tests still compute: set to NaN
         self._off = np.array([n in self.disabled for n in RESIDUAL_NAMES])
         #: the model tolerances whose terms widen the thresholds (None: none)
@@ -160,6 +167,10 @@ class FdiCore:
         if self.spectral is not None:
             self.spectral.step(0.0, np.zeros(N_IN), np.zeros(N_GROUPS, dtype=np.uint8), self._r)
             self.spectral.reset()
+        if self.noise is not None:
+            self.noise.step(np.zeros(N_IN), np.zeros(N_GROUPS, dtype=np.uint8))
+            self.noise.run(np.zeros((1, N_IN)), np.zeros((1, N_GROUPS), dtype=np.uint8))
+            self.noise.reset()
         if self.propagation is not None:
             self.propagation.step(scratch, np.zeros(N_IN), np.zeros(N_GROUPS, dtype=np.uint8),
                                   self._no_trace, 0, self._r, self._tol)
@@ -190,8 +201,20 @@ class FdiCore:
         self.change.reset()
         if self.spectral is not None:
             self.spectral.reset()
+        if self.noise is not None:
+            self.noise.reset()
         if self.propagation is not None:
             self.propagation.reset()
+
+    def _noise(self, r: NDArray[np.float64], u: NDArray[np.float64],
+               valid: NDArray[np.uint8]) -> None:
+        """The noise-level residuals (one row or (n, N_RES)) into ``r``."""
+        sl = slice(R_NOISE0, R_NOISE0 + 2 * N_NOISE)
+        if self.noise is None:
+            r[..., sl] = np.nan
+            return
+        r[..., sl] = self.noise.step(u, valid) if u.ndim == 1 else self.noise.run(u, valid)
+        r[..., sl][..., self._noise_off] = np.nan
 
     def _trace(self, trace) -> tuple:
         if trace is None or self.n_trace == 0:
@@ -224,6 +247,7 @@ class FdiCore:
         self.last_used_trace = bool(used)
         if self.spectral is not None:
             self._r[R_SPEC0:R_SPEC0 + N_SPEC] = self.spectral.step(t, u, valid, self._r)[:N_SPEC]
+        self._noise(self._r, u, valid)
         op = self.state[kn.S_OP:kn.S_OP + kn.N_OP]
         thr = self.thresholds.applied(bool(used), op)
         if self.propagation is not None:
@@ -279,6 +303,7 @@ class FdiCore:
         if self.spectral is not None:
             r[:, R_SPEC0:R_SPEC0 + N_SPEC] = self.spectral.run(
                 np.asarray(t, np.float64), u, valid, r)[:, :N_SPEC]
+        self._noise(r, u, valid)
         thr = self.thresholds.applied(used.astype(bool), op)
         if self.propagation is not None:
             self._spectral_term(r, tol)

@@ -16,6 +16,12 @@ The rules follow the structure of the residuals:
 - the parity equations or tau_ext flagged with consistent sensors point to the mechanics
   (friction, blocked link or motor, collision, gear).
 
+- beyond the thesis (signal-based, 2.2.1): while no model residual flags, a torque reading
+  whose own noise level left its band (``sig_noise_tau_j``: extra noise, or a frozen value) or
+  that jumped (``sig_jump_tau_j``) names the torque sensor (a spring's torque cannot jump).
+  U_dc's checks go with its band check, against the line-current observer.  With model
+  residuals flagging the signal checks are left to the model rules: a drive or an encoder
+  fault makes the joint itself vibrate, and the torque sensor then rightly measures it;
 - beyond the thesis (chapter 4's power source and command path): the bus voltage out of its
   band (``lim_u_dc``) with the line-current observer -- which predicts the currents from the
   *measured* U_dc -- failing points to the bus-voltage sensor; with the observer consistent the
@@ -61,6 +67,9 @@ CONSEQUENCE = {s: SENSORS for s in ('mechanics', 'inverter_motor', 'command',
                                     'position_torque_sensors')}
 
 _I = RESIDUAL_INDEX
+#: the model-based residuals (every one but the signal-based noise and jump checks)
+_MODEL = tuple(i for n, i in RESIDUAL_INDEX.items() if not n.startswith(('sig_noise_',
+                                                                          'sig_jump_')))
 _BASES = np.array(CHANGE_BASE_INDEX)
 _NB = len(CHANGE_BASE_INDEX)
 
@@ -94,8 +103,10 @@ def _suspect(f: tuple, raw_i: tuple, line_observer: bool) -> str:
     if not any(f):
         return ''
     # ---- the bus: its sensor against the currents it predicts
-    if f[_I['lim_u_dc']]:
+    if f[_I['lim_u_dc']] or _signal(f, 'u_dc'):
         return 'bus_voltage_sensor' if sum(raw_i) >= 2 else 'power_source'
+    if not any(f[i] for i in _MODEL):
+        return _signal_suspect(f)
     # ---- the line-current sensors: the sum of the currents
     if f[_I['lim_i_sum']]:
         return _current_sum_suspect(f)
@@ -114,6 +125,19 @@ def _suspect(f: tuple, raw_i: tuple, line_observer: bool) -> str:
     if f[_I['obs_q']] or _any(f, 'lim_dq', 'lim_dtheta_m'):
         return _position_suspect(f)
     return _drive_or_mechanics_suspect(f, line_observer)
+
+
+def _signal_suspect(f: tuple) -> str:
+    """Only the signal-based checks flag: the reading whose noise or jump stands out."""
+    if _signal(f, 'tau_j'):
+        # the joint torque is a spring's: it cannot jump, and its noise is the sensor's
+        return 'torque_sensor'
+    return 'unknown'
+
+
+def _signal(f: tuple, reading: str) -> bool:
+    """A reading's own noise level or jump check flags (signal-based, core.noise_level)."""
+    return bool(f[_I[f'sig_noise_{reading}']] or f[_I[f'sig_jump_{reading}']])
 
 
 def _obs_i(f: tuple) -> list:

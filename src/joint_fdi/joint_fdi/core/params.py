@@ -66,6 +66,13 @@ class ModelParams(Validated):
     gravity_m_s2: float = _f('m/s^2', 0.0, doc='g')
     gravity_angle_offset_rad: float = _f('rad', -math.pi, math.pi,
                                          doc='tau_g = m g l_c sin(q + offset)')
+    tau_j_noise_std_nm: float = _f(
+        'N m', 0.0, lo_open=True, default=0.03,
+        doc='noise standard deviation of the tau_J reading at the sample rate (the reference '
+            'of sig_noise_tau_j: datasheet, or fdi_commission from the log)')
+    bus_voltage_noise_std_v: float = _f(
+        'V', 0.0, lo_open=True, default=0.02,
+        doc='noise standard deviation of the U_dc reading (sig_noise_u_dc)')
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -122,6 +129,9 @@ class ProcessingParams(Validated):
     glr_window_s: float = _f(
         's', 0.0, 10.0, lo_open=True, default=0.128,
         doc='longest window of the GLR test (windows of 4 samples, doubling up to this)')
+    noise_window_s: float = _f(
+        's', 0.0, 10.0, lo_open=True, default=0.05,
+        doc='window of the noise-level estimates (sig_noise_*; at least 16 samples)')
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -22,14 +22,17 @@ quantity that is defined in seconds or hertz and limiting what the rate cannot s
 - **order spectra**: ``max_frequency_hz`` below :data:`SPECTRAL_MAX_SHARE` x fs (the detector
   refuses 0.4 fs) and where the model filter still passes the detector's minimum gain; when
   that band lies below the lowest watched frequency (``order_min x min_speed_rad_s / 2 pi``) the
-  spectra are meaningless and disabled.
+  spectra are meaningless and disabled;
+- **noise-level and jump checks** (``sig_noise_*``, ``sig_jump_*``): disabled where a third
+  difference passes the motion at the model filter's cut-off with more than
+  :data:`NOISE_MOTION_GAIN` of its amplitude (at 25 Hz: below about 580 Hz).
 
 Methods the rate makes meaningless are returned in :attr:`RateAdaptation.disabled` (residual ->
 reason), as missing signals are: the line-current observer (``obs_i1..3``) once the period
 exceeds the winding's electrical time constant (L - M) / R -- the current at the end of a period
-then depends on the last part of the period's voltage, which its mean duties do not give -- and
-the order spectra (above).  At the parameters' own period nothing changes: the shipped
-parameters at 1 kHz come back unchanged (the campaign's figures stay).
+then depends on the last part of the period's voltage, which its mean duties do not give --,
+the order spectra and the noise checks (above).  At the parameters' own period nothing
+changes: the shipped parameters at 1 kHz come back unchanged (the campaign's figures stay).
 """
 from __future__ import annotations
 
@@ -40,7 +43,7 @@ import numpy as np
 
 from joint_fdi.core.change_detection import MIN_WINDOW
 from joint_fdi.core.params import FdiParameterError, FdiParams, ProcessingParams
-from joint_fdi.core.signals import CHANGE_BASES
+from joint_fdi.core.signals import CHANGE_BASES, RESIDUALS
 from joint_fdi.core.spectral import (
     H_POINTS, MIN_FILTER_GAIN, filter_response, interpolation_response,
 )
@@ -57,6 +60,11 @@ WARMUP_TIME_CONSTANTS = 5.0
 WARMUP_MIN_SAMPLES = 10
 #: the order spectra's max_frequency_hz stays below this share of the sample rate
 SPECTRAL_MAX_SHARE = 0.35
+#: the noise-level and jump checks run while a third difference passes the motion up to the
+#: model filter's cut-off with at most this share of its amplitude
+NOISE_MOTION_GAIN = 0.02
+NOISE_RESIDUALS = tuple(r.name for r in RESIDUALS if r.name.startswith(('sig_noise_',
+                                                                         'sig_jump_')))
 #: periods this close (relative) to the parameters' own are the same rate
 SAME_PERIOD_RTOL = 1e-9
 #: range of processing.sample_period_s
@@ -126,6 +134,7 @@ def for_period(params: FdiParams, period_s: float,
     adapted = params if new == pr else replace(params, processing=new)
     sp = spectral if spectral is not None else SpectralParams()
     disabled = _line_observer(adapted, period_s)
+    disabled.update(_noise_checks(adapted, period_s))
     sp_new, why = _spectral(adapted, sp, period_s, notes)
     if sp_new is None:
         disabled.update({name: why for name in SPECTRAL_RESIDUALS})
@@ -224,6 +233,24 @@ def _line_observer(params: FdiParams, period_s: float) -> dict[str, str]:
             out.update({f'{kind}_{base}': f'its base {base} is not evaluated: {why}'
                         for kind in ('cusum', 'glr')})
     return out
+
+
+def _noise_checks(params: FdiParams, period_s: float) -> dict[str, str]:
+    """The noise-level and jump checks, disabled where the motion dominates third differences.
+
+    A third difference passes a line of frequency f with the gain (2 sin(pi f T))^3, about
+    (2 pi f T)^3; the checks measure the sensor's noise only while the joint's own motion up to
+    the model filter's band (``processing.model_filter_hz``, the FDI's bandwidth of the joint)
+    passes with at most :data:`NOISE_MOTION_GAIN` of its amplitude.
+    """
+    f_hz = params.processing.model_filter_hz
+    gain = (2.0 * math.sin(min(math.pi * f_hz * period_s, 0.5 * math.pi))) ** 3
+    if gain <= NOISE_MOTION_GAIN:
+        return {}
+    why = (f'at {1.0 / period_s:g} Hz a third difference passes the joint\'s motion at the '
+           f'model filter\'s {f_hz:g} Hz with {gain:.3g} of its amplitude (> '
+           f'{NOISE_MOTION_GAIN:g}): the sensor noise cannot be told from the motion')
+    return {name: why for name in NOISE_RESIDUALS}
 
 
 def _spectral(params: FdiParams, sp: SpectralParams, period_s: float,

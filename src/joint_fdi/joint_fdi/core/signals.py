@@ -126,6 +126,20 @@ RESIDUALS = RESIDUALS + (
     _R('spec_dir_amp', 'N m', _SIG, _SPEC_NEEDS, 'beyond: 2.2.1.2 (order spectrum)',
        'largest order amplitude that flips with the direction of motion (torque ripple)'),
 )
+#: signal-based sensor checks (thesis 2.2.1, 3.2.6; joint_fdi.core.noise_level): the noise level
+#: of each analog reading against the model's reference, ln(sigma^ / sigma_ref) -- extra noise
+#: raises it, a frozen reading (hold) drops it; (input, group) per check (the line currents and
+#: i_q are waveforms at the electrical frequency: their third differences are not the noise)
+NOISE_SENSORS = (('tau_j', 'joint_torque'), ('u_dc', 'bus_voltage'))
+RESIDUALS = RESIDUALS + tuple(
+    _R(f'sig_noise_{s}', '-', _SIG, (g,), 'beyond: 2.2.1, 3.2.6 (noise level)',
+       f'ln(noise level of {s} / model reference): extra noise (+), a frozen reading (-)',
+       g == 'line_currents')
+    for s, g in NOISE_SENSORS) + tuple(
+    _R(f'sig_jump_{s}', '-', _SIG, (g,), 'beyond: 2.2.1, 3.2.6 (jump)',
+       f'|third difference of {s}| / its noise level before it: a spike or an abrupt offset',
+       g == 'line_currents')
+    for s, g in NOISE_SENSORS)
 RESIDUAL_NAMES = tuple(r.name for r in RESIDUALS)
 RESIDUAL_UNITS = tuple(r.unit for r in RESIDUALS)
 RESIDUAL_INDEX = {r.name: i for i, r in enumerate(RESIDUALS)}
@@ -144,6 +158,7 @@ R_GLR0 = RESIDUAL_INDEX[f'glr_{CHANGE_BASES[0]}']
 #: the change statistics (cusum_*, glr_*) and the spectral residuals
 CHANGE_SLICE = slice(R_CUSUM0, R_GLR0 + N_CHANGE)
 R_SPEC0 = RESIDUAL_INDEX['spec_pos_amp']
+R_NOISE0 = RESIDUAL_INDEX['sig_noise_tau_j']
 N_SPEC = 2
 
 #: the residuals of the prototype variant (chapter 6: q, theta_m, tau_J and i_q only)

@@ -14,9 +14,10 @@ import math
 
 import numpy as np
 
+from joint_fdi.core.noise_level import N_NOISE, REFERENCE_FIELD, NoiseDetector, references
 from joint_fdi.core.params import FdiParameterError, FdiParams, fdi_params_from_mapping
 from joint_fdi.core.recording import Recording
-from joint_fdi.core.signals import G_UDC, IN_UDC, RESIDUALS
+from joint_fdi.core.signals import G_UDC, IN_UDC, NOISE_SENSORS, RESIDUALS
 from joint_fdi.offline.commission_model import (
     RegressionFit, Segment, estimate, link_fit, motor_fit, segment, spring_fit,
 )
@@ -168,7 +169,29 @@ def _link(segs, gear, damping, est, disabled):
     return li
 
 
-def _model_fields(base: FdiParams, est: dict, gravity_phase: float, recs, used: set) -> tuple:
+def noise_levels(recs, base: FdiParams, keeps=None) -> dict:
+    """The reference noise level of each analog reading the recordings have.
+
+    Model field -> the median of its noise estimate (:mod:`joint_fdi.core.noise_level`) over
+    the samples kept (``keeps``: one mask per recording, None: all): the sig_noise_* checks then
+    watch a reading for a change from the joint's own noise, not the datasheet's.
+    """
+    levels: dict = {}
+    for k, rec in enumerate(recs):
+        est = NoiseDetector(base).run(rec.u, rec.valid)[:, :N_NOISE]
+        sigma = np.exp(est) * references(base)
+        if keeps is not None:
+            sigma = sigma[np.asarray(keeps[k], dtype=bool)]
+        for j, (name, _g) in enumerate(NOISE_SENSORS):
+            v = sigma[:, j]
+            v = v[np.isfinite(v) & (v > 0.0)]
+            if v.size:
+                levels.setdefault(REFERENCE_FIELD[name], []).append(v)
+    return {f: float(np.median(np.concatenate(v))) for f, v in levels.items()}
+
+
+def _model_fields(base: FdiParams, est: dict, gravity_phase: float, recs, used: set,
+                  keeps=None) -> tuple:
     """The parameter mapping of the commissioned model and the placeholder fields."""
     d = to_dict(base)
     model = d['model']
@@ -199,6 +222,7 @@ def _model_fields(base: FdiParams, est: dict, gravity_phase: float, recs, used: 
     else:
         model['bus_voltage_v'] = 1.0
         placeholders.append('bus_voltage_v')
+    model.update(noise_levels(recs, base, keeps))
     for e in est.values():
         if e.model_field and not e.identifiable and e.model_field not in placeholders:
             placeholders.append(e.model_field)
@@ -237,7 +261,7 @@ def fit_model(recs: Sequence[Recording], base: FdiParams, link_side: bool,
                  'commissioning (needs a fit of the phase voltage equation)')
     phase = math.atan2(li.value('b'), li.value('a')) if li is not None else 0.0
     used = {r.name for r in RESIDUALS} - set(disabled)
-    mapping, placeholders = _model_fields(base, est, phase, recs, used)
+    mapping, placeholders = _model_fields(base, est, phase, recs, used, keeps)
     try:
         params = fdi_params_from_mapping(mapping, '<commissioned>')
     except FdiParameterError as err:

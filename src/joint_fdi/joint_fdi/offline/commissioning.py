@@ -37,7 +37,10 @@ import numpy as np
 from joint_fdi.core.detector import FdiCore
 from joint_fdi.core.params import FdiParams
 from joint_fdi.core.recording import Recording
-from joint_fdi.core.signals import CHANGE_SLICE, N_KERNEL, N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES
+from joint_fdi.core.noise_level import N_NOISE
+from joint_fdi.core.signals import (
+    CHANGE_SLICE, N_KERNEL, N_RES, R_NOISE0, RESIDUAL_INDEX, RESIDUAL_NAMES,
+)
 from joint_fdi.core.thresholds import CHANGE_FLOOR, Thresholds, calibrate_dynamic
 from joint_fdi.core.tolerances import ModelTolerances
 from joint_fdi.offline.commission_fit import ModelFit, fit_model
@@ -285,7 +288,11 @@ def commission(recs: Sequence[Recording], base: FdiParams, link_side: bool, *,
     keeps = [np.ones(r.n, dtype=bool) for r in recs]
     thr = _calibrate(model.params, outs, keeps, sources, tol)
     # the change tests normalize by the applied thresholds: recalibrate them on the scaled ones
-    scaled = _scaled(thr, np.where(np.arange(N_RES) < N_KERNEL, margins, 1.0))
+    # (the noise-level checks too: a held-back block may move differently, and at a low rate
+    # the motion's own third differences are part of the estimate)
+    idx = np.arange(N_RES)
+    cv = (idx < N_KERNEL) | ((idx >= R_NOISE0) & (idx < R_NOISE0 + 2 * N_NOISE))
+    scaled = _scaled(thr, np.where(cv, margins, 1.0))
     runs = [(o.residuals, o.op, o.used_trace, _tol(o)) for o in outs]
     final = _change_from(scaled, model.params, runs, margins)
     lost = max(lost_motion_rad, _offset_spread(model))

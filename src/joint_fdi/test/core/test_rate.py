@@ -10,7 +10,7 @@ import pytest
 from joint_fdi.core import rate
 from joint_fdi.core.change_detection import change_parameters
 from joint_fdi.core.params import FdiParameterError, load_fdi_params
-from joint_fdi.core.rate import RateError, for_period
+from joint_fdi.core.rate import NOISE_MOTION_GAIN, NOISE_RESIDUALS, RateError, for_period
 from joint_fdi.core.residual_kernel import P_WARMUP_N, parameter_vector, svf_coefficients
 from joint_fdi.core.spectral import SpectralDetector
 from joint_fdi.core.spectral_params import SpectralParams
@@ -100,10 +100,11 @@ def test_line_current_observer_disabled_beyond_the_electrical_time_constant(ship
     m = shipped.model
     tau_el = (m.inductance_h - m.mutual_inductance_h) / m.resistance_ohm
     assert 0.002 < tau_el < 0.005
-    assert for_period(shipped, 0.002).disabled == {}
+    assert set(for_period(shipped, 0.002).disabled) <= set(NOISE_RESIDUALS)
     a = for_period(shipped, 0.01)
-    assert set(a.disabled) == {'obs_i1', 'obs_i2', 'obs_i3', 'cusum_obs_i1', 'glr_obs_i1',
-                               'cusum_obs_i2', 'glr_obs_i2', 'cusum_obs_i3', 'glr_obs_i3'}
+    assert set(a.disabled) - set(NOISE_RESIDUALS) == {
+        'obs_i1', 'obs_i2', 'obs_i3', 'cusum_obs_i1', 'glr_obs_i1', 'cusum_obs_i2',
+        'glr_obs_i2', 'cusum_obs_i3', 'glr_obs_i3'}
     assert 'electrical time constant' in a.disabled['obs_i1']
     assert f'{tau_el * 1e3:.3g} ms' in a.disabled['obs_i1']
     assert 'base obs_i2' in a.disabled['glr_obs_i2']
@@ -127,3 +128,18 @@ def test_unusable_periods_are_refused_by_name(shipped, period):
     with pytest.raises(RateError, match='sample period') as info:
         for_period(shipped, period)
     assert isinstance(info.value, FdiParameterError)
+
+
+def test_noise_checks_run_while_third_differences_see_the_sensor_not_the_motion(shipped):
+    """(2 sin(pi f T))^3 at the model filter's cut-off <= NOISE_MOTION_GAIN: 25 Hz -> 1.7 ms."""
+    f = shipped.processing.model_filter_hz
+    t_max = math.asin(NOISE_MOTION_GAIN ** (1.0 / 3.0) / 2.0) / (math.pi * f)
+    assert 1.5e-3 < t_max < 2.0e-3
+    for period in (2e-4, 1e-3, 0.99 * t_max):
+        assert not set(NOISE_RESIDUALS) & set(for_period(shipped, period).disabled)
+    for period in (1.01 * t_max, 0.01):
+        off = for_period(shipped, period).disabled
+        assert set(NOISE_RESIDUALS) <= set(off)
+        assert 'cannot be told from the motion' in off['sig_noise_tau_j']
+    assert set(NOISE_RESIDUALS) == {'sig_noise_tau_j', 'sig_noise_u_dc', 'sig_jump_tau_j',
+                                    'sig_jump_u_dc'}
