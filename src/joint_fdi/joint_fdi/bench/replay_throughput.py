@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+import math
 import os
 import sys
 import time
@@ -103,8 +104,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--bag-duration', type=float, default=10.0,
                     help='s of the simulated graph bag written when --bag is not given')
     args = ap.parse_args(argv)
-    if not (args.duration > 0 and args.sim_duration > 0 and args.step_duration > 0):
-        print('fdi_benchmark: error: durations must be > 0 s', file=sys.stderr)
+    durations = (args.duration, args.sim_duration, args.step_duration, args.bag_duration)
+    if not all(math.isfinite(d) and d > 0 for d in durations):
+        print('fdi_benchmark: error: durations must be finite and > 0 s', file=sys.stderr)
+        return 2
+    if args.repeat < 1:
+        print('fdi_benchmark: error: --repeat must be >= 1', file=sys.stderr)
         return 2
     try:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
