@@ -130,7 +130,8 @@ class FdiCore:
         self.spectral = SpectralDetector(params, spectral or SpectralParams()) \
             if {'spec_pos_amp', 'spec_dir_amp'} & set(av.enabled) else None
         #: the noise-level checks of the analog readings (signal-based), when one is enabled
-        noise_on = np.array([RESIDUAL_NAMES[R_NOISE0 + j] in set(av.enabled)
+        enabled = set(av.enabled)
+        noise_on = np.array([RESIDUAL_NAMES[R_NOISE0 + j] in enabled
                              for j in range(2 * N_NOISE)])
         self.noise = NoiseDetector(params) if noise_on.any() else None
         self._noise_off = ~noise_on

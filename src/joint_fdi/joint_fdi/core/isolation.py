@@ -47,7 +47,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from joint_fdi.core.signals import (
-    CHANGE_BASE_INDEX, GROUP_NAMES, R_CUSUM0, R_GLR0, RESIDUAL_INDEX, Availability,
+    CHANGE_BASE_INDEX, GROUP_NAMES, NOISE_RESIDUALS, R_CUSUM0, R_GLR0, RESIDUAL_INDEX,
+    Availability,
 )
 
 COMPONENTS = ('link_encoder', 'motor_encoder', 'torque_sensor', 'current_sensor_1',
@@ -68,8 +69,7 @@ CONSEQUENCE = {s: SENSORS for s in ('mechanics', 'inverter_motor', 'command',
 
 _I = RESIDUAL_INDEX
 #: the model-based residuals (every one but the signal-based noise and jump checks)
-_MODEL = tuple(i for n, i in RESIDUAL_INDEX.items() if not n.startswith(('sig_noise_',
-                                                                          'sig_jump_')))
+_MODEL = tuple(i for n, i in RESIDUAL_INDEX.items() if n not in NOISE_RESIDUALS)
 _BASES = np.array(CHANGE_BASE_INDEX)
 _NB = len(CHANGE_BASE_INDEX)
 

@@ -43,7 +43,7 @@ import numpy as np
 
 from joint_fdi.core.change_detection import MIN_WINDOW
 from joint_fdi.core.params import FdiParameterError, FdiParams, ProcessingParams
-from joint_fdi.core.signals import CHANGE_BASES, RESIDUALS
+from joint_fdi.core.signals import CHANGE_BASES, NOISE_RESIDUALS
 from joint_fdi.core.spectral import (
     H_POINTS, MIN_FILTER_GAIN, filter_response, interpolation_response,
 )
@@ -63,8 +63,6 @@ SPECTRAL_MAX_SHARE = 0.35
 #: the noise-level and jump checks run while a third difference passes the motion up to the
 #: model filter's cut-off with at most this share of its amplitude
 NOISE_MOTION_GAIN = 0.02
-NOISE_RESIDUALS = tuple(r.name for r in RESIDUALS if r.name.startswith(('sig_noise_',
-                                                                         'sig_jump_')))
 #: periods this close (relative) to the parameters' own are the same rate
 SAME_PERIOD_RTOL = 1e-9
 #: range of processing.sample_period_s

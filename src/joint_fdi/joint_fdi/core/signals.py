@@ -140,6 +140,9 @@ RESIDUALS = RESIDUALS + tuple(
        f'|third difference of {s}| / its noise level before it: a spike or an abrupt offset',
        g == 'line_currents')
     for s, g in NOISE_SENSORS)
+#: the signal-based checks of the readings (noise levels, then jumps)
+NOISE_RESIDUALS = tuple(f'{kind}_{s}' for kind in ('sig_noise', 'sig_jump')
+                        for s, _g in NOISE_SENSORS)
 RESIDUAL_NAMES = tuple(r.name for r in RESIDUALS)
 RESIDUAL_UNITS = tuple(r.unit for r in RESIDUALS)
 RESIDUAL_INDEX = {r.name: i for i, r in enumerate(RESIDUALS)}
