@@ -23,6 +23,8 @@
       gravity_mass_length_kgm: 3.53      # beyond the thesis: gravity subtracted from tau_ext
       gravity_m_s2: 9.81
       gravity_angle_offset_rad: 0.0
+      link_coulomb_friction_nm: 1.0      # beyond the thesis: link bearing friction in tau_ext
+      link_viscous_friction_nms_per_rad: 0.0
       tau_j_noise_std_nm: 0.03           # sensor noise levels (references of sig_noise_*)
       bus_voltage_noise_std_v: 0.02
     processing:
@@ -43,4 +45,6 @@
       cusum_drift: 0.25                  # CUSUM drift, in thresholds (change detection)
       change_clip: 3.0                   # change tests clip r/threshold to +- this
       glr_window_s: 0.128                # longest GLR window (4 samples, doubling)
+      change_fast_s: 0.02                # chg_obs_momentum: fast mean (noise, quantization)
+      change_slow_s: 1.0                 # ... minus the slow mean (a load, a drift: followed)
       noise_window_s: 0.05               # window of the noise-level estimates (sig_noise_*)

@@ -152,6 +152,16 @@ fdi_thresholds:
           deflection last moved to, turning over relaxation_rad of deflection (the
           reference joint: hysteresis torque A/alpha = 4.5 N m over K = 30200 N m/rad,
           1/alpha = 2.5e-4 rad)'
+      link_friction:
+        fields:
+        - link_coulomb_friction_nm
+        - link_viscous_friction_nms_per_rad
+        relative:
+        - -0.3
+        - 0.5
+        drifts: true
+        doc: link bearing friction x0.7 .. x1.5 around the model's (a bearing warms
+          up, its grease ages)
       motor_friction:
         friction:
         - -0.3
@@ -265,17 +275,17 @@ fdi_thresholds:
         - 0.08907361170967776
         - 0.023882214499548773
     obs_tau_ext:
-      threshold: 10.880528354208584
+      threshold: 10.729546438365631
       unit: N m
-      fault_free_max: 7.253685569472389
+      fault_free_max: 7.153030958910421
       dynamic:
-        base: 10.432309684197435
+        base: 8.53635552708125
         slopes:
         - 0.0
-        - 0.6459265514289733
+        - 1.21660177204057
         - 0.0
         - 0.0
-        - 0.0
+        - 2.9496647750414615
     obs_tau_cmd:
       threshold: 0.008427226668951626
       unit: N m
@@ -428,29 +438,41 @@ fdi_thresholds:
       unit: V
       fault_free_max: 0.0849609375
     obs_momentum:
-      threshold: 9.909721090874676
+      threshold: 9.14731065988837
       unit: N m
-      fault_free_max: 6.606480727249783
+      fault_free_max: 6.098207106592247
       dynamic:
-        base: 9.180940415299329
+        base: 7.682058837157159
         slopes:
         - 0.0
-        - 0.7067746401483829
+        - 0.9736212166330267
         - 0.0
         - 0.0
-        - 0.26153196464670714
+        - 1.4387819726385696
+    chg_obs_momentum:
+      threshold: 2.0693220829630308
+      unit: N m
+      fault_free_max: 1.3795480553086872
+      dynamic:
+        base: 0.7977818378688247
+        slopes:
+        - 0.0
+        - 0.7853404322296988
+        - 0.0
+        - 0.0
+        - 1.266609081772563
     cusum_obs_q:
       threshold: 531.3972022729472
       unit: '-'
       fault_free_max: 354.26480151529813
     cusum_obs_tau_ext:
-      threshold: 2459.9972245918434
+      threshold: 3288.4087511758407
       unit: '-'
-      fault_free_max: 1639.9981497278957
+      fault_free_max: 2192.272500783894
     cusum_obs_momentum:
-      threshold: 3109.790813732493
+      threshold: 4069.2034289116036
       unit: '-'
-      fault_free_max: 2073.193875821662
+      fault_free_max: 2712.802285941069
     cusum_obs_tau_cmd:
       threshold: 22.095609328530273
       unit: '-'
@@ -500,13 +522,13 @@ fdi_thresholds:
       unit: '-'
       fault_free_max: 13.247237718291451
     glr_obs_tau_ext:
-      threshold: 33.104831696422785
+      threshold: 32.36976683826976
       unit: '-'
-      fault_free_max: 22.06988779761519
+      fault_free_max: 21.579844558846506
     glr_obs_momentum:
-      threshold: 40.478836931392046
+      threshold: 39.91824706113666
       unit: '-'
-      fault_free_max: 26.985891287594697
+      fault_free_max: 26.61216470742444
     glr_obs_tau_cmd:
       threshold: 9.901662906612858
       unit: '-'

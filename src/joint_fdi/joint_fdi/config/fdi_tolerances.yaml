@@ -62,6 +62,13 @@ fdi_tolerances:
         link angle lies within this band (rad), on the side the deflection last moved to,
         turning over relaxation_rad of deflection (the reference joint: hysteresis torque
         A/alpha = 4.5 N m over K = 30200 N m/rad, 1/alpha = 2.5e-4 rad)
+    link_friction:
+      fields: [link_coulomb_friction_nm, link_viscous_friction_nms_per_rad]
+      drifts: true
+      relative: [-0.30, 0.50]
+      doc: >-
+        link bearing friction x0.7 .. x1.5 around the model's (a bearing warms up, its grease
+        ages)
     motor_friction:
       drifts: true
       friction: [-0.30, 0.50]

@@ -194,8 +194,8 @@ def _drive_or_mechanics_suspect(f: tuple, line_observer: bool) -> str:
     if sum(obs_i) == 1:
         return f'current_sensor_{obs_i.index(True) + 1}'
     if _any(f, 'par_none', 'par_iso_q', 'par_iso_theta_m', 'par_iso_tau_j', 'obs_tau_ext',
-            'obs_momentum', 'lim_tau_j', 'obs_tau_d', 'obs_tau_f', 'est_k_rls', 'est_n_rls',
-            'spec_pos_amp', 'spec_dir_amp'):
+            'obs_momentum', 'chg_obs_momentum', 'lim_tau_j', 'obs_tau_d', 'obs_tau_f',
+            'est_k_rls', 'est_n_rls', 'spec_pos_amp', 'spec_dir_amp'):
         # the motor-side balance fails with the measured tau_J but holds with tau_J replaced by
         # K (theta_m/N - q) (5.54): the torque sensor (the idea of 5.4)
         if f[_I['par_none']] and f[_I['par_iso_q']] and f[_I['par_iso_theta_m']] \

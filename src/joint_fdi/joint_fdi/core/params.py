@@ -66,6 +66,14 @@ class ModelParams(Validated):
     gravity_m_s2: float = _f('m/s^2', 0.0, doc='g')
     gravity_angle_offset_rad: float = _f('rad', -math.pi, math.pi,
                                          doc='tau_g = m g l_c sin(q + offset)')
+    link_coulomb_friction_nm: float = _f(
+        'N m', 0.0, default=0.0,
+        doc='F_c,l, Coulomb friction of the link bearing, subtracted from the link-side '
+            'balance (tau_ext^, the momentum observer) as F_c,l tanh(dq^ / v_rest) (0: none, '
+            'as thesis eq. 5.22)')
+    link_viscous_friction_nms_per_rad: float = _f(
+        'N m s/rad', 0.0, default=0.0,
+        doc='F_v,l, viscous friction of the link bearing (link-side balance, as F_c,l)')
     tau_j_noise_std_nm: float = _f(
         'N m', 0.0, lo_open=True, default=0.03,
         doc='noise standard deviation of the tau_J reading at the sample rate (the reference '
@@ -129,6 +137,15 @@ class ProcessingParams(Validated):
     glr_window_s: float = _f(
         's', 0.0, 10.0, lo_open=True, default=0.128,
         doc='longest window of the GLR test (windows of 4 samples, doubling up to this)')
+    change_fast_s: float = _f(
+        's', 0.0, 10.0, lo_open=True, default=0.02,
+        doc='time constant of the fast mean of the change residuals (chg_*: noise and '
+            'quantization averaged)')
+    change_slow_s: float = _f(
+        's', 0.0, 1e3, lo_open=True, default=1.0,
+        doc='time constant of the slow mean the change residuals (chg_*) subtract: a change '
+            'slower than this is followed (an unknown constant load, a drift), a faster one '
+            'shows')
     noise_window_s: float = _f(
         's', 0.0, 10.0, lo_open=True, default=0.05,
         doc='window of the noise-level estimates (sig_noise_*; at least 16 samples)')
@@ -138,6 +155,10 @@ class ProcessingParams(Validated):
         if self.current_source not in CURRENT_SOURCES:
             raise FdiParameterError(f'processing.current_source must be one of {CURRENT_SOURCES}, '
                                     f'got {self.current_source!r}')
+        if self.change_slow_s <= self.change_fast_s:
+            raise FdiParameterError(
+                f'processing.change_slow_s ({self.change_slow_s:g} s) must be longer than '
+                f'processing.change_fast_s ({self.change_fast_s:g} s)')
 
 
 @dataclass(frozen=True)

@@ -52,8 +52,8 @@ from joint_fdi.core.signals import (
     G_CMD, G_I, G_IQ, G_Q, G_SW, G_THM, G_TJ, G_UDC, IN_DUTY_A, IN_I1, IN_I2, IN_I3, IN_IQ, IN_Q,
     IN_TAU_J, IN_TAU_M_DES, IN_THETA_M, IN_UDC, N_GROUPS, N_IN, N_RES, R_EST_K, R_EST_K_RLS,
     R_EST_N, R_EST_N_RLS, R_LIM_DQ, R_LIM_DTHM, R_LIM_I1, R_LIM_IQ, R_LIM_ISUM, R_LIM_TJ, R_LIM_UDC,
-    R_OBS_I1, R_OBS_MOM, R_OBS_Q, R_OBS_TCMD, R_OBS_TD, R_OBS_TEXT, R_OBS_TF, R_OBS_TM, R_PAR_I1,
-    R_PAR_NONE, R_PAR_Q, R_PAR_THM, R_PAR_TJ,
+    R_CHG_MOM, R_OBS_I1, R_OBS_MOM, R_OBS_Q, R_OBS_TCMD, R_OBS_TD, R_OBS_TEXT, R_OBS_TF,
+    R_OBS_TM, R_PAR_I1, R_PAR_NONE, R_PAR_Q, R_PAR_THM, R_PAR_TJ,
 )
 
 TWO_PI = 2.0 * math.pi
@@ -66,8 +66,8 @@ ZETA = 1.0 / math.sqrt(2.0)      # Butterworth damping of the low-pass different
  P_OBS_A, P_OBS_B, P_NSUB, P_OBS_AS, P_OBS_BS,
  P_VF_A00, P_VF_A01, P_VF_A10, P_VF_A11, P_VF_B0, P_VF_B1, P_VF_W,
  P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W, P_KO, P_VREST,
- P_RLS_SPEED) = range(44)
-P_LEN = 44
+ P_RLS_SPEED, P_FCL, P_FVL, P_CHG_AF, P_CHG_AS) = range(48)
+P_LEN = 48
 TRACE_MAX = 256                  # PWM periods per sample the state can hold
 CURRENT_LINE = 1.0
 CURRENT_IQ = 2.0
@@ -101,7 +101,8 @@ S_AVAIL = S_HOLD + N_IN          # 1 per available group (set by fdi_init)
 S_SEEN = S_AVAIL + N_GROUPS      # 1 once the group has delivered a valid sample
 S_MOM = S_SEEN + N_GROUPS        # momentum observer: integral, initial momentum, residual
 S_OP = S_MOM + 3                 # operating point of the sample (OP_* slots)
-S_LEN = S_OP + 5
+S_CHG = S_OP + 5                 # change residual: fast mean, slow mean, started
+S_LEN = S_CHG + 3
 #: operating point (dynamic thresholds): |dq^|, |ddq^|, |tau_J| (filtered), |dtheta_m / N| and
 #: the nearness to rest exp(-(dtheta_m / (N v_rest))^2), 1 at a velocity reversal, where the
 #: friction's presliding regime makes the model residuals largest
@@ -169,6 +170,10 @@ def parameter_vector(params: FdiParams, current_mode: float) -> NDArray[np.float
     pv[P_KO] = pr.momentum_gain_per_s
     pv[P_VREST] = pr.rest_speed_rad_s
     pv[P_RLS_SPEED] = pr.rls_min_speed_rad_s
+    pv[P_FCL] = m.link_coulomb_friction_nm
+    pv[P_FVL] = m.link_viscous_friction_nms_per_rad
+    pv[P_CHG_AF] = -math.expm1(-t / pr.change_fast_s)
+    pv[P_CHG_AS] = -math.expm1(-t / pr.change_slow_s)
     return pv
 
 
@@ -499,8 +504,11 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
     r[R_OBS_TD] = td
     r[R_OBS_TM] = tm
     # link acceleration from theta_m and tau_J (q^, 5.46): the link encoder's resolution is too
-    # coarse to differentiate twice (the thesis' own caveat to 5.22)
-    r[R_OBS_TEXT] = tj_f + td - ml * ddq_h - pv[P_MGL] * math.sin(q_f + pv[P_GOFF])
+    # coarse to differentiate twice (the thesis' own caveat to 5.22); the link bearing's
+    # friction (beyond the thesis) at the link speed of q^ as well
+    tau_g = pv[P_MGL] * math.sin(q_f + pv[P_GOFF])
+    tau_fl = pv[P_FCL] * math.tanh(dq_h / pv[P_VREST]) + pv[P_FVL] * dq_h
+    r[R_OBS_TEXT] = tj_f + td - ml * ddq_h - tau_g - tau_fl
     r[R_OBS_TCMD] = tm - cmd_f
     r[R_OBS_Q] = q_h - q
     # generalized momentum of the link (beyond the thesis, outlook 7.2): p = M dq^ needs the
@@ -509,10 +517,11 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
     p_mom = ml * dq_h
     if st[S_N] == 0.0:
         st[S_MOM + 1] = p_mom
-    st[S_MOM] += t * (tj_f + td - pv[P_MGL] * math.sin(q_f + pv[P_GOFF]) + st[S_MOM + 2])
+    st[S_MOM] += t * (tj_f + td - tau_g - tau_fl + st[S_MOM + 2])
     r_mom = pv[P_KO] * (p_mom - st[S_MOM + 1] - st[S_MOM])
     st[S_MOM + 2] = r_mom
     r[R_OBS_MOM] = r_mom
+    r[R_CHG_MOM] = 0.0       # set after the evaluation check (at the end)
     st[S_OP] = abs(dq_h)
     st[S_OP + 1] = abs(ddq_h)
     st[S_OP + 2] = abs(tj_f)
@@ -627,6 +636,26 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
                     off = True
         if off or not used:
             r[i] = np.nan
+    # ---- chg_obs_momentum (beyond the thesis): the momentum residual's fast mean minus its slow
+    # mean, exponential (processing.change_fast_s, change_slow_s), started on the residual's
+    # first evaluated sample and restarted after a sample where it (or the change residual
+    # itself) is not evaluated.  A step of the link-side balance shows whole after a few fast
+    # time constants and fades with the slow one; a constant (an unknown load) or a change
+    # slower than change_slow_s (a drift) does not show.  (Inline: as a called function it
+    # cost 2 us per step in the compiled loops.)
+    x_m = r[R_OBS_MOM]
+    if not math.isfinite(x_m) or r[R_CHG_MOM] != r[R_CHG_MOM]:
+        st[S_CHG + 2] = 0.0
+        r[R_CHG_MOM] = np.nan
+    else:
+        if st[S_CHG + 2] == 0.0:
+            st[S_CHG] = x_m
+            st[S_CHG + 1] = x_m
+            st[S_CHG + 2] = 1.0
+        else:
+            st[S_CHG] += pv[P_CHG_AF] * (x_m - st[S_CHG])
+            st[S_CHG + 1] += pv[P_CHG_AS] * (x_m - st[S_CHG + 1])
+        r[R_CHG_MOM] = st[S_CHG] - st[S_CHG + 1]
     return used_trace
 
 

@@ -104,7 +104,12 @@ RESIDUALS: tuple[Residual, ...] = (
        '|U_dc - U_dc,nominal|'),
     _R('obs_momentum', 'N m', _OBS, ('link_encoder', 'motor_encoder', 'joint_torque'),
        'beyond: 7.2 (generalized momentum)',
-       'link-side momentum observer: K_O (M dq^ - int(tau_J + tau_D^ - tau_g(q) + r) dt)'),
+       'link-side momentum observer: K_O (M dq^ - int(tau_J + tau_D^ - tau_g(q) - tau_fl(dq^) '
+       '+ r) dt)'),
+    _R('chg_obs_momentum', 'N m', _OBS, ('link_encoder', 'motor_encoder', 'joint_torque'),
+       'beyond: 7.2 (change of the generalized momentum residual)',
+       'obs_momentum, its fast mean minus its slow mean: an abrupt change of the link-side '
+       'torque balance, with an unknown constant load (and drifts) removed'),
 )
 #: residuals the change detection (CUSUM and GLR on the residual normalized by its threshold,
 #: thesis outlook 7.2) watches: the model residuals whose faults are small and persistent
@@ -151,9 +156,9 @@ N_RES = len(RESIDUALS)
  R_EST_K, R_EST_N, R_EST_K_RLS, R_EST_N_RLS,
  R_OBS_TD, R_OBS_TM, R_OBS_TF, R_OBS_TEXT, R_OBS_TCMD, R_OBS_Q, R_OBS_I1, R_OBS_I2, R_OBS_I3,
  R_PAR_NONE, R_PAR_I1, R_PAR_I2, R_PAR_I3, R_PAR_Q, R_PAR_THM, R_PAR_TJ,
- R_LIM_UDC, R_OBS_MOM) = range(RESIDUAL_INDEX['obs_momentum'] + 1)
+ R_LIM_UDC, R_OBS_MOM, R_CHG_MOM) = range(RESIDUAL_INDEX['chg_obs_momentum'] + 1)
 #: the residuals the compiled kernel computes (the change statistics follow them)
-N_KERNEL = R_OBS_MOM + 1
+N_KERNEL = R_CHG_MOM + 1
 N_CHANGE = len(CHANGE_BASES)
 CHANGE_BASE_INDEX = tuple(RESIDUAL_INDEX[b] for b in CHANGE_BASES)
 R_CUSUM0 = RESIDUAL_INDEX[f'cusum_{CHANGE_BASES[0]}']

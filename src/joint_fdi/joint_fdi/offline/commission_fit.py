@@ -29,14 +29,17 @@ G_STD = 9.81
 CUTOFF_FRACTION = 0.2
 #: residuals resting on each part of the model (kernel structure, residual_kernel docstring)
 SPRING_RESIDUALS = ('est_k', 'est_n', 'est_k_rls', 'est_n_rls', 'obs_q', 'par_iso_q',
-                    'par_iso_theta_m', 'par_iso_tau_j', 'obs_tau_ext', 'obs_momentum')
+                    'par_iso_theta_m', 'par_iso_tau_j', 'obs_tau_ext', 'obs_momentum',
+                    'chg_obs_momentum')
 #: everything mechanical rests on the gear ratio (known: 1 with a link-side motor angle)
 GEAR_RESIDUALS = SPRING_RESIDUALS + ('obs_tau_d', 'obs_tau_f', 'par_none', 'par_iso_i1',
                                      'par_iso_i2', 'par_iso_i3', 'spec_pos_amp', 'spec_dir_amp')
 MOTOR_RESIDUALS = ('obs_tau_m', 'obs_tau_f', 'obs_tau_cmd', 'par_none', 'par_iso_i1',
                    'par_iso_i2', 'par_iso_i3', 'par_iso_q', 'par_iso_theta_m', 'par_iso_tau_j',
                    'spec_pos_amp', 'spec_dir_amp')
-LINK_RESIDUALS = ('obs_tau_ext', 'obs_momentum')
+LINK_RESIDUALS = ('obs_tau_ext', 'obs_momentum', 'chg_obs_momentum')
+#: the link bearing's friction in the FDI model (0 where the commissioning cannot identify it)
+LINK_FRICTION_FIELDS = ('link_coulomb_friction_nm', 'link_viscous_friction_nms_per_rad')
 #: the line-current observer needs R, L and the BEMF constant, which commissioning does not
 #: identify yet (it would need a fit of the phase voltage equation on the switching states)
 LINE_OBSERVER = ('obs_i1', 'obs_i2', 'obs_i3')
@@ -162,8 +165,10 @@ def _link(segs, gear, damping, est, disabled):
                           'gravity_mass_length_kgm',
                           note=f'first harmonic A sin(q + phi) of the gravity over the link '
                                f'angles seen, phi = {math.atan2(b, a):.4f} rad')
-    for n, u in (('F_cl', 'N m'), ('F_vl', 'N m s/rad')):
-        est[n] = estimate(li, n, u)
+    for n, u, f in (('F_cl', 'N m', 'link_coulomb_friction_nm'),
+                    ('F_vl', 'N m s/rad', 'link_viscous_friction_nms_per_rad')):
+        est[n] = estimate(li, n, u, f, note='the FDI models the link friction only where it is '
+                                            'identified and positive (else 0, as thesis 5.22)')
     if not est['M'].identifiable:
         _disable(disabled, LINK_RESIDUALS, f'link inertia not identified: {est["M"].note}')
     return li
@@ -201,6 +206,11 @@ def _model_fields(base: FdiParams, est: dict, gravity_phase: float, recs, used: 
             ok = math.isfinite(e.value) and (e.value > 0.0 or e.model_field in (
                 'damping_nms_per_rad', 'gravity_mass_length_kgm'))
             model[e.model_field] = e.value if ok else 1.0
+    for f in LINK_FRICTION_FIELDS:
+        # no friction model where it is not identified: 0 is the thesis's link balance, not a
+        # placeholder (the link residuals read it; their cross-validated thresholds cover it)
+        e = next((e for e in est.values() if e.model_field == f), None)
+        model[f] = e.value if e is not None and e.identifiable and e.value > 0.0 else 0.0
     model['stiffness_a2_nm_per_rad3'] = 0.0
     model['stiffness_a3_nm_per_rad5'] = 0.0
     model['gravity_m_s2'] = G_STD
@@ -224,7 +234,8 @@ def _model_fields(base: FdiParams, est: dict, gravity_phase: float, recs, used: 
         placeholders.append('bus_voltage_v')
     model.update(noise_levels(recs, base, keeps))
     for e in est.values():
-        if e.model_field and not e.identifiable and e.model_field not in placeholders:
+        if e.model_field and not e.identifiable and e.model_field not in placeholders \
+                and e.model_field not in LINK_FRICTION_FIELDS:
             placeholders.append(e.model_field)
     return d, tuple(placeholders)
 

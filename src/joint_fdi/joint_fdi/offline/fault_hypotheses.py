@@ -124,6 +124,11 @@ def friction_hypothesis(tg: str, t, u, res, params: FdiParams, lo: int, j_end: i
     if not np.all(np.isfinite(pos)) or ok.sum() < 2 * MIN_PRE:
         return None
     _, v, acc = svf_lowpass(pos, pr.model_filter_hz, period)
+    if tg == 'link':
+        # tau_ext^ has the model's link friction taken out (residual_kernel): add it back, the
+        # fault scales the whole friction
+        r = r + m.link_coulomb_friction_nm * np.tanh(v / pr.rest_speed_rad_s) \
+            + m.link_viscous_friction_nms_per_rad * v
     pre = ok & (np.arange(r.size) < j_end - lo)
     if pre.sum() < MIN_PRE:
         return None

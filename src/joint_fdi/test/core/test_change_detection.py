@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 
 from joint_fdi.core.change_detection import CAP_FACTOR, ChangeDetector, change_parameters
 from joint_fdi.core.detector import FdiCore
@@ -163,7 +164,8 @@ def test_dynamic_calibration_bounds_every_fault_free_sample():
 
 def test_momentum_observer_converges_to_a_constant_external_torque():
     fp = replace_model(FP, gravity_mass_length_kgm=0.0, damping_nms_per_rad=0.0,
-                       stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+                       stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0,
+                       link_coulomb_friction_nm=0.0, link_viscous_friction_nms_per_rad=0.0)
     m = fp.model
     t = np.arange(3000) * 1e-3
     w0 = math.pi
@@ -182,6 +184,52 @@ def test_momentum_observer_converges_to_a_constant_external_torque():
     np.testing.assert_allclose(out.residuals[1500:, RESIDUAL_INDEX['obs_tau_ext']], -c,
                                atol=2e-2 * c)
     assert out.op.shape == (3000, N_OP) and np.all(out.op[1000:, 4] <= 1.0)
+
+
+def test_link_friction_is_part_of_the_balance_and_the_change_residual_is_its_two_means():
+    """A link bearing's friction in the model leaves the momentum residual on the external
+    torque alone; chg_obs_momentum is its fast minus its slow exponential mean (scipy)."""
+    f_c, f_v = 1.2, 0.5
+    fp = replace_model(FP, gravity_mass_length_kgm=0.0, damping_nms_per_rad=0.0,
+                       stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0,
+                       link_coulomb_friction_nm=f_c, link_viscous_friction_nms_per_rad=f_v)
+    m, pr = fp.model, fp.processing
+    t = np.arange(4000) * 1e-3
+    w0 = math.pi
+    q = 0.08 * np.sin(w0 * t)
+    dq = 0.08 * w0 * np.cos(w0 * t)
+    ddq = -0.08 * w0 ** 2 * np.sin(w0 * t)
+    c = np.where(t >= 2.0, 3.0, 1.0)            # an external torque that steps at 2 s
+    # M ddq = tau_J - tau_fl(dq) + c: dq of the signals' own q^ (filtered) is what the FDI
+    # sees; with the exact speed here the balance holds to the filter's lag
+    tau_j = m.link_inertia_kgm2 * ddq + f_c * np.tanh(dq / pr.rest_speed_rad_s) + f_v * dq - c
+    theta_m = m.gear_ratio * (q + tau_j / m.stiffness_nm_per_rad)
+    rec = from_signals(t, dict(q=q, theta_m=theta_m, tau_j=tau_j))
+    out = FdiCore(fp, Thresholds(values=np.full(N_RES, np.inf)), rec.groups).run(
+        rec.t, rec.u, rec.valid)
+    r = out.residuals[:, RESIDUAL_INDEX['obs_momentum']]
+    settled = (t > 1.0) & (t < 2.0) | (t > 3.0)
+    np.testing.assert_allclose(r[settled], c[settled], atol=0.05)
+    # the same signals against a model without the friction: off by the friction
+    fp0 = replace_model(fp, link_coulomb_friction_nm=0.0, link_viscous_friction_nms_per_rad=0.0)
+    r0 = FdiCore(fp0, Thresholds(values=np.full(N_RES, np.inf)), rec.groups).run(
+        rec.t, rec.u, rec.valid).residuals[:, RESIDUAL_INDEX['obs_momentum']]
+    assert np.nanmax(np.abs(r0[settled] - c[settled])) > 0.8 * f_c
+    # chg_obs_momentum: the two exponential means of obs_momentum, from its first sample
+    chg = out.residuals[:, RESIDUAL_INDEX['chg_obs_momentum']]
+    ok = np.isfinite(r)
+    assert np.array_equal(np.isfinite(chg), ok)
+    x = r[ok]
+    means = []
+    for tau in (pr.change_fast_s, pr.change_slow_s):
+        a = -math.expm1(-pr.sample_period_s / tau)
+        y, _ = lfilter([a], [1.0, a - 1.0], x[1:], zi=[(1.0 - a) * x[0]])
+        means.append(np.concatenate([[x[0]], y]))
+    np.testing.assert_allclose(chg[ok], means[0] - means[1], atol=1e-9)
+    # the step shows whole (2 N m) and fades with the slow time constant; before it, ~0
+    k = np.searchsorted(t, 2.0)
+    assert abs(chg[k - 1]) < 0.1 and chg[k + 150] > 1.6
+    assert abs(chg[-1]) < 2.0 * math.exp(-1.9 / pr.change_slow_s) + 0.1
 
 
 def test_consequence_of_a_sensor_fault_keeps_its_verdict_for_the_hold_only():
@@ -231,3 +279,13 @@ def test_the_tolerance_term_is_a_dead_zone_of_the_change_tests():
         x = row.copy()
         det.step(x, thr[k], tol[k])
         assert x[R_CUSUM0] == beyond[k, R_CUSUM0]
+
+
+@pytest.mark.parametrize('fast, slow', [(1.0, 1.0), (0.5, 0.1)])
+def test_change_residual_time_constants_must_be_ordered(fast, slow):
+    from joint_fdi.core.params import FdiParameterError, fdi_params_from_mapping
+    from joint_msgs_py.typed_params import to_dict
+    d = to_dict(FP)
+    d['processing'].update(change_fast_s=fast, change_slow_s=slow)
+    with pytest.raises(FdiParameterError, match='change_slow_s .* must be longer'):
+        fdi_params_from_mapping(d)

@@ -113,6 +113,7 @@ def _flags(*names):
     (('obs_tau_cmd', 'obs_i2'), 'inverter_motor'),
     (('obs_tau_ext', 'lim_tau_j'), 'mechanics'),
     (('obs_momentum',), 'mechanics'),
+    (('chg_obs_momentum',), 'mechanics'),  # a step of the link balance: load or its sensor
     (('lim_u_dc',), 'power_source'),
     (('lim_u_dc', 'obs_i1', 'obs_i2', 'obs_i3'), 'bus_voltage_sensor'),
     (('cusum_obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m'), 'torque_sensor'),

@@ -96,7 +96,7 @@ def test_after_commissioning_keeps_what_drifts_around_the_joint():
     from joint_fdi.core.params import replace_model
     tol = ModelTolerances.load()
     drifting = {'winding_resistance', 'magnet_constant', 'bus_voltage', 'torque_sensor_offset',
-                'motor_friction'}
+                'motor_friction', 'link_friction'}
     assert {e.name for e in tol.entries if e.drifts} == drifting
     kept, notes = tol.after_commissioning(FP)
     assert set(kept.names) == drifting and set(notes) == set(tol.names)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from joint_fdi.core.detector import FdiCore
-from joint_fdi.core.params import load_fdi_params
+from joint_fdi.core.params import load_fdi_params, replace_model
 from joint_fdi.core.recording import from_signals
 from joint_fdi.core.signals import INPUT_NAMES, N_RES
 from joint_fdi.core.signals import RESIDUAL_INDEX as RI
@@ -54,11 +54,15 @@ def test_output_observer_and_parity_with_true_signals(run):
     assert np.nanmax(np.abs(r[:, RI['obs_q']])) < 4.5 / 30200 * 1.1
     # motor-side balance: friction reversals and cogging (15 mN m) are what remains
     assert np.nanmax(np.abs(r[:, RI['par_none']])) < 0.06
-    # tau_ext^ with the gravity model: the link bearing's LuGre friction remains (Coulomb 1 N m,
-    # stiction 1.3 N m, plus its bristle damping at reversals)
+    # tau_ext^ with the gravity and the link bearing's Coulomb friction (1 N m) modelled: the
+    # LuGre friction's stiction (1.3 N m) and its bristle dynamics at reversals remain
     tau_ext = r[:, RI['obs_tau_ext']]
     assert np.nanmax(np.abs(tau_ext)) < 2.0
-    assert np.nanmedian(np.abs(tau_ext)) == pytest.approx(1.0, abs=0.1)
+    assert np.nanmedian(np.abs(tau_ext)) < 0.1
+    # without the friction model the balance is off by the friction (thesis 5.22)
+    fp0 = replace_model(load_fdi_params(), link_coulomb_friction_nm=0.0)
+    r0 = FdiCore(fp0, INF, rec.groups).run(rec.t, rec.u, rec.valid, rec.trace).residuals
+    assert np.nanmedian(np.abs(r0[:, RI['obs_tau_ext']])) == pytest.approx(1.0, abs=0.1)
 
 
 def test_recording_from_sim_is_measured_only(run):

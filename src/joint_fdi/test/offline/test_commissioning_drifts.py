@@ -75,3 +75,15 @@ def test_a_torque_constant_the_motion_does_not_pin_down_is_not_identified():
     assert {'obs_tau_m', 'par_none', 'obs_tau_d'} <= set(comm.disabled)
     lo, hi = est['k_m'].ci95
     assert lo <= true_km <= hi, (est['k_m'], true_km)
+
+
+def test_the_link_bearing_friction_is_commissioned_only_where_identified_and_physical():
+    """The link-side regression's Coulomb friction goes into the model (the plant's LuGre
+    bearing: Coulomb 1.0 N m, stiction 1.3 N m); its viscous term comes out negative (the
+    Stribeck drop a viscous line cannot follow) and is left out (0), never the datasheet's."""
+    comm = _commissioned('declared')
+    est, m = comm.model.estimates, comm.params.model
+    assert est['F_cl'].identifiable and 0.9 < est['F_cl'].value < 1.5
+    assert m.link_coulomb_friction_nm == est['F_cl'].value
+    assert est['F_vl'].value < 0.0 and m.link_viscous_friction_nms_per_rad == 0.0
+    assert 'link_coulomb_friction_nm' not in comm.model.placeholders
