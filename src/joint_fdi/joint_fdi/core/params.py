@@ -30,6 +30,11 @@ class FdiParameterError(ParameterError):
     """An FDI parameter file or value is invalid; the message names the field."""
 
 
+#: the link bearing's friction fields: written only where identified and positive, else 0
+#: (``fdi_commission``, ``identify``), never carried over from another joint's model
+LINK_FRICTION_FIELDS = ('link_coulomb_friction_nm', 'link_viscous_friction_nms_per_rad')
+
+
 @dataclass(frozen=True)
 class ModelParams(Validated):
     """The joint model the FDI uses (thesis Table 5.1; Table 6.1 for the prototype)."""

@@ -23,7 +23,10 @@ are marked *fixed*):
   B_m dtheta_m)``, so that d tau_f^/dt = L_f (tau_f - tau_f^)); tau_ext^ = tau_J + tau_D^ - M ddq
   - tau_g(q) (*fixed*: the motor-side tau_f of 5.22 does not act on the link; the gravity model
   is subtracted when its parameter is set; ddq is taken from q^ = theta_m/N - tau_J/K, 90 times
-  finer than the link encoder, instead of differentiating q twice); q^ = theta_m/N - tau_J/K
+  finer than the link encoder, instead of differentiating q twice; beyond the thesis the link
+  bearing's friction ``F_c,l tanh(dq^/v_rest) + F_v,l dq^`` is subtracted as well, in the
+  momentum observer too, whose fast-minus-slow mean is ``chg_obs_momentum``);
+  q^ = theta_m/N - tau_J/K
   (5.46, *fixed* from 5.23, which divides a torque by N); the line-current observer 5.25-5.36, an
   exact discretization of
   ``(L - M) di/dt = v_ph - R i - e`` driven by the controller's switching states (period-mean

@@ -15,7 +15,9 @@ import math
 import numpy as np
 
 from joint_fdi.core.noise_level import N_NOISE, REFERENCE_FIELD, NoiseDetector, references
-from joint_fdi.core.params import FdiParameterError, FdiParams, fdi_params_from_mapping
+from joint_fdi.core.params import (
+    LINK_FRICTION_FIELDS, FdiParameterError, FdiParams, fdi_params_from_mapping,
+)
 from joint_fdi.core.recording import Recording
 from joint_fdi.core.signals import G_UDC, IN_UDC, NOISE_SENSORS, RESIDUALS
 from joint_fdi.offline.commission_model import (
@@ -38,8 +40,6 @@ MOTOR_RESIDUALS = ('obs_tau_m', 'obs_tau_f', 'obs_tau_cmd', 'par_none', 'par_iso
                    'par_iso_i2', 'par_iso_i3', 'par_iso_q', 'par_iso_theta_m', 'par_iso_tau_j',
                    'spec_pos_amp', 'spec_dir_amp')
 LINK_RESIDUALS = ('obs_tau_ext', 'obs_momentum', 'chg_obs_momentum')
-#: the link bearing's friction in the FDI model (0 where the commissioning cannot identify it)
-LINK_FRICTION_FIELDS = ('link_coulomb_friction_nm', 'link_viscous_friction_nms_per_rad')
 #: the line-current observer needs R, L and the BEMF constant, which commissioning does not
 #: identify yet (it would need a fit of the phase voltage equation on the switching states)
 LINE_OBSERVER = ('obs_i1', 'obs_i2', 'obs_i3')

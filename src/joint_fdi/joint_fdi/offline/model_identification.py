@@ -48,7 +48,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from joint_fdi.core.params import (
-    FdiParameterError, FdiParams, dump_fdi_params, fdi_params_from_mapping, load_fdi_params,
+    LINK_FRICTION_FIELDS, FdiParameterError, FdiParams, dump_fdi_params, fdi_params_from_mapping,
+    load_fdi_params,
 )
 from joint_fdi.core.recording import Recording
 from joint_fdi.offline.model_regressions import (
@@ -115,13 +116,17 @@ class Identification:
     def to_params(self, base: FdiParams, set_friction_gain: bool = False) -> FdiParams:
         """``base`` with the identified model fields written in (everything else kept).
 
-        Parameters not identifiable keep their ``base`` value.  The spring is written as linear
-        (``stiffness_a2/a3 = 0``).  ``set_friction_gain`` also writes the proposed L_f
-        (``processing.friction_gain_per_s``).
+        Parameters not identifiable keep their ``base`` value, except the link bearing's
+        friction: identified and positive, or 0 (the thesis's link balance -- never the base
+        joint's friction).  The spring is written as linear (``stiffness_a2/a3 = 0``).
+        ``set_friction_gain`` also writes the proposed L_f (``processing.friction_gain_per_s``).
         """
         d = to_dict(base)
         model = d['model']
         for e in self.estimates.values():
+            if e.model_field in LINK_FRICTION_FIELDS:
+                model[e.model_field] = e.value if e.identifiable and e.value > 0.0 else 0.0
+                continue
             if not e.model_field or not e.identifiable:
                 continue
             if e.model_field == 'gravity_mass_length_kgm':

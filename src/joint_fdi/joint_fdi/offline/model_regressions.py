@@ -282,8 +282,10 @@ def link_regression(run: FilteredRun, gear_ratio: float, offset_rad: float,
                                'gravity_mass_length_kgm',
                                note=f'gravity offset {offset_rad} rad taken from the base '
                                     'parameters'),
-           'F_c,l': Estimate('F_c,l', 'N m', float(th[2]), float(se[2]), 'link'),
-           'F_v,l': Estimate('F_v,l', 'N m s/rad', float(th[3]), float(se[3]), 'link')}
+           'F_c,l': Estimate('F_c,l', 'N m', float(th[2]), float(se[2]), 'link',
+                             'link_coulomb_friction_nm'),
+           'F_v,l': Estimate('F_v,l', 'N m s/rad', float(th[3]), float(se[3]), 'link',
+                             'link_viscous_friction_nms_per_rad')}
     return est, reg, (float(th[4]), float(se[4]))
 
 

@@ -112,6 +112,13 @@ def test_report_and_to_params(sim_ident):
     if not sim_ident['d'].identifiable:
         assert out.model.damping_nms_per_rad == base.model.damping_nms_per_rad
     assert out.processing == base.processing
+    # the link bearing's friction: the regression's where identified and positive, else 0
+    for name, field in (('F_c,l', 'link_coulomb_friction_nm'),
+                        ('F_v,l', 'link_viscous_friction_nms_per_rad')):
+        e = sim_ident[name]
+        want = e.value if e.identifiable and e.value > 0.0 else 0.0
+        assert getattr(out.model, field) == want, (name, e)
+    assert 0.9 < out.model.link_coulomb_friction_nm < 1.5     # the plant's LuGre: 1.0 / 1.3 N m
     lf = sim_ident.to_params(base, set_friction_gain=True).processing.friction_gain_per_s
     assert_allclose(lf, 2 * np.pi * base.processing.model_filter_hz / 3.0)
     rep = sim_ident.report()
