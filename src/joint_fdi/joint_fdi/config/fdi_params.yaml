@@ -35,6 +35,7 @@
       rls_forgetting: 0.998
       rls_min_deflection_rad: 0.0
       rls_min_speed_rad_s: 0.03          # the RLS estimators learn while the joint moves
+      rls_confidence_sigmas: 3.0         # est_*_rls: the deviation beyond 3 standard errors
       warmup_s: 0.3
       recovery_s: 0.1
       current_source: auto
@@ -42,6 +43,7 @@
       align_window_s: 0.5                # a loaded 2-core machine stalls one topic by tens of ms
       momentum_gain_per_s: 50.0          # K_O of the momentum observer (beyond the thesis)
       rest_speed_rad_s: 0.01             # near rest below this link speed (dynamic thresholds)
+      operating_point_hold_s: 0.02       # the operating point: decaying peaks over 20 ms
       cusum_drift: 0.25                  # CUSUM drift, in thresholds (change detection)
       change_clip: 3.0                   # change tests clip r/threshold to +- this
       glr_window_s: 0.128                # longest GLR window (4 samples, doubling)

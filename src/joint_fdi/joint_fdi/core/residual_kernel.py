@@ -69,8 +69,8 @@ ZETA = 1.0 / math.sqrt(2.0)      # Butterworth damping of the low-pass different
  P_OBS_A, P_OBS_B, P_NSUB, P_OBS_AS, P_OBS_BS,
  P_VF_A00, P_VF_A01, P_VF_A10, P_VF_A11, P_VF_B0, P_VF_B1, P_VF_W,
  P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W, P_KO, P_VREST,
- P_RLS_SPEED, P_FCL, P_FVL, P_CHG_AF, P_CHG_AS) = range(48)
-P_LEN = 48
+ P_RLS_SPEED, P_FCL, P_FVL, P_CHG_AF, P_CHG_AS, P_RLS_CI, P_OP_HOLD) = range(50)
+P_LEN = 50
 TRACE_MAX = 256                  # PWM periods per sample the state can hold
 CURRENT_LINE = 1.0
 CURRENT_IQ = 2.0
@@ -105,7 +105,8 @@ S_SEEN = S_AVAIL + N_GROUPS      # 1 once the group has delivered a valid sample
 S_MOM = S_SEEN + N_GROUPS        # momentum observer: integral, initial momentum, residual
 S_OP = S_MOM + 3                 # operating point of the sample (OP_* slots)
 S_CHG = S_OP + 5                 # change residual: fast mean, slow mean, started
-S_LEN = S_CHG + 3
+S_RLS_E2 = S_CHG + 3             # mean squared prediction error of the RLS of K, of N
+S_LEN = S_RLS_E2 + 2
 #: operating point (dynamic thresholds): |dq^|, |ddq^|, |tau_J| (filtered), |dtheta_m / N| and
 #: the nearness to rest exp(-(dtheta_m / (N v_rest))^2), 1 at a velocity reversal, where the
 #: friction's presliding regime makes the model residuals largest
@@ -177,6 +178,8 @@ def parameter_vector(params: FdiParams, current_mode: float) -> NDArray[np.float
     pv[P_FVL] = m.link_viscous_friction_nms_per_rad
     pv[P_CHG_AF] = -math.expm1(-t / pr.change_fast_s)
     pv[P_CHG_AS] = -math.expm1(-t / pr.change_slow_s)
+    pv[P_RLS_CI] = pr.rls_confidence_sigmas
+    pv[P_OP_HOLD] = math.exp(-t / pr.operating_point_hold_s)
     return pv
 
 
@@ -468,12 +471,30 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
     # excitation: the estimators learn only while the joint moves (at rest their regressor
     # is constant, and with forgetting the estimate wanders along the unexcited direction)
     moving = max(r[R_LIM_DQ], r[R_LIM_DTHM] / n) >= pv[P_RLS_SPEED]
+    # each estimate is compared with the model only beyond its own confidence interval:
+    # P_RLS_CI standard errors sqrt(P00 s2), s2 the forgetting mean of the squared prediction
+    # error (model error and noise; the parameter error while the estimate settles).  A short
+    # or narrow excitation (a link that moves 0.1 rad, the first motion after rest) leaves the
+    # estimate's gain and offset confounded: its deviation then lies within the interval.
+    ci = pv[P_RLS_CI]
     if moving and abs(defl) >= pv[P_RLS_MIN]:
-        rls_update(st, S_RLS_K, tj, phi, 1.0, lam, RLS_K_P0[0], RLS_K_P0[1])
-    r[R_EST_K_RLS] = st[S_RLS_K] - k
+        o = S_RLS_K
+        err = tj - (st[o] * phi + st[o + 1])
+        e2 = st[S_RLS_E2]
+        st[S_RLS_E2] = err * err if e2 == 0.0 else lam * e2 + (1.0 - lam) * err * err
+        rls_update(st, o, tj, phi, 1.0, lam, RLS_K_P0[0], RLS_K_P0[1])
+    dev = st[S_RLS_K] - k
+    wci = ci * math.sqrt(st[S_RLS_K + 2] * st[S_RLS_E2])
+    r[R_EST_K_RLS] = math.copysign(max(abs(dev) - wci, 0.0), dev)
     if moving:
-        rls_update(st, S_RLS_N, thm, den, 1.0, lam, RLS_N_P0[0], RLS_N_P0[1])
-    r[R_EST_N_RLS] = st[S_RLS_N] - n
+        o = S_RLS_N
+        err = thm - (st[o] * den + st[o + 1])
+        e2 = st[S_RLS_E2 + 1]
+        st[S_RLS_E2 + 1] = err * err if e2 == 0.0 else lam * e2 + (1.0 - lam) * err * err
+        rls_update(st, o, thm, den, 1.0, lam, RLS_N_P0[0], RLS_N_P0[1])
+    dev = st[S_RLS_N] - n
+    wci = ci * math.sqrt(st[S_RLS_N + 2] * st[S_RLS_E2 + 1])
+    r[R_EST_N_RLS] = math.copysign(max(abs(dev) - wci, 0.0), dev)
 
     # ---- filtered signals for observers and parity equations
     mf = P_MF_A00
@@ -525,11 +546,16 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
     st[S_MOM + 2] = r_mom
     r[R_OBS_MOM] = r_mom
     r[R_CHG_MOM] = 0.0       # set after the evaluation check (at the end)
-    st[S_OP] = abs(dq_h)
-    st[S_OP + 1] = abs(ddq_h)
-    st[S_OP + 2] = abs(tj_f)
-    st[S_OP + 3] = abs(w_f / n)
-    st[S_OP + 4] = math.exp(-(w_f / (n * pv[P_VREST])) ** 2)
+    # the operating point is each quantity's decaying peak (processing.operating_point_hold_s):
+    # the residuals come through filters and lag the signals, so that an envelope on the
+    # instantaneous |ddq^| would close when the acceleration crosses zero at a stop while the
+    # spring's transient still shows in the residuals
+    hold = pv[P_OP_HOLD]
+    st[S_OP] = max(abs(dq_h), hold * st[S_OP])
+    st[S_OP + 1] = max(abs(ddq_h), hold * st[S_OP + 1])
+    st[S_OP + 2] = max(abs(tj_f), hold * st[S_OP + 2])
+    st[S_OP + 3] = max(abs(w_f / n), hold * st[S_OP + 3])
+    st[S_OP + 4] = max(math.exp(-(w_f / (n * pv[P_VREST])) ** 2), hold * st[S_OP + 4])
 
     # ---- parity equations with friction observers (5.37-5.56)
     for v in range(N_VAR):

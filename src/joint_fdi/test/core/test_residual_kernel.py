@@ -105,18 +105,58 @@ def test_parameter_estimates_of_a_consistent_joint_are_exact():
     np.testing.assert_allclose(r[-200:, RI['est_n_rls']], 0.0, atol=1e-6 * n)
 
 
-def test_rls_tracks_a_stiffness_change_the_quotient_sees_too():
-    fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+def _with_processing(fp, **kw):
+    import dataclasses
+    return dataclasses.replace(fp, processing=dataclasses.replace(fp.processing, **kw))
+
+
+def _softened(fp):
+    """The synthetic joint getting 20 % softer at 2 s: tau_J stays, theta_m deflects more."""
     t, sig, _ = synthetic(fp, duration=4.0)
-    # the joint gets 20 % softer at 2 s: tau_J stays, theta_m deflects more
     k = fp.model.stiffness_nm_per_rad
     soft = t >= 2.0
     sig['theta_m'] = np.where(soft, fp.model.gear_ratio * (sig['q'] + sig['tau_j'] / (0.8 * k)),
                               sig['theta_m'])
+    return t, sig
+
+
+def test_rls_tracks_a_stiffness_change_the_quotient_sees_too():
+    fp = _with_processing(_params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0),
+                          rls_confidence_sigmas=0.0)
+    t, sig = _softened(fp)
     r = run(fp, t, sig)
     # 2 s after the change the data before it still weighs lambda^2000 = 1.8 % (forgetting 0.998)
     lam_weight = fp.processing.rls_forgetting ** 2000
+    k = fp.model.stiffness_nm_per_rad
     np.testing.assert_allclose(r[-100:, RI['est_k_rls']], -0.2 * k, rtol=1.5 * lam_weight)
+
+
+def test_rls_deviation_is_read_beyond_the_estimates_confidence_interval():
+    """With 3 standard errors (the default), the stiffness change reads as the raw deviation
+    less the interval: the same sign, a little smaller, and exactly the raw one with 0."""
+    fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+    assert fp.processing.rls_confidence_sigmas == 3.0
+    t, sig = _softened(fp)
+    ci = run(fp, t, sig)[-100:, RI['est_k_rls']]
+    raw = run(_with_processing(fp, rls_confidence_sigmas=0.0), t, sig)[-100:, RI['est_k_rls']]
+    assert np.all(raw < ci) and np.all(ci < 0.9 * raw)
+
+
+def test_rls_start_within_its_confidence_interval_is_no_deviation():
+    """A joint 0.3 rad from zero with a motor encoder 0.05 rad off (an offset the estimator's
+    bias term has to learn): its first samples cannot tell the gear ratio from the offset.
+    The raw estimate of N jumps by 0.06 before it settles; that jump lies within its
+    confidence interval, and the residual stays 0 while the estimate converges."""
+    fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+    t, sig, _ = synthetic(fp)
+    sig['q'] = 0.3 + sig['q']
+    m = fp.model
+    sig['theta_m'] = m.gear_ratio * (sig['q'] + sig['tau_j'] / m.stiffness_nm_per_rad) + 0.05
+    raw = run(_with_processing(fp, rls_confidence_sigmas=0.0), t, sig)[:, RI['est_n_rls']]
+    ci = run(fp, t, sig)[:, RI['est_n_rls']]
+    assert np.nanmax(np.abs(raw)) > 0.05
+    assert abs(raw[-1]) < 1e-3
+    np.testing.assert_array_equal(ci[~np.isnan(raw)], 0.0)
 
 
 def _at_rest_after_motion(fp):
@@ -135,16 +175,15 @@ def test_rls_estimators_learn_only_while_the_joint_moves():
     """At rest (constant regressor) the gated estimates stay where the motion left them; with
     the gate off, the noise of the held joint walks them along the direction rest does not
     excite (forgetting 0.998: a memory of 0.5 s)."""
-    import dataclasses
-    fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+    fp = _with_processing(_params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0),
+                          rls_confidence_sigmas=0.0)     # the raw estimates
     t, sig, rest = _at_rest_after_motion(fp)
     assert fp.processing.rls_min_speed_rad_s > 0.0
     r = run(fp, t, sig)
     k0 = int(np.argmax(rest)) + 100           # the velocity filters have seen the stop
     for name in ('est_k_rls', 'est_n_rls'):
         np.testing.assert_array_equal(r[k0:, RI[name]], r[k0, RI[name]])
-    ungated = dataclasses.replace(fp, processing=dataclasses.replace(
-        fp.processing, rls_min_speed_rad_s=0.0))
+    ungated = _with_processing(fp, rls_min_speed_rad_s=0.0)
     r0 = run(ungated, t, sig)
     wander = np.ptp(r0[k0:, RI['est_n_rls']])
     assert wander > 1e-3
