@@ -43,7 +43,6 @@
       align_window_s: 0.5                # a loaded 2-core machine stalls one topic by tens of ms
       momentum_gain_per_s: 50.0          # K_O of the momentum observer (beyond the thesis)
       rest_speed_rad_s: 0.01             # near rest below this link speed (dynamic thresholds)
-      operating_point_hold_s: 0.02       # the operating point: decaying peaks over 20 ms
       cusum_drift: 0.25                  # CUSUM drift, in thresholds (change detection)
       change_clip: 3.0                   # change tests clip r/threshold to +- this
       glr_window_s: 0.128                # longest GLR window (4 samples, doubling)

@@ -159,11 +159,6 @@ class ProcessingParams(Validated):
         doc='est_k_rls / est_n_rls are the distance of the model value from the estimate\'s '
             'confidence interval of this many standard errors (sqrt(P00) times the RMS '
             'prediction error; 0: the raw estimate minus the model)')
-    operating_point_hold_s: float = _f(
-        's', 0.0, 10.0, lo_open=True, default=0.02,
-        doc='the operating point of the dynamic thresholds is the decaying peak of |dq^|, '
-            '|ddq^|, |tau_J|, |dtheta_m/N| and the nearness to rest over this time constant '
-            '(the residuals lag the signals through their filters)')
 
     def __post_init__(self) -> None:
         super().__post_init__()

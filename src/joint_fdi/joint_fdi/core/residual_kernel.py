@@ -69,8 +69,8 @@ ZETA = 1.0 / math.sqrt(2.0)      # Butterworth damping of the low-pass different
  P_OBS_A, P_OBS_B, P_NSUB, P_OBS_AS, P_OBS_BS,
  P_VF_A00, P_VF_A01, P_VF_A10, P_VF_A11, P_VF_B0, P_VF_B1, P_VF_W,
  P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W, P_KO, P_VREST,
- P_RLS_SPEED, P_FCL, P_FVL, P_CHG_AF, P_CHG_AS, P_RLS_CI, P_OP_HOLD) = range(50)
-P_LEN = 50
+ P_RLS_SPEED, P_FCL, P_FVL, P_CHG_AF, P_CHG_AS, P_RLS_CI) = range(49)
+P_LEN = 49
 TRACE_MAX = 256                  # PWM periods per sample the state can hold
 CURRENT_LINE = 1.0
 CURRENT_IQ = 2.0
@@ -179,7 +179,6 @@ def parameter_vector(params: FdiParams, current_mode: float) -> NDArray[np.float
     pv[P_CHG_AF] = -math.expm1(-t / pr.change_fast_s)
     pv[P_CHG_AS] = -math.expm1(-t / pr.change_slow_s)
     pv[P_RLS_CI] = pr.rls_confidence_sigmas
-    pv[P_OP_HOLD] = math.exp(-t / pr.operating_point_hold_s)
     return pv
 
 
@@ -546,16 +545,11 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
     st[S_MOM + 2] = r_mom
     r[R_OBS_MOM] = r_mom
     r[R_CHG_MOM] = 0.0       # set after the evaluation check (at the end)
-    # the operating point is each quantity's decaying peak (processing.operating_point_hold_s):
-    # the residuals come through filters and lag the signals, so that an envelope on the
-    # instantaneous |ddq^| would close when the acceleration crosses zero at a stop while the
-    # spring's transient still shows in the residuals
-    hold = pv[P_OP_HOLD]
-    st[S_OP] = max(abs(dq_h), hold * st[S_OP])
-    st[S_OP + 1] = max(abs(ddq_h), hold * st[S_OP + 1])
-    st[S_OP + 2] = max(abs(tj_f), hold * st[S_OP + 2])
-    st[S_OP + 3] = max(abs(w_f / n), hold * st[S_OP + 3])
-    st[S_OP + 4] = max(math.exp(-(w_f / (n * pv[P_VREST])) ** 2), hold * st[S_OP + 4])
+    st[S_OP] = abs(dq_h)
+    st[S_OP + 1] = abs(ddq_h)
+    st[S_OP + 2] = abs(tj_f)
+    st[S_OP + 3] = abs(w_f / n)
+    st[S_OP + 4] = math.exp(-(w_f / (n * pv[P_VREST])) ** 2)
 
     # ---- parity equations with friction observers (5.37-5.56)
     for v in range(N_VAR):

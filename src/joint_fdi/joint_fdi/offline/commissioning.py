@@ -285,6 +285,7 @@ def commission(recs: Sequence[Recording], base: FdiParams, link_side: bool, *,
                                     spectral, tol)
     margins = np.maximum(min_margin, safety * needed)
     outs = [_run(model.params, _infinite(), r, dis, spectral, tol) for r in recs]
+    dis.update(_never_nonzero(outs, dis))
     keeps = [np.ones(r.n, dtype=bool) for r in recs]
     thr = _calibrate(model.params, outs, keeps, sources, tol)
     # the change tests normalize by the applied thresholds: recalibrate them on the scaled ones
@@ -302,6 +303,27 @@ def commission(recs: Sequence[Recording], base: FdiParams, link_side: bool, *,
                                              for i in range(N_RES)},
                          {RESIDUAL_NAMES[i]: float(needed[i]) for i in range(N_RES)},
                          folds, lost, tolerances=tol, tolerance_notes=notes, runs=runs)
+
+
+def _never_nonzero(outs, disabled: dict) -> dict:
+    """Model residuals evaluated on the commissioning data but 0 in every sample, with why.
+
+    ``est_k_rls`` / ``est_n_rls`` read the estimate's distance beyond its confidence interval:
+    0 throughout when the data never excite the estimate beyond it (a short log, a narrow
+    motion).  No threshold can be calibrated on zeros (it would be 0 and flag the first
+    nonzero value anywhere), so the residual does not run.
+    """
+    out = {}
+    for i in range(N_KERNEL):
+        name = RESIDUAL_NAMES[i]
+        if name in disabled:
+            continue
+        cols = [o.residuals[:, i] for o in outs]
+        seen = any(np.isfinite(c).any() for c in cols)
+        if seen and all(np.nanmax(np.abs(c), initial=0.0) == 0.0 for c in cols):
+            out[name] = ('0 in every sample of the commissioning data (the data do not move it '
+                         'off zero): no threshold can be calibrated on it')
+    return out
 
 
 def _offset_spread(model: ModelFit) -> float:

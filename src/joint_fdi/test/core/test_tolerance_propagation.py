@@ -66,11 +66,7 @@ def test_linear_residuals_widen_by_regressor_times_tolerance():
     assert ok.sum() > 1500
     np.testing.assert_allclose(out.tolerance[ok, RESIDUAL_INDEX['obs_tau_m']],
                                0.05 * np.abs(tm[ok]), rtol=1e-9, atol=1e-15)
-    # the operating point without its peak hold is the sample's own |ddq^|
-    import dataclasses
-    instant = dataclasses.replace(FP, processing=dataclasses.replace(
-        FP.processing, operating_point_hold_s=1e-9))
-    out = _run(rec, _only('link_inertia'), instant)
+    out = _run(rec, _only('link_inertia'))
     ok = np.isfinite(out.residuals[:, RESIDUAL_INDEX['obs_tau_ext']])
     np.testing.assert_allclose(out.tolerance[ok, RESIDUAL_INDEX['obs_tau_ext']],
                                0.15 * FP.model.link_inertia_kgm2 * out.op[ok, 1],
