@@ -66,9 +66,11 @@ RESIDUALS: tuple[Residual, ...] = (
     _R('est_n', '-', _EST, ('link_encoder', 'motor_encoder', 'joint_torque'), '5.14/5.16',
        'N^ - N, direct quotient theta_m / (tau_J/K + q)'),
     _R('est_k_rls', 'N m/rad', _EST, ('link_encoder', 'motor_encoder', 'joint_torque'),
-       '2.23 on 5.13', 'K^ - K, recursive least squares of tau_J = K D + b'),
+       '2.23 on 5.13', 'K^ - K beyond K^\'s confidence interval, recursive least squares of '
+       'tau_J = K D + b'),
     _R('est_n_rls', '-', _EST, ('link_encoder', 'motor_encoder', 'joint_torque'),
-       '2.23 on 5.14', 'N^ - N, recursive least squares of theta_m = N (q + tau_J/K) + c'),
+       '2.23 on 5.14', 'N^ - N beyond N^\'s confidence interval, recursive least squares of '
+       'theta_m = N (q + tau_J/K) + c'),
     _R('obs_tau_d', 'N m', _OBS, ('link_encoder', 'motor_encoder'), '5.17', 'tau_D^'),
     _R('obs_tau_m', 'N m', _OBS, (CURRENT, 'motor_encoder'), '5.18-5.20', 'tau_m^ = k_m i_q'),
     _R('obs_tau_f', 'N m', _OBS, (CURRENT, 'motor_encoder', 'link_encoder', 'joint_torque'),

@@ -22,7 +22,9 @@ from joint_fdi.core.thresholds import ThresholdError, Thresholds
 PARAMS_FILE = 'fdi_params.yaml'
 THRESHOLDS_FILE = 'fdi_thresholds.yaml'
 INFO_FILE = 'commissioning.yaml'
-FORMAT = 1
+#: 2: est_k_rls / est_n_rls read beyond their confidence interval (thresholds of format 1 were
+#: calibrated on the raw estimates)
+FORMAT = 2
 
 
 class CommissioningError(ValueError):
@@ -102,5 +104,5 @@ def _info(path: Path) -> dict:
         raise CommissioningError(f'{path}: expected a top-level mapping "fdi_commissioning"')
     if body.get('format') != FORMAT:
         raise CommissioningError(f'{path}: format {body.get("format")!r}, this FDI reads '
-                                 f'format {FORMAT}')
+                                 f'format {FORMAT}: commission the joint again (fdi_commission)')
     return dict(body)

@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 
+from joint_fdi.core import residual_kernel as kn
 from joint_fdi.core.detector import FdiCore
 from joint_fdi.core.params import FdiParams
 from joint_fdi.core.recording import Recording
@@ -137,9 +138,31 @@ def _masked(r: np.ndarray, keep: np.ndarray) -> np.ndarray:
     return out
 
 
+#: residuals whose size the sample's operating point does not describe: the RLS estimates
+#: (an average over their memory) and the damping torque (the spring's deflection rate, which
+#: rings at a stop while |dq|, |ddq| and |dtheta_m| are near 0)
+NO_ENVELOPE = ('est_k_rls', 'est_n_rls', 'obs_tau_d')
+
+
+#: change tests the commissioning does not calibrate: an RLS estimate is itself an average over
+#: its memory, so that a CUSUM or GLR of it sums every excursion for that long, and how long they
+#: last one commissioning run does not show
+NOT_COMMISSIONED = ('cusum_est_n_rls', 'glr_est_n_rls')
+NOT_COMMISSIONED_WHY = ('a change test of an RLS estimate (itself an average over its memory): '
+                        'one commissioning run does not show how long its excursions last')
+
+
 def _calibrate(params, outs, keeps, sources=(), tol=None) -> Thresholds:
     runs = [(_masked(o.residuals, k), o.op, o.used_trace, _tol(o)) for o, k in zip(outs, keeps)]
-    return calibrate_dynamic(runs, params, margin=1.0, sources=sources, tolerances=tol)
+    thr = calibrate_dynamic(runs, params, margin=1.0, sources=sources, tolerances=tol)
+    if thr.dyn_base is None:
+        return thr
+    base = thr.dyn_base.copy()
+    for name in NO_ENVELOPE:
+        base[RESIDUAL_INDEX[name]] = np.inf
+    return Thresholds(values=thr.values, margin=thr.margin, fault_free_max=thr.fault_free_max,
+                      sources=thr.sources, values_no_trace=thr.values_no_trace, dyn_base=base,
+                      dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
 
 
 def _beyond_tolerance(o, held: np.ndarray) -> np.ndarray:
@@ -214,6 +237,36 @@ def _with_lost_motion(thr: Thresholds, k_nm_per_rad: float, lost_motion: float) 
                       dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
 
 
+#: the link-side balance: at rest the link bearing holds whatever torque lies within its friction
+LINK_BALANCE = ('obs_tau_ext', 'obs_momentum', 'chg_obs_momentum')
+
+
+def _with_link_rest_band(thr: Thresholds, f_cl_nm: float) -> Thresholds:
+    """Widen the link-side balance near rest by the commissioned link Coulomb friction.
+
+    At rest the bearing's friction holds any torque up to its breakaway, which the model's
+    ``F_c,l tanh(dq/v_rest)`` (0 at rest) cannot say: a motor that creeps under a load moves
+    tau_J while the link stays.  The envelope's nearness-to-rest slope and the fixed
+    threshold (the applied one is the smaller of the two) get ``F_c,l``; 0 (not identified)
+    changes nothing.  As for the lost motion, after the change tests are calibrated: they
+    normalize by the wider threshold and stay conservative.
+    """
+    if not (f_cl_nm > 0.0 and math.isfinite(f_cl_nm)):
+        return thr
+    vals, nt = thr.values.copy(), thr.values_no_trace.copy()
+    slopes = None if thr.dyn_slopes is None else thr.dyn_slopes.copy()
+    rest = kn.OP_NAMES.index('near_rest')
+    for name in LINK_BALANCE:
+        i = RESIDUAL_INDEX[name]
+        vals[i] += f_cl_nm
+        nt[i] += f_cl_nm
+        if slopes is not None:
+            slopes[i, rest] += f_cl_nm
+    return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
+                      sources=thr.sources, values_no_trace=nt, dyn_base=thr.dyn_base,
+                      dyn_slopes=slopes, tolerances=thr.tolerances)
+
+
 def disabled_with_change_tests(disabled: dict) -> dict:
     """``disabled`` and the change tests (cusum_*, glr_*) of every disabled base residual."""
     out = dict(disabled)
@@ -275,6 +328,8 @@ def commission(recs: Sequence[Recording], base: FdiParams, link_side: bool, *,
     disabled.update(_spectra_unexcited(recs, spectral))
     model = fit_model(recs, base, link_side, lost_motion_rad)
     dis = {**disabled, **model.disabled}
+    for name in NOT_COMMISSIONED:
+        dis.setdefault(name, NOT_COMMISSIONED_WHY)
     if isinstance(tolerances, str):
         tolerances = ModelTolerances.load()
     tol, notes = (None, {}) if tolerances is None else \
@@ -297,7 +352,8 @@ def commission(recs: Sequence[Recording], base: FdiParams, link_side: bool, *,
     runs = [(o.residuals, o.op, o.used_trace, _tol(o)) for o in outs]
     final = _change_from(scaled, model.params, runs, margins)
     lost = max(lost_motion_rad, _offset_spread(model))
-    final = _off(_with_lost_motion(final, model.estimates['K'].value, lost), dis)
+    final = _with_lost_motion(final, model.estimates['K'].value, lost)
+    final = _off(_with_link_rest_band(final, model.params.model.link_coulomb_friction_nm), dis)
     runs = [_run(model.params, final, r, dis, spectral, tol) for r in recs]
     return Commissioning(model, final, dis, {RESIDUAL_NAMES[i]: float(margins[i])
                                              for i in range(N_RES)},

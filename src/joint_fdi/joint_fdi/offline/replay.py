@@ -16,6 +16,12 @@ real time.  Written to ``out_dir``:
   communication counts, the residuals not evaluated and why;
 - ``residuals_<method>.png`` -- each residual with its +-threshold band, flagged spans shaded.
 
+With ``--commissioning`` the recording's own model is also identified, where it can be, and
+compared parameter by parameter with the commissioned one
+(:mod:`joint_fdi.offline.parameter_change`): a change of ``--parameter-sigmas`` standard
+errors beyond its declared tolerance band is a fault of the recording as a whole (summary key
+``parameter_changes``), one within the band a condition.
+
 A recording that breaks off (truncated or corrupt bag) is processed up to the break; everything
 is written, the summary says so and ``replay`` exits 2 (as for any bad input).
 """
@@ -45,6 +51,7 @@ from joint_fdi.io.commissioning_folder import (
 )
 from joint_fdi.io.output_bag import write_output_bag
 from joint_fdi.io.sources import SourceError, read_source
+from joint_fdi.offline.parameter_change import DEFAULT_SIGMAS, compare_parameters
 
 #: flagged samples closer than this belong to one detection event [s]
 MERGE_GAP_S = 0.1
@@ -96,6 +103,16 @@ class ReplayResult:
     commissioning: str = ''              # the commissioning folder used
     #: slow physical drifts tracked (joint_fdi.core.conditions): reported, never flagged
     conditions: Any = None
+    #: with a commissioning: the parameter-change test (None: not run), see
+    #: :func:`parameter_change_doc`
+    parameter_changes: Any = None
+
+    @property
+    def parameter_faults(self) -> list:
+        """The parameters whose change is a fault (empty without the test)."""
+        if not self.parameter_changes:
+            return []
+        return [c for c in self.parameter_changes['changes'] if c.verdict == 'fault']
 
     @property
     def exit_code(self) -> int:
@@ -176,6 +193,9 @@ def _summary_doc(r: ReplayResult, thresholds: Thresholds) -> dict:
         'communication': rec.comm,
         'not_evaluated': dict(av.missing) if av else {},
         'conditions': r.conditions,
+        'parameter_changes': None if r.parameter_changes is None else {
+            k: ([c.to_dict() for c in v] if k == 'changes' else v)
+            for k, v in r.parameter_changes.items()},
         'thresholds_from': list(thresholds.sources)[:3],
     }}
 
@@ -224,6 +244,11 @@ def _summary_md(r: ReplayResult, doc: dict) -> str:
                          f'{e.peak_ratio:.2f} | {mark} |')
     else:
         lines.append('No residual crossed its threshold.')
+    if r.parameter_faults:
+        lines += ['', '**Parameter-change test: ' + ', '.join(
+            f'{c.name} ({c.field or "no model field"}) {100 * c.relative:+.0f} %'
+            for c in r.parameter_faults) + ' beyond the declared tolerance: a fault of the '
+            'recording as a whole** (section "Parameters against the commissioning").']
     lines += ['', '## Verdict timeline', '']
     lines += [f'- {t:.3f} s: {v or "none"}' for t, v in r.verdicts] or ['- none']
     lines += ['', '## Communication', '', '| group | ' + ' | '.join(
@@ -234,6 +259,12 @@ def _summary_md(r: ReplayResult, doc: dict) -> str:
             lines.append(f'| {g} | ' + ' | '.join(str(v) for v in c.values()) + ' |')
     lines += ['', '## Not evaluated', '']
     lines += [f'- {k}: {v}' for k, v in d['not_evaluated'].items()] or ['- (all evaluated)']
+    pc = r.parameter_changes
+    if pc is not None:
+        lines += ['', '## Parameters against the commissioning', '', pc['how'], '']
+        if pc['note']:
+            lines.append(f'- {pc["note"]}')
+        lines += [f'- {c.describe()}' for c in pc['changes']] or ['- nothing to compare']
     return '\n'.join(lines) + '\n'
 
 
@@ -292,7 +323,7 @@ def _setup(path, mapping, params, thresholds, inputs, keep_raw, joint, commissio
     at another rate than its commissioning is refused.  Otherwise the given (or shipped)
     parameters are adapted to the recording's own rate (:func:`joint_fdi.core.rate.for_period`).
     """
-    disabled = {}
+    disabled, comm = {}, None
     if commissioning is not None:
         comm = commissioning if isinstance(commissioning, CommissionedFdi) \
             else load_commissioning(commissioning)
@@ -315,13 +346,45 @@ def _setup(path, mapping, params, thresholds, inputs, keep_raw, joint, commissio
     # percent off is the logger's, not a reason to re-derive the commissioned filters
     adapt = for_period(params, own if commissioning is not None else period)
     adapt.disabled.update(disabled)
-    return data, adapt.params, thresholds, adapt
+    return data, adapt.params, thresholds, adapt, comm
+
+
+def parameter_change_doc(comm: CommissionedFdi, rec: Recording, params: FdiParams,
+                         sigmas: float = DEFAULT_SIGMAS) -> dict:
+    """The parameter-change test of ``rec`` against its commissioning ``comm``.
+
+    ``{'how', 'sigmas', 'note', 'changes': [ParameterChange]}``; ``note`` says why nothing was
+    compared (the recording does not identify the model, the commissioning lists no
+    parameters).
+    """
+    from joint_fdi.core.tolerances import ModelTolerances
+    from joint_fdi.offline.commission_fit import fit_model
+    from joint_fdi.offline.model_regressions import ModelIdentificationError
+    how = (f'The recording\'s model identified as the commissioning identifies it; a parameter '
+           f'changed at {sigmas:g} standard errors of the difference, a fault beyond its '
+           f'declared tolerance band (fdi_tolerances.yaml), a condition within it.')
+    doc = {'how': how, 'sigmas': float(sigmas), 'note': '', 'changes': []}
+    info = comm.info
+    identified = info.get('identified')
+    if not isinstance(identified, dict) or not identified:
+        doc['note'] = 'the commissioning lists no identified parameters'
+        return doc
+    link = info.get('motor_angle_side') == 'link'
+    lost = float(info.get('lost_motion_rad', 0.0) or 0.0)
+    try:
+        fit = fit_model([rec], params, link, lost)
+    except (ModelIdentificationError, FdiError, FdiParameterError) as err:
+        doc['note'] = f'the recording does not identify the model: {err}'
+        return doc
+    doc['changes'] = compare_parameters(identified, fit.estimates, ModelTolerances.load(),
+                                        sigmas)
+    return doc
 
 
 def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None = None,
            thresholds: Thresholds | str | Path | None = None, out_dir: str | Path | None = None,
            inputs=None, plots: bool = True, echo=None, joint: int | None = None,
-           commissioning=None) -> ReplayResult:
+           commissioning=None, parameter_sigmas: float = DEFAULT_SIGMAS) -> ReplayResult:
     """Replay a recording through the FDI (see the module docstring).
 
     Parameters
@@ -346,7 +409,11 @@ def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None
     commissioning
         A commissioning folder (``fdi_commission --out``) or its
         :class:`joint_fdi.io.commissioning_folder.CommissionedFdi`: its parameters,
-        thresholds and disabled residuals replace ``params`` and ``thresholds``.
+        thresholds and disabled residuals replace ``params`` and ``thresholds``; the
+        recording's parameters are compared with its (:func:`parameter_change_doc`).
+    parameter_sigmas
+        Standard errors of a parameter's change that count as a change (with a
+        commissioning).
 
     Raises
     ------
@@ -355,9 +422,11 @@ def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None
         not raise: the result has ``partial=True`` and its files cover what was read.
     """
     echo = echo or (lambda _line: None)
+    if not (parameter_sigmas > 0.0 and math.isfinite(parameter_sigmas)):
+        raise FdiError(f'parameter_sigmas must be a positive number, got {parameter_sigmas!r}')
     t_start = time.perf_counter()
-    data, params, thresholds, adapt = _setup(path, mapping, params, thresholds, inputs,
-                                             out_dir is not None, joint, commissioning)
+    data, params, thresholds, adapt, comm = _setup(path, mapping, params, thresholds, inputs,
+                                                   out_dir is not None, joint, commissioning)
     rec = data.recording
     result = ReplayResult(source=str(path), kind=data.kind, recording=rec, output=None, report='',
                           timing=getattr(data, 'timing', None), rate=adapt,
@@ -390,6 +459,13 @@ def replay(path: str | Path, mapping=None, params: FdiParams | str | Path | None
     result.realtime_factor = rec.n * period / dt
     result.events = detection_events(rec.t, out.residuals, out.flags, out.applied, period)
     result.verdicts = verdict_timeline(rec.t, out.verdict)
+    if comm is not None and not result.partial:
+        result.parameter_changes = parameter_change_doc(comm, rec, params, parameter_sigmas)
+        pc = result.parameter_changes
+        judged = [c for c in pc['changes'] if c.verdict in ('fault', 'condition')]
+        echo('parameters against the commissioning: ' + (pc['note'] or (
+            '; '.join(c.describe() for c in judged) if judged else
+            f'{len(pc["changes"])} compared, none changed')))
     if out_dir is not None:
         od = Path(out_dir)
         od.mkdir(parents=True, exist_ok=True)
@@ -435,7 +511,14 @@ def main(argv: list[str] | None = None) -> int:
                     'placeholders in the mapping)')
     ap.add_argument('--commissioning', help='commissioning folder (fdi_commission --out): its '
                     'parameters, thresholds and disabled residuals')
+    ap.add_argument('--parameter-sigmas', type=float, default=DEFAULT_SIGMAS,
+                    help='with --commissioning: standard errors of a parameter\'s change '
+                         f'that count as a change (default {DEFAULT_SIGMAS:g})')
     args = ap.parse_args(argv)
+    if not (args.parameter_sigmas > 0.0 and math.isfinite(args.parameter_sigmas)):
+        print(f'replay: --parameter-sigmas must be a positive number, got '
+              f'{args.parameter_sigmas}', file=sys.stderr)
+        return 2
     if args.commissioning and (args.params or args.thresholds):
         print('replay: --commissioning brings its own parameters and thresholds; drop --params '
               '/ --thresholds', file=sys.stderr)
@@ -450,7 +533,7 @@ def main(argv: list[str] | None = None) -> int:
         res = replay(src, mapping=args.mapping, params=args.params, thresholds=args.thresholds,
                      out_dir=out, inputs=args.inputs.split(',') if args.inputs else None,
                      plots=not args.no_plots, echo=print, joint=args.joint,
-                     commissioning=args.commissioning)
+                     commissioning=args.commissioning, parameter_sigmas=args.parameter_sigmas)
     except (SourceError, FdiError, FdiParameterError, ThresholdError, RateError,
             CommissioningError) as err:
         print(f'replay: {err}', file=sys.stderr)

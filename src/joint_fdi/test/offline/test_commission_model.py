@@ -107,3 +107,24 @@ def test_fold_blocks_outlast_the_estimators_memory_where_the_recording_allows():
     assert [int(m[0].sum()) for m in masks] == [3000, 3000, 2000]
     assert masks[0][0][:1000].all() and masks[1][0][1000:2000].all()
     assert sum(m[0].astype(int) for m in masks).max() == 1
+
+
+def test_link_balance_is_widened_at_rest_by_the_link_friction():
+    """At rest (nearness 1) the link-side balance's threshold grows by F_c,l; moving (0) it
+    stays; other residuals and an unidentified friction (0) change nothing."""
+    from joint_fdi.core import residual_kernel as kn
+    from joint_fdi.core.signals import N_RES, RESIDUAL_INDEX
+    from joint_fdi.core.thresholds import Thresholds
+    from joint_fdi.offline.commissioning import LINK_BALANCE, _with_link_rest_band
+    thr = Thresholds(values=np.full(N_RES, 3.0), dyn_base=np.ones(N_RES),
+                     dyn_slopes=np.zeros((N_RES, kn.N_OP)))
+    assert _with_link_rest_band(thr, 0.0) is thr
+    wide = _with_link_rest_band(thr, 1.5)
+    rest, moving = np.zeros(kn.N_OP), np.zeros(kn.N_OP)
+    rest[kn.OP_NAMES.index('near_rest')] = 1.0
+    for name in LINK_BALANCE:
+        i = RESIDUAL_INDEX[name]
+        assert wide.applied(True, rest)[i] == pytest.approx(2.5)
+        assert wide.applied(True, moving)[i] == pytest.approx(1.0)
+    other = RESIDUAL_INDEX['obs_q']
+    assert wide.applied(True, rest)[other] == thr.applied(True, rest)[other] == 1.0

@@ -1,7 +1,9 @@
 """Commissioning on the real voraus-AD recordings (../shared/data/voraus-ad/, read in place).
 
 ``fdi_commission`` on one normal sample, ``replay --commissioning`` on the other, both ways,
-joints 1-6 with the prototype inputs (q, theta_m, tau_J = mean of the two torque sensors, i_q).
+joints 1-6 with the prototype inputs (q, theta_m, tau_J = mean of the two torque sensors, i_q):
+no flagged sample, no parameter fault.  Sample 12 (added axis friction) through either
+commissioning: the parameter-change test names joint 1's link friction.
 """
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from joint_fdi.core.signals import RESIDUAL_INDEX
 from joint_fdi.io.commissioning_folder import CommissioningError, load_commissioning
 from joint_fdi.offline import commission_cli, replay
 
@@ -30,13 +33,11 @@ def _commission(tmp_path: Path, rec: str, joint: int) -> Path:
     return out
 
 
-def _flagged(tmp_path: Path, rec: str, joint: int, comm: Path) -> int:
-    out = tmp_path / f'replay_{Path(rec).stem}_{joint}_{comm.name}'
+def _replay(rec: str, joint: int, comm: Path):
     res = replay.replay(DATA / rec, mapping=MAPPING, joint=joint, commissioning=comm,
                         out_dir=None)
     assert res.exit_code == 0 and res.output is not None
-    del out
-    return int(res.output.flags.any(axis=1).sum())
+    return res
 
 
 def test_commissioning_folder_is_complete_and_honest(tmp_path):
@@ -51,6 +52,11 @@ def test_commissioning_folder_is_complete_and_honest(tmp_path):
     not_identified = [n for n, e in info['identified'].items() if not e['identified']]
     assert not_identified
     assert (comm.folder / 'report.md').read_text().count('| ') > 10
+    # the change tests of an RLS estimate are not commissioned; the estimates and the damping
+    # torque get no operating-point envelope (their size is not the sample's operating point)
+    assert 'one commissioning run does not show' in comm.disabled['cusum_est_n_rls']
+    for name in ('est_k_rls', 'est_n_rls', 'obs_tau_d'):
+        assert comm.thresholds.dyn_base[RESIDUAL_INDEX[name]] == float('inf'), name
 
 
 def test_bad_commissioning_folder_is_refused(tmp_path):
@@ -63,37 +69,47 @@ def test_bad_commissioning_folder_is_refused(tmp_path):
     assert replay.main([str(DATA / NORMAL[0]), '--mapping', str(MAPPING), '--joint', '1',
                         '--commissioning', str(tmp_path / 'nowhere'),
                         '--out', str(tmp_path / 'o')]) == 2
+    old = _commission(tmp_path, NORMAL[0], 1)
+    info = old / 'commissioning.yaml'
+    info.write_text(info.read_text().replace('format: 2', 'format: 1', 1))
+    with pytest.raises(CommissioningError, match='format 1, this FDI reads format 2: '
+                       'commission the joint again'):
+        load_commissioning(old)
+    for bad in ('0', '-2', 'nan'):
+        assert replay.main([str(DATA / NORMAL[0]), '--mapping', str(MAPPING), '--joint', '1',
+                            '--parameter-sigmas', bad, '--out', str(tmp_path / 'o')]) == 2
+    assert not (tmp_path / 'o').exists()
 
 
 def test_held_out_normal_sample_is_clean(tmp_path):
-    """Commissioned on one normal sample, the other has 0 flagged samples, joints 1-6."""
-    flagged = {}
+    """Commissioned on one normal sample, the other has 0 flagged samples and no parameter
+    that changed beyond its tolerance, joints 1-6."""
+    flagged, faults = {}, {}
     for a, b in (NORMAL, NORMAL[::-1]):
         for j in JOINTS:
-            flagged[(b, j)] = _flagged(tmp_path, b, j, _commission(tmp_path, a, j))
+            res = _replay(b, j, _commission(tmp_path, a, j))
+            flagged[(b, j)] = int(res.output.flags.any(axis=1).sum())
+            faults[(b, j)] = [c.describe() for c in res.parameter_faults]
+            assert res.parameter_changes['changes'], (b, j, res.parameter_changes['note'])
     assert all(v == 0 for v in flagged.values()), flagged
+    assert not any(faults.values()), faults
 
 
-def _flagged_joints(tmp_path: Path, commissioned_on: str) -> dict[int, int]:
-    return {j: _flagged(tmp_path, ANOMALY, j, _commission(tmp_path, commissioned_on, j))
-            for j in JOINTS}
-
-
-def test_friction_anomaly_is_found_on_its_axis(tmp_path):
-    """Commissioned on sample 755, sample 12 flags joint 1 (the axis with the added friction:
-    at rest its i_q sits 0.8 A below the normal samples' for the same joint torque) and no
-    other joint."""
-    flagged = _flagged_joints(tmp_path, NORMAL[0])
-    assert flagged[1] > 0, flagged
-    assert all(v == 0 for j, v in flagged.items() if j != 1), flagged
-
-
-@pytest.mark.xfail(strict=True, reason='commissioned on sample 1702 (1 s) joint 1\'s torque '
-                   'constant is not identified (its errors-in-variables bracket is wider than '
-                   'the value), so its motor-side residuals are disabled, and the '
-                   'cross-validated margins of the rest (its acceleration phase) hide the '
-                   'anomaly')
-def test_friction_anomaly_is_found_from_the_other_commissioning(tmp_path):
-    """The same from a commissioning on sample 1702."""
-    flagged = _flagged_joints(tmp_path, NORMAL[1])
-    assert flagged[1] > 0 and all(v == 0 for j, v in flagged.items() if j != 1), flagged
+@pytest.mark.parametrize('commissioned_on', NORMAL)
+def test_friction_anomaly_is_found_on_its_axis(tmp_path, commissioned_on):
+    """Sample 12's added friction, from either commissioning: re-identified on sample 12, joint
+    1's link Coulomb friction lies more than 4 standard errors above the commissioned value
+    and more than its declared tolerance (+50 %) above it: a fault of joint 1's link friction.
+    No other joint shows a parameter fault or a flagged sample.  (Joint 1's residual tests
+    stay below their thresholds: a one-second commissioning leaves cross-validated margins
+    of about four above the ~2 N m the friction adds to the link-side balance.)"""
+    found = {}
+    for j in JOINTS:
+        res = _replay(ANOMALY, j, _commission(tmp_path, commissioned_on, j))
+        found[j] = [c for c in res.parameter_faults]
+        if j != 1:
+            assert int(res.output.flags.any(axis=1).sum()) == 0, (j, res.events)
+    assert [c.name for c in found[1]] == ['F_cl'], found
+    c = found[1][0]
+    assert c.field == 'link_coulomb_friction_nm' and c.relative > 0.5 and c.z > 4.0
+    assert all(not v for j, v in found.items() if j != 1), found

@@ -87,3 +87,21 @@ def test_the_link_bearing_friction_is_commissioned_only_where_identified_and_phy
     assert m.link_coulomb_friction_nm == est['F_cl'].value
     assert est['F_vl'].value < 0.0 and m.link_viscous_friction_nms_per_rad == 0.0
     assert 'link_coulomb_friction_nm' not in comm.model.placeholders
+
+
+def test_estimates_and_damping_torque_get_fixed_thresholds_and_no_change_tests():
+    """The RLS estimates (an average over their memory) and the damping torque (the spring's
+    deflection rate, ringing at a stop while the operating point is near 0) run on a fixed
+    commissioned threshold, not an operating-point envelope; the change tests of est_n_rls
+    are not commissioned."""
+    from joint_fdi.core.signals import RESIDUAL_INDEX
+    from joint_fdi.offline.commissioning import NO_ENVELOPE, NOT_COMMISSIONED
+    comm = _commissioned('declared')
+    running = [n for n in NO_ENVELOPE if n not in comm.disabled]
+    assert running, comm.disabled
+    for name in running:
+        i = RESIDUAL_INDEX[name]
+        assert np.isinf(comm.thresholds.dyn_base[i])
+        assert np.isfinite(comm.thresholds.values[i]) and comm.thresholds.values[i] > 0.0
+    for name in NOT_COMMISSIONED:
+        assert name in comm.disabled
