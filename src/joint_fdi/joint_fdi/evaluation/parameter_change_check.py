@@ -43,10 +43,9 @@ def run(plants, fault: str, magnitude: float, duration_s: float, echo=print) -> 
     from joint_fdi.evaluation.campaign import worker
     from joint_fdi.evaluation.campaign.scenarios import VARIANTS
     from joint_fdi.evaluation.simulated_runs import recording_from_sim, simulate_plant
-    from joint_fdi.offline.commission_cli import _identified
     from joint_fdi.offline.commission_fit import fit_model
     from joint_fdi.offline.model_regressions import ModelIdentificationError
-    from joint_fdi.offline.parameter_change import compare_parameters
+    from joint_fdi.offline.parameter_change import compare_parameters, estimates_doc
     tol = ModelTolerances.load()
     sched = None if fault == 'none' else Schedule.from_dict({'faults': [{
         'id': 'check', 'kind': 'friction_gain', 'target': fault, 'magnitude': magnitude,
@@ -68,7 +67,7 @@ def run(plants, fault: str, magnitude: float, duration_s: float, echo=print) -> 
                         cnt['not identified'] += 1
                         echo(f'{plant} {traj} {load:g} N m {var}: not identified: {err}')
                         continue
-                    ch = compare_parameters(_identified(c), fit.estimates, tol)
+                    ch = compare_parameters(estimates_doc(c.model.estimates), fit.estimates, tol)
                     judged = [x for x in ch if x.verdict in ('fault', 'condition')]
                     cnt['runs'] += 1
                     cnt['with a fault'] += any(x.verdict == 'fault' for x in ch)

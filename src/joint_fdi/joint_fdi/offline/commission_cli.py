@@ -27,6 +27,7 @@ from joint_fdi.io.sources import SourceError, read_source
 from joint_fdi.offline.commission_fit import regression_table
 from joint_fdi.offline.commissioning import LOST_MOTION_RAD, Commissioning, commission
 from joint_fdi.offline.model_regressions import ModelIdentificationError
+from joint_fdi.offline.parameter_change import estimates_doc
 from joint_msgs_py.cli import fail
 
 PROG = 'fdi_commission'
@@ -52,12 +53,6 @@ def read_recordings(paths: Sequence[str], mapping, base, joint: int | None) -> t
     return [d.recording for d in datas], adapt, datas
 
 
-def _identified(c: Commissioning) -> dict:
-    return {n: {'value': float(e.value), 'std_error': float(e.std_error), 'unit': e.unit,
-                'field': e.model_field or None, 'identified': bool(e.identifiable),
-                'note': e.note} for n, e in c.model.estimates.items()}
-
-
 def info_doc(c: Commissioning, paths, mapping_path, joint, adapt, datas) -> dict:
     """What commissioning.yaml records besides the disabled residuals."""
     return {
@@ -67,7 +62,7 @@ def info_doc(c: Commissioning, paths, mapping_path, joint, adapt, datas) -> dict
         'sample_period_s': float(adapt.period_s),
         'timing': [_timing(d) for d in datas],
         'rate_notes': list(adapt.notes),
-        'identified': _identified(c),
+        'identified': estimates_doc(c.model.estimates),
         'placeholders': {f: 'not identified; no residual left running reads it'
                          for f in c.model.placeholders},
         'regressions': regression_table(c.model.fits),

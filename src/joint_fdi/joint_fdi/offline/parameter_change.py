@@ -71,6 +71,16 @@ class ParameterChange:
                 f'({100 * self.relative:+.0f} %, {self.z:+.1f} sigma; {band}): {self.verdict}')
 
 
+def estimates_doc(estimates: Mapping) -> dict:
+    """``commissioning.yaml``'s ``identified`` mapping of a fit's estimates.
+
+    :func:`compare_parameters` reads it back.
+    """
+    return {n: {'value': float(e.value), 'std_error': float(e.std_error), 'unit': e.unit,
+                'field': e.model_field or None, 'identified': bool(e.identifiable),
+                'note': e.note} for n, e in estimates.items()}
+
+
 def _r(x: float):
     return None if not math.isfinite(x) else round(float(x), 6)
 
