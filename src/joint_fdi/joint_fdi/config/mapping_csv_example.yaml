@@ -13,6 +13,11 @@
 #   motor_angle_side  motor (default) or link: a theta_m (and dtheta_m) logged at the link side
 #                     is multiplied by the FDI parameters' model.gear_ratio (the FDI sees the
 #                     motor side; with a link-side model of gear_ratio 1 nothing changes)
+#   velocity_use      check (default) or identification: the model identifications
+#                     (fdi_commission, identify, replay's parameter test) compare logged
+#                     velocities with the derivatives of the positions and report gain, time
+#                     shift and R^2; with identification they also use them in the regressions
+#                     where they agree (gain within 5 %, shift within a sample, R^2 >= 0.99)
 #   inputs            FDI input name (q, theta_m, tau_j, i1, i2, i3, i_q, u_dc, duty_a, duty_b,
 #                     duty_c, tau_m_des) or logged velocity (dq, dtheta_m: kept with the
 #                     recording, not FDI inputs) -> entry:

@@ -11,7 +11,10 @@
 #   then it is the identity);
 # - each joint has two torque sensors: tau_j is their mean (NaN in a row if either is NaN);
 # - the logged velocities are kept with the recording (Recording.extra['velocity']); the FDI
-#   does not use them as inputs.
+#   does not use them as inputs, and the model identifications check them against the
+#   positions' derivatives (they agree: gain 0.98-1.02, shift 1-5 ms) without using them
+#   (velocity_use: check, the default; with velocity_use: identification, sample 12's added
+#   joint-1 friction no longer shows in the identified F_cl).
 # The sample period (about 10.07 ms, not exactly 10 ms) is estimated from the whole time column;
 # the FDI then runs on the log's own grid with its processing derived for that rate.
 #

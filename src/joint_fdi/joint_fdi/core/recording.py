@@ -35,7 +35,8 @@ class Recording:
     comm: dict = field(default_factory=dict)
     #: per-sample communication state per group (COMM_* codes), same shape as ``valid``
     comm_code: NDArray[np.int8] | None = None
-    #: anything else the source carried (e.g. true signals of a simulation), by name
+    #: anything else the source carried (e.g. true signals of a simulation), by name: per-sample
+    #: arrays (first axis the samples) or plain values (strings, numbers) kept as they are
     extra: dict = field(default_factory=dict)
     #: (n, 3 S): the drive's duties of each of the S PWM periods of a sample, leg-major (the
     #: switching states); None when the source has none, NaN rows where a sample lacks it
@@ -80,7 +81,8 @@ class Recording:
         return Recording(t=self.t[start:stop], u=self.u[start:stop],
                          valid=self.valid[start:stop], groups=self.groups, source=self.source,
                          comm_code=self.comm_code[start:stop],
-                         extra={k: v[start:stop] for k, v in self.extra.items()},
+                         extra={k: v[start:stop] if isinstance(v, np.ndarray) else v
+                                for k, v in self.extra.items()},
                          trace=None if self.trace is None else self.trace[start:stop])
 
 

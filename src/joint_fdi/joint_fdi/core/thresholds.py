@@ -60,9 +60,35 @@ DYNAMIC = tuple(i for i, r in enumerate(RESIDUALS[:N_KERNEL])
                 if r.method in ('estimation', 'observers', 'parity')
                 and r.name not in ('est_k', 'est_n'))
 BLOCK = 10        # samples per block maximum in the envelope fit
-#: smallest change-test threshold (in thresholds): a CUSUM must have gathered two thresholds
-#: above the drift, a GLR a mean shift of one threshold over two samples
+#: smallest change-test threshold (in thresholds) at :data:`CHANGE_FLOOR_PERIOD_S` and slower:
+#: a CUSUM must have gathered two thresholds above the drift, a GLR a mean shift of one
+#: threshold over two samples (:func:`change_floor`)
 CHANGE_FLOOR = np.array([2.0 if r.name.startswith('cusum_') else 1.0 for r in RESIDUALS])
+#: sample period [s] below which the floors grow with the rate (so that they stay a duration)
+CHANGE_FLOOR_PERIOD_S = 1e-3
+_CUSUM = np.array([r.name.startswith('cusum_') for r in RESIDUALS])
+
+
+def change_floor(params, cusum_min_s: float = 0.0) -> NDArray[np.float64]:
+    """The change tests' smallest thresholds for the sample period of ``params``.
+
+    Counted in samples, a floor is a duration that shrinks with the rate: :data:`CHANGE_FLOOR`
+    (2 thresholds of a CUSUM) is 2.7 ms of a residual at its threshold at 1 kHz, 0.5 ms at
+    5 kHz.  Faster than :data:`CHANGE_FLOOR_PERIOD_S` the floors therefore scale with the rate
+    (x ``CHANGE_FLOOR_PERIOD_S / T_s``); at 1 kHz and slower they are :data:`CHANGE_FLOOR`.
+    ``cusum_min_s`` > 0 also keeps every CUSUM from flagging an excursion of its base residual
+    shorter than that at the threshold: floor ``(1 - drift) cusum_min_s / T_s``.  A
+    commissioning sets it (:data:`joint_fdi.offline.commissioning.CUSUM_MIN_S`): a few seconds
+    of one joint do not hold every transient of a joint at rest, which 60 calibration runs
+    do.  Shorter excursions beyond the threshold are the fixed threshold's.
+    """
+    pr = params.processing
+    ts = pr.sample_period_s
+    floor = CHANGE_FLOOR * max(1.0, CHANGE_FLOOR_PERIOD_S / ts)
+    if cusum_min_s > 0.0:
+        floor = np.where(_CUSUM, np.maximum(floor, (1.0 - pr.cusum_drift) * cusum_min_s / ts),
+                         floor)
+    return floor
 
 DEFAULT_MARGIN = 1.5
 #: residuals whose accuracy depends on the drive's duty trace
@@ -396,7 +422,8 @@ def fit_envelope(peaks: NDArray[np.float64], op: NDArray[np.float64]
 
 def calibrate_dynamic(runs: Sequence, params, margin: float = DEFAULT_MARGIN,
                       floor: NDArray[np.float64] | None = None, sources: Iterable[str] = (),
-                      tolerances: ModelTolerances | None = None) -> Thresholds:
+                      tolerances: ModelTolerances | None = None,
+                      cusum_min_s: float = 0.0) -> Thresholds:
     """Fixed, dynamic and change-test thresholds from fault-free runs.
 
     ``runs``: ``(residuals (n, N_RES), op (n, N_OP), used_trace (n,)[, tol (n, N_RES)])`` per
@@ -404,7 +431,8 @@ def calibrate_dynamic(runs: Sequence, params, margin: float = DEFAULT_MARGIN,
     (``tol``: its model-tolerance terms, :attr:`FdiOutput.tolerance`; None or missing: 0).
     Runs without a duty trace (``used_trace`` all False while the line-current observer ran)
     set ``threshold_no_trace`` of :data:`TRACE_RESIDUALS`.  ``tolerances``: the ones the runs'
-    ``tol`` came from, recorded in the result (the FDI adds their terms).
+    ``tol`` came from, recorded in the result (the FDI adds their terms).  The change tests'
+    thresholds are at least :func:`change_floor` ``(params, cusum_min_s)``.
     """
     runs = [_run_arrays(run) for run in runs]
     if not runs:
@@ -427,7 +455,8 @@ def calibrate_dynamic(runs: Sequence, params, margin: float = DEFAULT_MARGIN,
     change = CHANGE_SLICE
     seen = np.isfinite(peak[change]) & (peak[change] >= 0.0)
     values[change] = np.where(seen, np.maximum(margin * np.maximum(peak[change], 0.0),
-                                               CHANGE_FLOOR[change]), np.inf)
+                                               change_floor(params, cusum_min_s)[change]),
+                                    np.inf)
     nt[change] = values[change]
     ffm[change] = np.where(seen, peak[change], np.nan)
     return Thresholds(values=values, margin=margin, fault_free_max=ffm, sources=fixed.sources,

@@ -11,7 +11,10 @@ and the mapping
 
 - ``motor_angle_side: link`` (theta_m, dtheta_m logged at the link side; the sources multiply
   them by the FDI parameters' gear ratio);
-- logged velocities ``dq`` / ``dtheta_m`` (CSV), kept with the recording;
+- logged velocities ``dq`` / ``dtheta_m`` (CSV), kept with the recording, and
+  ``velocity_use``: ``check`` (default: the identifications compare them with the positions'
+  derivatives and report it) or ``identification`` (they also replace those derivatives
+  where they agree);
 - a ``{joint}`` placeholder in columns, fields or topics (multi-joint logs):
   :meth:`SourceMapping.for_joint` substitutes it;
 - ``time_unit`` instead of ``time_scale`` for a CSV time column.
@@ -35,7 +38,7 @@ from joint_msgs_py import interface as itf
 
 _FIELD_STEP = re.compile(r'([A-Za-z_]\w*)(?:\[(?:(\d+)|name=([^\]]+))\])?$')
 _MAPPING_KEYS = {'description', 'stamp', 'inputs', 'time_column', 'time_scale', 'time_unit',
-                 'sample_rate_hz', 'delimiter', 'motor_angle_side'}
+                 'sample_rate_hz', 'delimiter', 'motor_angle_side', 'velocity_use'}
 _ENTRY_KEYS = {'topic', 'field', 'scale', 'offset', 'stamp', 'column', 'unit', 'reduce'}
 STAMP_SOURCES = ('header', 'log_time')
 #: logged velocities a CSV mapping may name besides the FDI inputs (kept, not FDI inputs)
@@ -44,6 +47,9 @@ VELOCITY_NAMES = ('dq', 'dtheta_m')
 REDUCTIONS = ('mean',)
 #: where a mapping's theta_m (and dtheta_m) is measured
 MOTOR_ANGLE_SIDES = ('motor', 'link')
+#: what the model identifications (commissioning, identify, replay's parameter test) do with
+#: logged velocities: check them against the positions' derivatives, or also use them
+VELOCITY_USES = ('check', 'identification')
 #: the placeholder of multi-joint logs, substituted by the joint number
 PLACEHOLDER = '{joint}'
 _BRACES = re.compile(r'\{[^}]*\}')
@@ -101,6 +107,8 @@ class SourceMapping:
     motor_angle_side: str = 'motor'
     #: logged velocities (CSV): name in VELOCITY_NAMES -> entry
     velocities: dict = field(default_factory=dict)
+    #: one of VELOCITY_USES
+    velocity_use: str = 'check'
     #: the joint substituted for ``{joint}`` (None: not substituted)
     joint: int | None = None
 
@@ -213,8 +221,12 @@ def load_mapping(spec: SourceMapping | str | Path | Mapping) -> SourceMapping:
     if side not in MOTOR_ANGLE_SIDES:
         raise SourceError(f'{src}: fdi_mapping.motor_angle_side must be one of '
                           f'{MOTOR_ANGLE_SIDES}, got {side!r}')
+    use = body.get('velocity_use', 'check')
+    if use not in VELOCITY_USES:
+        raise SourceError(f'{src}: fdi_mapping.velocity_use must be one of {VELOCITY_USES}, '
+                          f'got {use!r}')
     common = {'description': str(body.get('description', '')), 'motor_angle_side': side,
-              'velocities': velocities}
+              'velocities': velocities, 'velocity_use': use}
     if is_csv:
         return _csv_mapping(body, entries, src, common)
     if {'time_scale', 'time_unit', 'delimiter'} & set(body):

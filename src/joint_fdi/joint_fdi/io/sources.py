@@ -21,7 +21,8 @@ the same path as the live FDI node: messages in bag order -> ``(group, stamp_ns,
   input a ``column`` (or a list of columns, their mean) with ``unit`` and/or ``scale``/``offset``
   (:mod:`joint_fdi.io.csv_log`).  Each row is one message per group; a NaN or empty cell makes
   that group's sample invalid.  Logged velocities (``dq``, ``dtheta_m``) are kept in
-  ``Recording.extra['velocity']`` (n, 2), NaN where not logged.
+  ``Recording.extra['velocity']`` (n, 2), NaN where not logged, with the mapping's
+  ``velocity_use`` in ``Recording.extra['velocity_use']``.
 
 **Rate and clock.**  CSV logs and foreign bags are put on *their own* sample grid: the period is
 estimated from all sample times (:func:`joint_fdi.io.timing.fit_grid`: a logger clock a fraction
@@ -381,6 +382,7 @@ def _read_csv(path: Path, mapping: SourceMapping, params: FdiParams,
             if name in table.values:
                 vel[at, j] = table.values[name]
         extra['velocity'] = vel
+        extra['velocity_use'] = mapping.velocity_use
     gs = tuple(g for g in GROUP_NAMES if g in set(groups))
     rec = Recording(t=out['t'], u=out['u'], valid=out['valid'], groups=gs, source=str(path),
                     comm=out['counts'], comm_code=out['code'], extra=extra, trace=None)

@@ -66,6 +66,7 @@ def info_doc(c: Commissioning, paths, mapping_path, joint, adapt, datas) -> dict
         'placeholders': {f: 'not identified; no residual left running reads it'
                          for f in c.model.placeholders},
         'regressions': regression_table(c.model.fits),
+        'logged_velocities': {k: list(v) for k, v in c.model.velocities.items()},
         'link_angle_range_rad': [float(x) for x in c.model.q_range_rad],
         'spring_offsets_rad': [float(x) for x in c.model.spring_offsets_rad],
         'lost_motion_rad': float(c.lost_motion_rad),
@@ -105,7 +106,11 @@ def report_md(c: Commissioning, info: dict, plots: Sequence[str]) -> str:
         lines.append(f'| {r["name"]} | {r["samples"]} | {r["r2"]:.4f} | '
                      f'{r["residual_rms"]:.4g} | {r["equation"]} |')
     lines += ['', f'Gravity: first harmonic over link angles {info["link_angle_range_rad"]} rad '
-              '(valid there only).', '', '## Residuals not evaluated', '']
+              '(valid there only).', '']
+    for k, notes in info['logged_velocities'].items():
+        lines += [f'Velocity {k} in the regressions, per recording: ' + '; '.join(notes) + '.',
+                  '']
+    lines += ['## Residuals not evaluated', '']
     lines += [f'- `{k}`: {v}' for k, v in c.disabled.items()] or ['- none']
     lines += ['', '## Model tolerances kept after commissioning', '',
               'What moves while the joint works keeps its declared tolerance around the '

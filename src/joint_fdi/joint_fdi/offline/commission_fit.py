@@ -67,6 +67,8 @@ class ModelFit:
     spring_offsets_rad: tuple = ()
     q_range_rad: tuple = (math.nan, math.nan)
     notes: list = field(default_factory=list)
+    #: logged velocity name -> per recording used, whether it was used and why (none logged: {})
+    velocities: dict = field(default_factory=dict)
 
 
 def identification_cutoff_hz(params: FdiParams) -> float:
@@ -279,8 +281,10 @@ def fit_model(recs: Sequence[Recording], base: FdiParams, link_side: bool,
         raise ModelIdentificationError(f'identified parameters are not valid: {err}') from err
     qs = np.concatenate([s.q[s.use] for s in segs])
     fits = {f.name: f for f in (sp, mo, li) if f is not None}
+    vel = {name: [s.velocity_notes.get(name, f'logged {name}: none') for s in segs]
+           for name in ('dq', 'dtheta_m') if any(name in s.velocity_notes for s in segs)}
     return ModelFit(params, est, disabled, fits, placeholders, link_side, offs,
-                    (float(qs.min()), float(qs.max())))
+                    (float(qs.min()), float(qs.max())), velocities=vel)
 
 
 def regression_table(fits: dict) -> list[dict]:

@@ -38,7 +38,10 @@ from scipy.signal import butter, sosfiltfilt
 
 from joint_fdi.core.recording import Recording
 from joint_fdi.core.signals import G_IQ, G_Q, G_THM, G_TJ, IN_IQ, IN_Q, IN_TAU_J, IN_THETA_M
-from joint_fdi.offline.model_regressions import Estimate, FilteredRun, ModelIdentificationError
+from joint_fdi.io.mapping import VELOCITY_NAMES
+from joint_fdi.offline.model_regressions import (
+    Estimate, FilteredRun, ModelIdentificationError, logged_derivative,
+)
 
 #: a parameter whose standard error exceeds this fraction of its value is not identified
 MAX_REL_SE = 0.5
@@ -127,10 +130,16 @@ def segment(rec: Recording, cutoff_hz: float, period_s: float,
     if keep is not None:
         use &= keep
     q, th, tj, iq = filt
-    dq = np.gradient(q, period_s)
-    dth = np.gradient(th, period_s)
-    return FilteredRun(q, th, tj, iq, dq, np.gradient(dq, period_s), dth,
-                       np.gradient(dth, period_s), use, max(1.0, 0.5 / (cutoff_hz * period_s)))
+    vel = rec.extra.get('velocity')
+    if vel is not None and np.shape(vel) != (rec.n, len(VELOCITY_NAMES)):
+        vel = None
+    (dq, ddq, nq), (dth, ddth, nth) = (
+        logged_derivative(p, None if vel is None else vel[:, j], ok, use, sos, padlen,
+                          period_s, name, rec.extra.get('velocity_use') == 'identification')
+        for j, (p, name) in enumerate(((q, 'dq'), (th, 'dtheta_m'))))
+    return FilteredRun(q, th, tj, iq, dq, ddq, dth, ddth, use,
+                       max(1.0, 0.5 / (cutoff_hz * period_s)),
+                       {k: v for k, v in (('dq', nq), ('dtheta_m', nth)) if v})
 
 
 def _solve(psi: NDArray[np.float64], y: NDArray[np.float64], lower: NDArray[np.float64],

@@ -42,7 +42,7 @@ from joint_fdi.core.noise_level import N_NOISE
 from joint_fdi.core.signals import (
     CHANGE_SLICE, N_KERNEL, N_RES, R_NOISE0, RESIDUAL_INDEX, RESIDUAL_NAMES,
 )
-from joint_fdi.core.thresholds import CHANGE_FLOOR, Thresholds, calibrate_dynamic
+from joint_fdi.core.thresholds import Thresholds, calibrate_dynamic, change_floor
 from joint_fdi.core.tolerances import ModelTolerances
 from joint_fdi.offline.commission_fit import ModelFit, fit_model
 from joint_fdi.offline.model_regressions import ModelIdentificationError
@@ -56,6 +56,12 @@ FOLD_BLOCK_S = 0.2
 FOLD_BLOCK_MIN = 8
 MIN_MARGIN = 1.5
 SAFETY = 1.25
+#: shortest excursion of a base residual at its threshold a commissioned CUSUM may flag [s]
+#: (:func:`joint_fdi.core.thresholds.change_floor`; 15 thresholds at 1 kHz, the floor of 2 at
+#: 100 Hz): a commissioning's few seconds do not hold every transient of a joint at rest -- one
+#: count of the link encoder as the link creeps under its load moves the damping torque and
+#: the link-side balance for ~20 ms at up to 0.8 of its threshold
+CUSUM_MIN_S = 0.02
 #: the gear's lost motion (hysteresis + backlash) the spring's zero can move by between
 #: recordings: 2 arcmin, the upper end of harmonic drives' datasheets; --lost-motion-rad
 LOST_MOTION_RAD = 2.0 * math.pi / (180.0 * 60.0)
@@ -154,7 +160,8 @@ NOT_COMMISSIONED_WHY = ('a change test of an RLS estimate (itself an average ove
 
 def _calibrate(params, outs, keeps, sources=(), tol=None) -> Thresholds:
     runs = [(_masked(o.residuals, k), o.op, o.used_trace, _tol(o)) for o, k in zip(outs, keeps)]
-    thr = calibrate_dynamic(runs, params, margin=1.0, sources=sources, tolerances=tol)
+    thr = calibrate_dynamic(runs, params, margin=1.0, sources=sources, tolerances=tol,
+                            cusum_min_s=CUSUM_MIN_S)
     if thr.dyn_base is None:
         return thr
     base = thr.dyn_base.copy()
@@ -405,7 +412,7 @@ def _change_from(scaled: Thresholds, params, runs, margins) -> Thresholds:
     change[CHANGE_SLICE] = True
     seen = np.isfinite(peak) & change
     vals[change] = np.where(seen[change], np.maximum(margins[change] * np.maximum(
-        peak[change], 0.0), CHANGE_FLOOR[change]), np.inf)
+        peak[change], 0.0), change_floor(params, CUSUM_MIN_S)[change]), np.inf)
     nt[change] = vals[change]
     return Thresholds(values=vals, margin=scaled.margin, fault_free_max=scaled.fault_free_max,
                       sources=scaled.sources, values_no_trace=nt, dyn_base=scaled.dyn_base,

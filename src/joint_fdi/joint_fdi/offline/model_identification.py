@@ -81,6 +81,8 @@ class Identification:
     t_start_s: float
     t_end_s: float
     warnings: list = field(default_factory=list)
+    #: logged velocity name -> whether it replaced the position's derivative, and why
+    velocity_notes: dict = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> Estimate:
         """The estimate called ``name`` (e.g. ``'K'``)."""
@@ -108,6 +110,9 @@ class Identification:
             lines.append(f'{r.name:<8} {r.n_samples:>8d} {r.r2:>9.6f} {r.residual_rms:>11.4g} '
                          f'{r.se_inflation:>6.2f} {r.condition:>9.3g} '
                          f'{r.residual_corr_samples:>8d}  {r.equation}')
+        if self.velocity_notes:
+            lines.append('')
+            lines.extend(f'velocity {k}: {v}' for k, v in self.velocity_notes.items())
         if self.warnings:
             lines.append('')
             lines.extend(f'WARNING: {w}' for w in self.warnings)
@@ -202,7 +207,10 @@ def identify(rec: Recording, params: FdiParams | None = None, current: str = 'au
     ok = np.isfinite(q) & np.isfinite(thm) & np.isfinite(tj) & np.isfinite(i_q)
     fc = cutoff_hz if cutoff_hz is not None else params.processing.model_filter_hz
     dt = _check_usable(t, q, ok, fc, min_duration_s, min_excitation_rad)
-    run = filtered_run(q, thm, tj, i_q, ok, fc, dt)
+    vel = rec.extra.get('velocity')
+    vel = vel[win] if vel is not None and np.shape(vel) == (rec.n, 2) else None
+    run = filtered_run(q, thm, tj, i_q, ok, fc, dt, vel,
+                       rec.extra.get('velocity_use') == 'identification')
     est, regs = _regressions(run, params, min_motor_speed_rad_s, min_link_speed_rad_s)
     dr_rms = float(np.sqrt(np.mean(deflection_rate(run, est['N'].value)[run.use] ** 2)))
     warnings = _flag_unidentifiable(est, max_rel_se, dr_rms)
@@ -211,7 +219,8 @@ def identify(rec: Recording, params: FdiParams | None = None, current: str = 'au
     lf = 2.0 * math.pi * friction_bandwidth_fraction * params.processing.model_filter_hz
     note = (f'observer gain, not identified: bandwidth {friction_bandwidth_fraction:.3g} x '
             f'model filter {params.processing.model_filter_hz:g} Hz')
-    return Identification(est, regs, lf, note, src, float(t[0]), float(t[-1]), warnings)
+    return Identification(est, regs, lf, note, src, float(t[0]), float(t[-1]), warnings,
+                          dict(run.velocity_notes))
 
 
 def _current_source(rec: Recording, current: str) -> str:

@@ -7,7 +7,7 @@ equations of the model identification's docstring to it with :func:`least_square
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
@@ -79,8 +79,9 @@ class FilteredRun:
     """The zero-phase filtered window: q, theta_m (rad), tau_j (N m), i_q (A), derivatives.
 
     ``dq``, ``dtheta_m`` (rad/s) and ``ddq``, ``ddtheta_m`` (rad/s^2) are central differences
-    of the filtered positions; ``use`` marks the samples away from gaps and the ends, which
-    alone enter the regressions; ``n_per_eff`` is ``n / n_eff = f_s / (2 f_c)``.
+    of the filtered positions, or the filtered logged velocity where the log has one that
+    agrees with them (:func:`logged_derivative`); ``use`` marks the samples away from gaps and
+    the ends, which alone enter the regressions; ``n_per_eff`` is ``n / n_eff = f_s / (2 f_c)``.
     """
 
     q: NDArray[np.float64]
@@ -93,6 +94,8 @@ class FilteredRun:
     ddtheta_m: NDArray[np.float64]
     use: NDArray[np.bool_]
     n_per_eff: float
+    #: per velocity (``dq``, ``dtheta_m``): where it came from (:func:`logged_derivative`)
+    velocity_notes: dict = field(default_factory=dict)
 
 
 # ----------------------------------------------------------------------------- least squares
@@ -183,13 +186,75 @@ def _filled(x: NDArray[np.float64], ok: NDArray[np.bool_]) -> NDArray[np.float64
     return np.interp(idx, idx[ok], x[ok])
 
 
+#: a logged velocity agrees with the derivative of its position when, on the samples used,
+#: ``d(pos)/dt = a v + b dv/dt`` gives a gain ``a`` within VELOCITY_GAIN_TOL of 1, a time shift
+#: ``b / a`` within VELOCITY_MAX_SHIFT_SAMPLES sample periods and R^2 >= VELOCITY_MIN_R2
+VELOCITY_GAIN_TOL = 0.05
+VELOCITY_MAX_SHIFT_SAMPLES = 1.0
+VELOCITY_MIN_R2 = 0.99
+#: share of the usable samples a logged velocity must cover to be checked or used
+VELOCITY_MIN_COVER = 0.99
+
+
+def logged_derivative(pos_f: NDArray[np.float64], vel: NDArray[np.float64] | None,
+                      ok: NDArray[np.bool_], use: NDArray[np.bool_], sos, padlen: int | None,
+                      period_s: float, name: str, use_logged: bool = False
+                      ) -> tuple[NDArray, NDArray, str]:
+    """``(velocity, acceleration, note)`` of the filtered position ``pos_f``.
+
+    A logged velocity ``vel`` (SI, NaN where not logged; None: none) is filtered like the
+    positions and checked against the central difference of ``pos_f``: gain, time shift and
+    R^2 (a gain far from 1 is a unit error, a shift a velocity filter's lag or a skewed
+    stamp).  With ``use_logged`` (the mapping's ``velocity_use: identification``) it replaces
+    the difference where it agrees; otherwise, or where it does not agree, the difference is
+    used.  ``note`` says which and why ('' when nothing was logged).
+    """
+    d = np.gradient(pos_f, period_s)
+    derivative = (d, np.gradient(d, period_s))
+    if vel is None or not np.isfinite(vel).any():
+        return *derivative, ''
+    fin = ok & np.isfinite(vel)
+    cover = np.count_nonzero(fin & use) / max(1, np.count_nonzero(use))
+    if cover < VELOCITY_MIN_COVER:
+        return *derivative, f'logged {name} not checked: it covers {cover:.1%} of the samples'
+    y = d[use]
+    sst = float(np.sum((y - y.mean()) ** 2))
+    if y.size < 8 or sst == 0.0:
+        return *derivative, (f'logged {name} not checked: the position does not move, '
+                             'nothing to check it against')
+    kw = {} if padlen is None else {'padlen': padlen}
+    v = sosfiltfilt(sos, _filled(vel, fin), **kw)
+    dv = np.gradient(v, period_s)
+    a_mat = np.column_stack([v[use], dv[use]])
+    (a, b), *_ = np.linalg.lstsq(a_mat, y, rcond=None)
+    res = y - a_mat @ np.array([a, b])
+    r2 = 1.0 - float(res @ res) / sst
+    shift = b / a if a != 0.0 else math.inf
+    fig = f'gain {a:.4g}, shift {1e3 * shift:.3g} ms, R^2 {r2:.4f} against d/dt of the position'
+    if r2 < VELOCITY_MIN_R2:
+        why = 'does not agree: it does not follow the position'
+    elif abs(a - 1.0) > VELOCITY_GAIN_TOL:
+        why = 'does not agree: check its unit and scale'
+    elif abs(shift) > VELOCITY_MAX_SHIFT_SAMPLES * period_s:
+        why = 'does not agree: it lags or leads the position by more than a sample'
+    elif use_logged:
+        return v, dv, f'logged {name} used ({fig})'
+    else:
+        why = 'agrees; the regressions use the derivative (velocity_use: check)'
+    return *derivative, f'logged {name} {why} ({fig})'
+
+
 def filtered_run(q: NDArray[np.float64], theta_m: NDArray[np.float64],
                  tau_j: NDArray[np.float64], i_q: NDArray[np.float64], ok: NDArray[np.bool_],
-                 cutoff_hz: float, period_s: float) -> FilteredRun:
+                 cutoff_hz: float, period_s: float,
+                 velocity: NDArray[np.float64] | None = None,
+                 use_logged: bool = False) -> FilteredRun:
     """Zero-phase 2nd-order Butterworth low-pass (``cutoff_hz``) of the window, differentiated.
 
     Samples not ``ok`` are interpolated for the filter only; they and the samples within the
     filter's margin ``ceil(3 / (f_c T))`` of them or of the ends are left out of ``use``.
+    ``velocity``: logged ``(dq, dtheta_m)`` (n, 2), NaN where not logged; ``use_logged``:
+    they replace the derivatives where they agree (:func:`logged_derivative`).
     """
     sos = butter(2, cutoff_hz, fs=1.0 / period_s, output='sos')
     pad = math.ceil(3.0 / (cutoff_hz * period_s))
@@ -204,10 +269,13 @@ def filtered_run(q: NDArray[np.float64], theta_m: NDArray[np.float64],
                                        'filter margin); for short logs of a real joint, or '
                                        'several files, use fdi_commission')
     fq, fthm, ftj, fiq = (sosfiltfilt(sos, _filled(v, ok)) for v in (q, theta_m, tau_j, i_q))
-    dq = np.gradient(fq, period_s)
-    dthm = np.gradient(fthm, period_s)
-    return FilteredRun(fq, fthm, ftj, fiq, dq, np.gradient(dq, period_s), dthm,
-                       np.gradient(dthm, period_s), use, 1.0 / (2.0 * cutoff_hz * period_s))
+    (dq, ddq, nq), (dthm, ddthm, nth) = (
+        logged_derivative(p, None if velocity is None else velocity[:, j], ok, use, sos, None,
+                          period_s, name, use_logged)
+        for j, (p, name) in enumerate(((fq, 'dq'), (fthm, 'dtheta_m'))))
+    return FilteredRun(fq, fthm, ftj, fiq, dq, ddq, dthm, ddthm, use,
+                       1.0 / (2.0 * cutoff_hz * period_s),
+                       {k: v for k, v in (('dq', nq), ('dtheta_m', nth)) if v})
 
 
 def deflection_rate(run: FilteredRun, gear_ratio: float) -> NDArray[np.float64]:

@@ -265,6 +265,8 @@ def _summary_md(r: ReplayResult, doc: dict) -> str:
         if pc['note']:
             lines.append(f'- {pc["note"]}')
         lines += [f'- {c.describe()}' for c in pc['changes']] or ['- nothing to compare']
+        for k, notes in (pc.get('logged_velocities') or {}).items():
+            lines.append(f'- velocity {k}: {"; ".join(notes)}')
     return '\n'.join(lines) + '\n'
 
 
@@ -378,6 +380,15 @@ def parameter_change_doc(comm: CommissionedFdi, rec: Recording, params: FdiParam
         return doc
     doc['changes'] = compare_parameters(identified, fit.estimates, ModelTolerances.load(),
                                         sigmas)
+    doc['logged_velocities'] = {k: list(v) for k, v in fit.velocities.items()}
+    used = {k for k, v in fit.velocities.items() if ' used (' in v[0]}
+    was = {k for k, v in (info.get('logged_velocities') or {}).items()
+           if isinstance(v, list) and v and ' used (' in str(v[0])}
+    if used != was:
+        doc['note'] = ('the commissioning and this identification differ in the logged '
+                       f'velocities they use ({", ".join(sorted(was)) or "none"} against '
+                       f'{", ".join(sorted(used)) or "none"}): give both the same '
+                       'mapping velocity_use')
     return doc
 
 

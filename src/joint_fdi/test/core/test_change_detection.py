@@ -16,9 +16,12 @@ from joint_fdi.core.signals import (
     CHANGE_BASE_INDEX, CHANGE_BASES, GROUP_NAMES, N_CHANGE, N_KERNEL, N_RES, R_CUSUM0, R_GLR0,
     RESIDUAL_INDEX, availability,
 )
+from joint_fdi.core.rate import for_period
 from joint_fdi.core.thresholds import (
-    N_OP, ThresholdError, Thresholds, block_maxima, calibrate_dynamic, fit_envelope,
+    CHANGE_FLOOR, N_OP, ThresholdError, Thresholds, block_maxima, calibrate_dynamic, change_floor,
+    fit_envelope,
 )
+from joint_fdi.offline.commissioning import CUSUM_MIN_S
 
 FP = load_fdi_params()
 B = CHANGE_BASES.index('obs_q')          # a signed base
@@ -289,3 +292,30 @@ def test_change_residual_time_constants_must_be_ordered(fast, slow):
     d['processing'].update(change_fast_s=fast, change_slow_s=slow)
     with pytest.raises(FdiParameterError, match='change_slow_s .* must be longer'):
         fdi_params_from_mapping(d)
+
+
+def test_the_change_floors_are_durations():
+    drift = FP.processing.cusum_drift
+    cusum = np.zeros(N_RES, dtype=bool)
+    cusum[R_CUSUM0:R_CUSUM0 + N_CHANGE] = True
+    # the calibration's floors: CHANGE_FLOOR at 1 kHz and slower, growing with faster rates
+    np.testing.assert_array_equal(change_floor(FP), CHANGE_FLOOR)
+    np.testing.assert_array_equal(change_floor(for_period(FP, 1e-2).params), CHANGE_FLOOR)
+    np.testing.assert_allclose(change_floor(for_period(FP, 2e-4).params), 5.0 * CHANGE_FLOOR,
+                               rtol=1e-12)
+    # a commissioning's CUSUMs: at least CUSUM_MIN_S of the base residual at its threshold
+    for period in (1e-3, 2e-4, 1e-2):
+        p = for_period(FP, period).params
+        f = change_floor(p, CUSUM_MIN_S)
+        want = max(2.0 * max(1.0, 1e-3 / period), (1.0 - drift) * CUSUM_MIN_S / period)
+        np.testing.assert_allclose(f[cusum], want, rtol=1e-12)
+        np.testing.assert_array_equal(f[~cusum], change_floor(p)[~cusum])
+    # at 1 kHz: a residual at 0.8 of its threshold for 20 ms stays below the commissioned
+    # floor, the same level held for 50 ms crosses it (the CUSUM tests persistent changes)
+    floor = change_floor(FP, CUSUM_MIN_S)[R_CUSUM0 + B]
+    assert floor == pytest.approx(15.0)
+    for n_on, crosses in ((20, False), (50, True)):
+        r, thr = _rows(120, 0.0)
+        r[10:10 + n_on, IQ] = 0.8 * thr[10:10 + n_on, IQ]
+        ChangeDetector(FP, np.full(N_CHANGE, floor)).run(r, thr)
+        assert (np.nanmax(r[:, R_CUSUM0 + B]) > floor) == crosses

@@ -77,6 +77,17 @@ def test_motor_angle_side_and_velocities():
                                                  'dq': {'topic': '/a', 'field': 'data'}}}})
 
 
+def test_velocity_use_is_check_unless_identification_is_asked_for():
+    doc = csv_doc(q={'column': 'q'}, dq={'column': 'v'})
+    assert load_mapping(doc).velocity_use == 'check'
+    doc['fdi_mapping']['velocity_use'] = 'identification'
+    assert load_mapping(doc).velocity_use == 'identification'
+    doc['fdi_mapping']['velocity_use'] = 'kernel'
+    with pytest.raises(SourceError, match=r"velocity_use must be one of \('check', "
+                                          r"'identification'\), got 'kernel'"):
+        load_mapping(doc)
+
+
 def test_joint_placeholder_is_substituted_and_checked():
     m = load_mapping(csv_doc(q={'column': 'q_{joint}'},
                              tau_j={'column': ['ta_{joint}', 'tb_{joint}']}))

@@ -52,6 +52,11 @@ def test_commissioning_folder_is_complete_and_honest(tmp_path):
     not_identified = [n for n, e in info['identified'].items() if not e['identified']]
     assert not_identified
     assert (comm.folder / 'report.md').read_text().count('| ') > 10
+    # the drive's logged velocities are checked against the positions' derivatives (they agree
+    # on these logs) and, the mapping not asking for it, not used in the regressions
+    for name in ('dq', 'dtheta_m'):
+        (note,) = info['logged_velocities'][name]
+        assert note.startswith(f'logged {name} agrees; the regressions use the derivative'), note
     # the change tests of an RLS estimate are not commissioned; the estimates and the damping
     # torque get no operating-point envelope (their size is not the sample's operating point)
     assert 'one commissioning run does not show' in comm.disabled['cusum_est_n_rls']
@@ -113,3 +118,21 @@ def test_friction_anomaly_is_found_on_its_axis(tmp_path, commissioned_on):
     c = found[1][0]
     assert c.field == 'link_coulomb_friction_nm' and c.relative > 0.5 and c.z > 4.0
     assert all(not v for j, v in found.items() if j != 1), found
+
+
+def test_replay_says_when_its_velocities_differ_from_the_commissioning(tmp_path):
+    """Commissioned with the logged velocities checked only, replayed with a mapping that uses
+    them: the parameter test says the two identifications differ and how to align them."""
+    comm = _commission(tmp_path, NORMAL[0], 1)
+    doc = yaml.safe_load(MAPPING.read_text())
+    doc['fdi_mapping']['velocity_use'] = 'identification'
+    using = tmp_path / 'mapping_using_velocities.yaml'
+    using.write_text(yaml.safe_dump(doc))
+    same = replay.replay(DATA / NORMAL[1], mapping=MAPPING, joint=1, commissioning=comm,
+                         out_dir=None).parameter_changes
+    other = replay.replay(DATA / NORMAL[1], mapping=using, joint=1, commissioning=comm,
+                          out_dir=None).parameter_changes
+    assert same['note'] == '' and 'agrees' in same['logged_velocities']['dq'][0]
+    assert 'logged dq used' in other['logged_velocities']['dq'][0]
+    assert 'differ in the logged velocities they use (none against dq, dtheta_m)' in \
+        other['note'], other['note']

@@ -2,14 +2,20 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
 
+from scipy.signal import butter, sosfiltfilt
+
+from joint_fdi.core.recording import from_signals
+from joint_fdi.offline.commission_model import segment
 from joint_fdi.offline.model_regressions import (
     FilteredRun, ModelIdentificationError, combined_damping, filtered_run, least_squares,
-    link_regression, motor_regression, residual_correlation_length, spring_regression,
+    link_regression, logged_derivative, motor_regression, residual_correlation_length,
+    spring_regression,
 )
 
 DT = 1e-3
@@ -137,3 +143,80 @@ def test_motor_and_link_regressions_recover_their_coefficients():
     assert_allclose([est[n].value for n in ('M', 'm g l_c', 'F_c,l', 'F_v,l')] + [d_l],
                     [m, mgl, fcl, fvl, d], rtol=1e-6)
     assert est['m g l_c'].note == 'gravity offset 0.1 rad taken from the base parameters'
+
+
+def _sine(period_s=0.01, n=600, w=2.0 * math.pi * 0.7):
+    t = np.arange(n) * period_s
+    sos = butter(2, 10.0, fs=1.0 / period_s, output='sos')
+    use = np.zeros(n, dtype=bool)
+    use[30:-30] = True
+    return t, np.sin(w * t), w * np.cos(w * t), sos, use
+
+
+@pytest.mark.parametrize('use_logged', [False, True])
+def test_a_logged_velocity_that_agrees_is_used_when_asked_for(use_logged):
+    t, pos, vel, sos, use = _sine()
+    ok = np.ones(t.size, dtype=bool)
+    pos_f = sosfiltfilt(sos, pos)
+    v, a, note = logged_derivative(pos_f, vel, ok, use, sos, None, 0.01, 'dq', use_logged)
+    want = sosfiltfilt(sos, vel) if use_logged else np.gradient(pos_f, 0.01)
+    assert_allclose(v, want, rtol=0, atol=1e-12)
+    assert_allclose(a, np.gradient(want, 0.01), rtol=0, atol=1e-9)
+    assert ('logged dq used' in note) == use_logged
+    gain, shift_ms = (float(x) for x in re.search(r'gain (\S+), shift (\S+) ms', note).groups())
+    assert abs(gain - 1.0) < 0.01 and abs(shift_ms) < 0.1
+    assert ('agrees' in note) == (not use_logged)
+
+
+@pytest.mark.parametrize('vel_of, why', [
+    (lambda v: v * 180.0 / math.pi, 'check its unit and scale'),      # deg/s given as rad/s
+    (lambda v: np.roll(v, 3), 'lags or leads the position by more than a sample'),
+    (lambda v: v + np.random.default_rng(0).normal(0.0, 2.0, v.size), 'does not follow'),
+])
+def test_a_logged_velocity_that_disagrees_is_not_used(vel_of, why):
+    t, pos, vel, sos, use = _sine()
+    ok = np.ones(t.size, dtype=bool)
+    pos_f = sosfiltfilt(sos, pos)
+    v, _a, note = logged_derivative(pos_f, vel_of(vel), ok, use, sos, None, 0.01, 'dq', True)
+    assert_allclose(v, np.gradient(pos_f, 0.01), rtol=0, atol=1e-12)
+    assert 'does not agree' in note and why in note, note
+
+
+def test_no_or_sparse_logged_velocity():
+    t, pos, vel, sos, use = _sine()
+    ok = np.ones(t.size, dtype=bool)
+    pos_f = sosfiltfilt(sos, pos)
+    assert logged_derivative(pos_f, None, ok, use, sos, None, 0.01, 'dq', True)[2] == ''
+    half = np.where(t < t[-1] / 2, vel, np.nan)
+    note = logged_derivative(pos_f, half, ok, use, sos, None, 0.01, 'dq', True)[2]
+    assert 'not checked: it covers' in note
+    still = np.zeros(t.size)
+    note = logged_derivative(still, vel, ok, use, sos, None, 0.01, 'dq', True)[2]
+    assert 'does not move' in note
+
+
+def test_the_commissioning_segment_reads_the_velocity_use_of_the_recording():
+    t, pos, vel, _sos, _use = _sine(n=1000)
+    sig = {'q': pos, 'theta_m': 100.0 * pos, 'tau_j': np.cos(t), 'i_q': np.sin(2 * t)}
+    for use, used in (('check', False), ('identification', True)):
+        extra = {'velocity': np.column_stack([vel, 100.0 * vel]), 'velocity_use': use}
+        rec = from_signals(t, sig, extra=extra)
+        seg = segment(rec, 10.0, 0.01)
+        assert ('used' in seg.velocity_notes['dq']) == used, seg.velocity_notes
+        assert ('used' in seg.velocity_notes['dtheta_m']) == used
+        # the recording's plain values survive slicing
+        assert rec.slice(10, 500).extra['velocity_use'] == use
+
+
+def test_identify_filtered_run_takes_the_logged_velocities():
+    t, pos, vel, _sos, _use = _sine(period_s=1e-3, n=4000, w=2.0 * math.pi * 1.5)
+    ok = np.ones(t.size, dtype=bool)
+    args = (pos, 50.0 * pos, np.cos(t), np.sin(t), ok, 20.0, 1e-3)
+    logged = np.column_stack([vel, np.full(t.size, np.nan)])
+    plain = filtered_run(*args)
+    run = filtered_run(*args, velocity=logged, use_logged=True)
+    assert plain.velocity_notes == {}
+    assert list(run.velocity_notes) == ['dq'] and 'logged dq used' in run.velocity_notes['dq']
+    # the filtered logged velocity is the filtered position's derivative up to the difference
+    assert np.max(np.abs(run.dq - plain.dq)[run.use]) < 1e-3 * np.max(np.abs(vel))
+    assert_allclose(run.dtheta_m, plain.dtheta_m, rtol=0, atol=0)
