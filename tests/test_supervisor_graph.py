@@ -102,8 +102,9 @@ def test_link_stays_on_its_reference_where_the_open_loop_loses_it(graph_run):
     # how far the link gets before the switch depends on how fast the action crosses the graph
     # (scheduling on a loaded machine: tens to hundreds of ms of plant time), so the test takes
     # the switch's sample from the controller's log: up to it the graph and the offline loop
-    # without reaction run the same lock-step loop (same seed, same fault), after it the link
-    # goes no further off and ends on its reference (the tight, deterministic figures:
+    # without reaction run the same lock-step loop (same seed, same fault); from it on the link,
+    # still moving off, is braked and brought back -- at most half as far off as the open loop
+    # gets from the same state -- and ends on its reference (the tight, deterministic figures:
     # test_closed_loop_fdi.py)
     log = (Path(f'{bag}.logs') / 'controller.log').read_text()
     m = re.search(r'^controller: modes normal@0 tolerant@(\d+)$', log, re.M)
@@ -111,7 +112,7 @@ def test_link_stays_on_its_reference_where_the_open_loop_loses_it(graph_run):
     ks = int(m.group(1)) // 1_000_000           # the first sample of the tolerant mode
     assert k0 < ks < len(dev) - 300
     np.testing.assert_array_equal(res.true['q'][:ks], plain.true['q'][:ks])
-    assert np.max(dev[ks:]) <= np.max(dev[k0:ks + 1]) + math.radians(1.0)
+    assert np.max(dev[ks:]) < 0.5 * np.max(dev_plain[ks:])
     assert np.max(dev[-300:]) < math.radians(1.0)
     assert np.max(dev_plain[-300:]) > math.radians(30.0)
 

@@ -36,6 +36,7 @@ setup(
             'compare = joint_fdi.offline.compare:main',
             'fdi_calibrate = joint_fdi.evaluation.calibration:main',
             'fdi_table = joint_fdi.evaluation.detection_tables:main',
+            'fdi_isolability = joint_fdi.evaluation.isolability:main',
             'fdi_benchmark = joint_fdi.bench.replay_throughput:main',
             'campaign = joint_fdi.evaluation.campaign.cli:main',
             'campaign_report = joint_fdi.evaluation.report.document:main',

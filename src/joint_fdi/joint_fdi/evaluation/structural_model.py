@@ -201,30 +201,51 @@ class Structure:
     over_determined: tuple[str, ...]
     #: number of MSO sets (minimal testable subsystems; None when not computed)
     n_mso: int | None
-    #: isolability matrix: ``isolable[i][j]`` fault i can be isolated from fault j (None when
-    #: not computed: one decomposition per fault, seconds)
+    #: the toolbox's isolability matrix: ``isolable[i][j]`` is 1 where fault i can *not* be
+    #: isolated from fault j (the diagonal is 1; None when not computed: one decomposition per
+    #: fault, seconds)
     isolable: tuple | None
 
     def undetectable(self) -> tuple[tuple[str, str], ...]:
         return tuple(f for f in self.faults if not self.detectable[f])
 
 
-def diagnosis_model(known: Sequence[str], faults: Sequence[tuple[str, str]] | None = None):
-    """The toolbox's :class:`DiagnosisModel` of the joint with ``known`` signals."""
+def added_sensor(variable: str) -> tuple[str, str, str]:
+    """``(equation, reading, fault)`` names of a sensor added on model variable ``variable``."""
+    return f'sensor_added_{variable}', f'y_added_{variable}', f'f_sensor_added_{variable}'
+
+
+def diagnosis_model(known: Sequence[str], faults: Sequence[tuple[str, str]] | None = None,
+                    added: Sequence[str] = ()):
+    """The toolbox's :class:`DiagnosisModel` of the joint with ``known`` signals.
+
+    ``added``: model variables measured by sensors the joint does not have (sensor placement):
+    each adds a reading, its equation and a fault of its own (a new sensor can fail too).
+    """
     import faultdiagnosistoolbox as fdt
     faults = catalogue_faults() if faults is None else tuple(faults)
-    known = tuple(known)
-    eqs = list(EQUATIONS)
+    all_vars = {v for vs in EQUATIONS.values() for v in vs} | {v for d in DERIVATIVES for v in d}
+    bad = [v for v in added if v not in all_vars or v in SIGNALS]
+    if bad:
+        raise StructuralModelError(f'cannot add a sensor on {bad[0]!r}: not an unknown of the '
+                                   'model')
+    known = tuple(known) + tuple(added_sensor(v)[1] for v in added)
+    equations = dict(EQUATIONS)
+    equations.update({added_sensor(v)[0]: (added_sensor(v)[1], v) for v in added})
+    eqs = list(equations)
     per_eq: dict[str, list[str]] = {e: [] for e in eqs}
     for kind, target in faults:
         for e in fault_equations(kind, target) or ():
             per_eq[e].append(fault_name(kind, target))
-    variables = sorted({v for vs in EQUATIONS.values() for v in vs}
+    for v in added:
+        per_eq[added_sensor(v)[0]].append(added_sensor(v)[2])
+    variables = sorted({v for vs in equations.values() for v in vs}
                        | {v for d in DERIVATIVES for v in d})
     unknown = [v for v in variables if v not in known]
-    rels = [list(EQUATIONS[e]) + per_eq[e] for e in eqs]
+    rels = [list(equations[e]) + per_eq[e] for e in eqs]
     rels += [fdt.DiffConstraint(d, x) for d, x in DERIVATIVES]
     f_names = [fault_name(k, t) for k, t in faults if fault_equations(k, t)]
+    f_names += [added_sensor(v)[2] for v in added]
     z = [v for v in variables if v in known]
     with contextlib.redirect_stdout(io.StringIO()):     # the toolbox prints its checks
         model = fdt.DiagnosisModel({'type': 'VarStruc', 'x': unknown, 'f': f_names, 'z': z,
@@ -233,14 +254,19 @@ def diagnosis_model(known: Sequence[str], faults: Sequence[tuple[str, str]] | No
         f'{d} = d/dt {x}' for d, x in DERIVATIVES]
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=64)
 def analyse(known: tuple[str, ...], with_mso: bool = False,
-            with_isolability: bool = False) -> Structure:
-    """Structural detectability (optionally isolability, MSO count) of the faults, ``known``."""
+            with_isolability: bool = False, added: tuple[str, ...] = ()) -> Structure:
+    """Structural detectability (optionally isolability, MSO count) of the faults, ``known``.
+
+    ``added``: sensors added on these model variables (:func:`diagnosis_model`); their own
+    faults are in the isolability matrix after the catalogue's (rows and columns), not in
+    :attr:`Structure.faults`.
+    """
     from faultdiagnosistoolbox import dmperm
     import numpy as np
     faults = tuple(f for f in catalogue_faults() if fault_equations(*f))
-    model, eq_names = diagnosis_model(known, faults)
+    model, eq_names = diagnosis_model(known, faults, added)
     plus = set(int(i) for i in dmperm.Mplus(model.X, causality='mixed'))
     col = {name: j for j, name in enumerate(model.f)}
     det = {}

@@ -269,3 +269,50 @@ def test_refined_verdict_takes_the_identified_component_of_a_class_only():
     assert refined_verdict({'verdict': 'mechanics', 'identification': {
         'estimate': {'component': 'position_torque_sensors'}}}) == 'mechanics'
     assert refined_verdict({'verdict': None}) == ''
+
+
+def test_isolation_to_the_class_and_wrong_verdicts():
+    from joint_fdi.evaluation.report.target_figures import isolation_class, verdict_set
+    assert verdict_set('') == frozenset() and verdict_set('none') == frozenset()
+    assert verdict_set('position_torque_sensors') == {'link_encoder', 'motor_encoder',
+                                                      'torque_sensor'}
+    # every signal: a link encoder is isolable from the other position sensors
+    assert isolation_class('link_encoder', 'link_encoder', 'full') == 'class'
+    assert isolation_class('link_encoder', 'motor_encoder', 'full') == 'wrong'
+    assert isolation_class('link_encoder', 'position_torque_sensors', 'full') == 'too wide'
+    assert isolation_class('link_encoder', '', 'full') == 'none'
+    # the DSP's i_q is met by any current sensor; a motor-side friction named as a current
+    # sensor on the prototype is inside its ambiguity set but does not hold it: wrong
+    assert isolation_class('current_sensor', 'current_sensor_2', 'prototype') == 'class'
+    assert isolation_class('mechanics', 'current_sensor_1', 'prototype') == 'wrong'
+    assert isolation_class('mechanics', 'unknown', 'prototype') == 'too wide'
+
+
+def test_target_figures_closed_form(tmp_path):
+    from joint_fdi.evaluation.report.target_figures import target_figures
+    obs = _obs()
+    runs = [_summary('sensor_offset', 'q', {'obs_q': '✓'}, 0.004, 'link_encoder', obs=obs),
+            _summary('sensor_offset', 'q', {'obs_q': '✓'}, 0.008, 'motor_encoder', obs=obs),
+            _summary('sensor_offset', 'q', {'obs_q': '✓'}, 0.012, 'position_torque_sensors',
+                     obs=obs),
+            _summary('sensor_offset', 'q', {'obs_q': '✓'}, 0.002, '', obs=obs),
+            _summary('sensor_offset', 'q', {}, None, '', obs=obs),          # missed
+            _summary(None, None, {}, duration=60.0),
+            _summary(None, None, {}, duration=60.0, false_flags=2)]
+    spread = _summary('sensor_offset', 'q', {'obs_q': '✓'}, 0.004, 'link_encoder', obs=obs)
+    spread['scenario']['plant'] = 'spread:3'
+    f = target_figures(runs + [spread])
+    assert sorted(f) == ['nominal', 'spread/nominal']
+    n = f['nominal']
+    assert (n['fault_free_runs'], n['false_alarm_runs'], n['fault_free_minutes']) == (2, 1, 2.0)
+    assert (n['observable'], n['detected'], n['detected_pct']) == (5, 4, 80.0)
+    assert n['isolated_to_component_pct'] == n['isolated_to_class_pct'] == 25.0
+    assert (n['wrong_verdict_pct'], n['too_wide_verdict_pct'], n['no_verdict_pct']) == \
+        (25.0, 25.0, 25.0)
+    assert n['median_delay_ms'] == pytest.approx(6.0)
+    assert f['spread/nominal']['isolated_to_class_pct'] == 100.0
+    # campaign_report writes them
+    (tmp_path / 'summaries.jsonl').write_text('\n'.join(json.dumps(x) for x in runs) + '\n')
+    assert main([str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / 'targets.json').read_text())
+    assert doc['groups']['nominal'] == n

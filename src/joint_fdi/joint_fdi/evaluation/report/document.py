@@ -25,7 +25,10 @@ Reads what a campaign wrote (``summaries.jsonl``, one JSON object per scenario, 
   shows (:mod:`joint_fdi.evaluation.report.plant_axes`);
 - fault identification (estimated against injected size and onset) where the summaries carry
   it, fault management (``--reactions`` JSON of ``fdi_reaction_benchmark``), the campaign's
-  wall time.
+  wall time;
+
+and ``targets.json``: the target figures as numbers per group of runs, with the isolation to
+the structural class and the wrong verdicts (:mod:`joint_fdi.evaluation.report.target_figures`).
 """
 from __future__ import annotations
 
@@ -48,6 +51,7 @@ from joint_fdi.evaluation.report.scenario_summary import (
     delays, detected_steady, expected_component, false_flags, fault_key, isolated_right, mark_of,
     residual_class, variant,
 )
+from joint_fdi.evaluation.report.target_figures import target_figures
 from joint_fdi.evaluation.report.targets import targets, wall_projection
 from joint_msgs_py.cli import fail
 
@@ -251,6 +255,12 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None,
         (out / name).write_bytes(data)
     (out / 'report.md').write_text(md)
     (out / 'report.html').write_text(render_html(md, figs))
+    tf = target_figures(list(a['runs']) + list(a['fault_free']) + list(a['mismatched']))
+    (out / 'targets.json').write_text(json.dumps({
+        'about': 'per group of runs (nominal: nominal plants and FDI; <plant axis>/<FDI model> '
+                 'of the mismatch axis): false alarms, detection and isolation; isolation '
+                 'percentages are of the detected observable faults (joint_fdi.evaluation.'
+                 'report.target_figures)', 'groups': tf}, indent=1) + '\n')
     return out / 'report.md'
 
 

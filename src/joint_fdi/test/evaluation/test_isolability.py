@@ -1,0 +1,112 @@
+"""Structural isolability of the components and the sensor advice, against the physics.
+
+The references follow from which relations each fault enters (counted by hand), not from the
+toolbox's output.
+"""
+from __future__ import annotations
+
+import pytest
+
+from joint_fdi.evaluation import isolability as iso
+from joint_fdi.evaluation import structural_model as sm
+
+PROTO_LOOP = ('current_sensor', 'current_sensor_1', 'current_sensor_2', 'current_sensor_3',
+              'inverter_motor', 'mechanics')
+
+
+def test_a_component_is_never_isolable_from_itself():
+    for v in ('full', 'prototype'):
+        r = iso.isolability(v)
+        assert all(r.not_isolable[i][i] for i in range(len(r.components)))
+        # the classes partition the components
+        flat = [c for cls in r.classes for c in cls]
+        assert sorted(flat) == sorted(r.components)
+
+
+def test_every_signal_isolates_every_component_but_the_motor_sides_mechanics():
+    """With every signal each component has a relation of its own, with one exception: the
+    motor side's mechanical faults (a blocked motor, its friction, a bearing, a torque ripple)
+    move only the tests through the motor balance and the motor's torque, and a winding fault
+    enters the torque equation too -- so they cannot be told from a winding fault.  A winding
+    fault also moves the voltage equations, which no mechanical fault enters: the reverse
+    holds, and the two are no class."""
+    r = iso.isolability('full')
+    assert not r.undetectable
+    for c in r.components:
+        want = ('inverter_motor', 'mechanics') if c == 'mechanics' else (c,)
+        assert r.ambiguity(c) == want, c
+    assert all(len(cls) == 1 for cls in r.classes)
+
+
+def test_the_prototype_confuses_what_only_the_motor_balance_sees():
+    """On q, theta_m, tau_J and i_q the drive's i_q (and the ADCs it is computed from), the
+    windings and the mechanics' motor-side faults all enter only the motor-side balance
+    ``k_m i_q = ...`` (the one relation holding i_q): one class.  The encoders and the torque
+    sensor each break their own pair of the three relations (spring, link and motor balance)."""
+    r = iso.isolability('prototype')
+    assert PROTO_LOOP in r.classes
+    for c in ('link_encoder', 'motor_encoder', 'torque_sensor'):
+        assert r.ambiguity(c) == (c,) and (c,) in r.classes
+    for c in PROTO_LOOP:
+        assert r.ambiguity(c) == PROTO_LOOP
+    # the drive's faults are not detectable on these four signals at all
+    comps = {sm.fault_name(*f) for f in r.undetectable}
+    assert 'f_inverter_shutdown_inverter' in comps and 'f_bus_drop_bus' in comps
+    assert 'bus_voltage_sensor' not in r.components and 'power_source' not in r.components
+
+
+def test_line_currents_take_the_current_sensors_out_of_the_prototypes_class():
+    """The drive's i_q is the Park transform of the line currents it measures: logged, they
+    give each current sensor its own relation; the windings and the mechanics still share the
+    motor balance without the phase voltages (the duties and the bus are not logged)."""
+    advice = dict(iso.sensor_advice('prototype'))
+    got = {c: after[0] for c, _before, after in advice[('line_currents',)]}
+    for k in ('current_sensor_1', 'current_sensor_2', 'current_sensor_3'):
+        assert got[k] == (k,)
+    assert got['inverter_motor'] == ('inverter_motor', 'mechanics')
+    # the bus voltage alone adds a relation of the bus only, which no prototype fault enters
+    assert advice[('u_dc',)] == []
+    # candidates the variant already has are not offered
+    assert ('line_currents',) not in dict(iso.sensor_advice('full'))
+
+
+def test_a_motor_torque_sensor_leaves_only_the_ripple_with_the_windings():
+    """Measured, the motor's torque makes the motor balance a test without the torque
+    equation: a blocked motor, its friction and a bearing no longer look like a winding fault.
+    The ripple lies in the torque equation itself, which the windings enter too."""
+    base = iso.isolability('full')
+    assert len(base.confused_faults('mechanics')) == 4
+    (shrunk,) = dict(iso.sensor_advice('full'))[('motor_torque',)]
+    comp, (amb0, conf0), (amb1, conf1) = shrunk
+    assert comp == 'mechanics' and amb0 == amb1 == ('inverter_motor', 'mechanics')
+    assert len(conf0) == 4 and conf1 == (('torque_ripple', 'motor'),)
+    assert dict(iso.sensor_advice('full'))[('link_velocity',)] == []
+
+
+def test_a_new_sensor_comes_with_a_fault_of_its_own():
+    known = tuple(sorted(sm.known_signals(('q', 'theta_m', 'tau_j', 'i_q'))))
+    st = sm.analyse(known, with_isolability=True, added=('wq',))
+    n = len(st.faults)
+    assert len(st.isolable) == n + 1      # the added sensor's fault after the catalogue's
+    with pytest.raises(sm.StructuralModelError, match="cannot add a sensor on 'y_q'"):
+        sm.diagnosis_model(known, added=('y_q',))
+
+
+def test_bad_variants_and_sensors_are_refused_by_name(capsys, tmp_path):
+    with pytest.raises(iso.IsolabilityError, match="unknown variant 'half'"):
+        iso.isolability('half')
+    with pytest.raises(iso.IsolabilityError, match="unknown candidate sensor 'lidar'"):
+        iso.isolability('full', ('lidar',))
+    with pytest.raises(iso.IsolabilityError, match="'power_source' is no component"):
+        iso.isolability('prototype').ambiguity('power_source')
+    assert iso.main(['--variants', 'full,half', '--out', str(tmp_path / 'x')]) == 2
+    assert "unknown variant 'half'" in capsys.readouterr().err
+    assert not (tmp_path / 'x').exists()
+
+
+def test_the_report_is_written(tmp_path):
+    assert iso.main(['--variants', 'prototype', '--out', str(tmp_path)]) == 0
+    text = (tmp_path / 'isolability.md').read_text()
+    assert '## prototype (q, theta_m, tau_j, i_q)' in text
+    assert '| line_currents | current_sensor:' in text
+    assert 'mechanics: {' + ', '.join(PROTO_LOOP) + '}' in text
