@@ -203,6 +203,27 @@ def _faults(faults: Sequence[tuple[str, str]]) -> str:
     return ', '.join(f'{k}:{t}' for k, t in faults)
 
 
+def matrix_markdown(variant: str) -> list[str]:
+    """The component matrix and the ambiguity sets of ``variant``, as Markdown lines.
+
+    ``x``: the row is not isolable from the column.
+    """
+    iso = isolability(variant)
+    short = {c: str(k + 1) for k, c in enumerate(iso.components)}
+    lines = ['| component | # | ' + ' | '.join(short[c] for c in iso.components) + ' |',
+             '|---|---|' + '---|' * len(iso.components)]
+    for a, row in zip(iso.components, iso.not_isolable):
+        cells = ['x' if x else '.' for x in row]
+        lines.append(f'| {a} | {short[a]} | ' + ' | '.join(cells) + ' |')
+    lines += ['', 'Ambiguity sets -- what a fault of each component cannot be told from '
+              '(its row; the smallest set an honest verdict can name when it is faulty):', '']
+    for c in iso.components:
+        conf = iso.confused_faults(c)
+        lines.append(f'- {c}: {_fmt(iso.ambiguity(c))}' + (
+            f' (for {len(conf)} of its faults: {_faults(conf)})' if conf else ''))
+    return lines
+
+
 def markdown(variants: Sequence[str], pairs: bool = False) -> str:
     """The isolability report: matrices, classes, undetectable faults, sensor advice."""
     lines = ['# Structural isolability of the joint', '',
@@ -215,19 +236,8 @@ def markdown(variants: Sequence[str], pairs: bool = False) -> str:
              '']
     for v in variants:
         iso = isolability(v)
-        short = {c: str(k + 1) for k, c in enumerate(iso.components)}
-        lines += [f'## {v} ({", ".join(VARIANT_INPUTS[v] or ["every signal"])})', '',
-                  '| component | # | ' + ' | '.join(short[c] for c in iso.components) + ' |',
-                  '|---|---|' + '---|' * len(iso.components)]
-        for a, row in zip(iso.components, iso.not_isolable):
-            cells = ['x' if x else '.' for x in row]
-            lines.append(f'| {a} | {short[a]} | ' + ' | '.join(cells) + ' |')
-        lines += ['', 'Ambiguity sets -- what a fault of each component cannot be told from '
-                  '(its row; the smallest set an honest verdict can name when it is faulty):', '']
-        for c in iso.components:
-            conf = iso.confused_faults(c)
-            lines.append(f'- {c}: {_fmt(iso.ambiguity(c))}' + (
-                f' (for {len(conf)} of its faults: {_faults(conf)})' if conf else ''))
+        lines += [f'## {v} ({", ".join(VARIANT_INPUTS[v] or ["every signal"])})', '']
+        lines += matrix_markdown(v)
         lines += ['', 'Isolability classes (components linked by mutual non-isolability):', '']
         lines += [f'- {_fmt(c)}' for c in iso.classes]
         lines += ['', f'Not detectable with these signals ({len(iso.undetectable)} faults):', '']

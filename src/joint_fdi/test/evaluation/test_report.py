@@ -245,6 +245,9 @@ def test_cli_writes_markdown_and_html(tmp_path, capsys):
     assert html.startswith('<!DOCTYPE html>') and html.count('data:image/png;base64,') == 2
     md = (tmp_path / 'report.md').read_text()
     assert '## Isolation confusion matrix' in md and '## Targets' in md
+    iso = md.split('## Structural isolability beside the achieved')[1].split('\n## ')[0]
+    assert 'To the component 100.0 %, to the class 100.0 %, wrong 0.0 %' in iso
+    assert '- mechanics: {inverter_motor, mechanics}' in iso     # the full set's one ambiguity
     assert '| 2026-01-01T00:00:00Z | 2 | 2 | 0 | 0 | 2 | 1.5 | 1.33 | 0.30 | - | 1.0 / 2.0 |' in md
     png = (tmp_path / 'observability.png').read_bytes()
     assert png.startswith(b'\x89PNG\r\n\x1a\n')          # a PNG, embedded in the page

@@ -51,6 +51,7 @@ from joint_fdi.evaluation.report.scenario_summary import (
     delays, detected_steady, expected_component, false_flags, fault_key, isolated_right, mark_of,
     residual_class, variant,
 )
+from joint_fdi.evaluation.report.target_figures import figures as target_figures_of
 from joint_fdi.evaluation.report.target_figures import target_figures
 from joint_fdi.evaluation.report.targets import targets, wall_projection
 from joint_msgs_py.cli import fail
@@ -218,6 +219,7 @@ def render_markdown(a: dict, reactions: dict | None = None) -> str:
         out.append(f'| `{t}` | ' + ' | '.join(str(a['confusion'].get((t, v), '')) or ''
                                             for v in verdicts) + ' |')
     out.append('')
+    out += _isolability_section(a)
     out += sec.identification_section(a['runs'])
     out += sec.reactions_section(reactions)
     out += sec.wall_section(wall_projection(a['runs'], a['meta']))
@@ -225,6 +227,32 @@ def render_markdown(a: dict, reactions: dict | None = None) -> str:
         out += ['## Failed scenarios', '']
         out += [f"- `{s.get('id')}`: {s.get('error') or s.get('status')}" for s in a['errors']]
     return '\n'.join(out).rstrip() + '\n'
+
+
+def _isolability_section(a: dict) -> list[str]:
+    """What the sensors allow beside the achieved isolation, per variant of the runs.
+
+    The structural model's component matrix and ambiguity sets; to the component, to the
+    class, wrong.
+    """
+    from joint_fdi.evaluation.isolability import VARIANT_INPUTS, matrix_markdown
+    out = ['## Structural isolability beside the achieved', '',
+           'From the declared diagnosis model (`fdi_isolability`; the sensor advice there). A '
+           'verdict isolates to the *class* when its components hold the faulty one and none '
+           'the structure tells it from; it is *wrong* when they do not hold it. Percentages of '
+           'the detected observable faults.', '']
+    runs = list(a['runs'])
+    for var in sorted(a['matrix']):
+        if var not in VARIANT_INPUTS:
+            continue
+        f = target_figures_of([s for s in runs if variant(s) == var])
+        out += [f'### {var}', '',
+                f"To the component {f['isolated_to_component_pct']} %, to the class "
+                f"{f['isolated_to_class_pct']} %, wrong {f['wrong_verdict_pct']} %, too wide "
+                f"{f['too_wide_verdict_pct']} %, no verdict {f['no_verdict_pct']} % "
+                f"({f['detected']} detected observable faults).", '']
+        out += matrix_markdown(var) + ['']
+    return out
 
 
 def load_reactions(path: str | Path) -> dict:
