@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from itertools import combinations
 from pathlib import Path
 import sys
@@ -130,8 +131,13 @@ def isolability(variant: str, sensors: Sequence[str] = ()) -> Isolability:
 
     A candidate that is a signal of the full set (the bus voltage, the command, the line
     currents) joins the known signals with its sensor model; the others are new sensors with
-    faults of their own.
+    faults of their own.  Computed once per (variant, sensors): the report asks per run.
     """
+    return _isolability(variant, tuple(sensors))
+
+
+@lru_cache(maxsize=64)
+def _isolability(variant: str, sensors: tuple[str, ...]) -> Isolability:
     known, added = _signals(variant, sensors)
     st = sm.analyse(known, with_isolability=True, added=added)
     im = np.asarray(st.isolable, dtype=bool)
