@@ -67,6 +67,7 @@ def info_doc(c: Commissioning, paths, mapping_path, joint, adapt, datas) -> dict
                          for f in c.model.placeholders},
         'regressions': regression_table(c.model.fits),
         'logged_velocities': {k: list(v) for k, v in c.model.velocities.items()},
+        'logged_velocities_used': list(c.model.velocities_used),
         'link_angle_range_rad': [float(x) for x in c.model.q_range_rad],
         'spring_offsets_rad': [float(x) for x in c.model.spring_offsets_rad],
         'lost_motion_rad': float(c.lost_motion_rad),

@@ -23,7 +23,9 @@ from joint_fdi.core.signals import G_UDC, IN_UDC, NOISE_SENSORS, RESIDUALS
 from joint_fdi.offline.commission_model import (
     RegressionFit, Segment, estimate, link_fit, motor_fit, segment, spring_fit,
 )
-from joint_fdi.offline.model_regressions import Estimate, ModelIdentificationError
+from joint_fdi.offline.model_regressions import (
+    Estimate, ModelIdentificationError, velocity_used,
+)
 from joint_msgs_py.typed_params import to_dict
 
 G_STD = 9.81
@@ -69,6 +71,8 @@ class ModelFit:
     notes: list = field(default_factory=list)
     #: logged velocity name -> per recording used, whether it was used and why (none logged: {})
     velocities: dict = field(default_factory=dict)
+    #: the logged velocities the regressions used in every recording
+    velocities_used: tuple = ()
 
 
 def identification_cutoff_hz(params: FdiParams) -> float:
@@ -283,8 +287,9 @@ def fit_model(recs: Sequence[Recording], base: FdiParams, link_side: bool,
     fits = {f.name: f for f in (sp, mo, li) if f is not None}
     vel = {name: [s.velocity_notes.get(name, f'logged {name}: none') for s in segs]
            for name in ('dq', 'dtheta_m') if any(name in s.velocity_notes for s in segs)}
+    used = tuple(k for k, notes in vel.items() if all(velocity_used(k, n) for n in notes))
     return ModelFit(params, est, disabled, fits, placeholders, link_side, offs,
-                    (float(qs.min()), float(qs.max())), velocities=vel)
+                    (float(qs.min()), float(qs.max())), velocities=vel, velocities_used=used)
 
 
 def regression_table(fits: dict) -> list[dict]:

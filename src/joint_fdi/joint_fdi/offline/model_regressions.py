@@ -196,6 +196,14 @@ VELOCITY_MIN_R2 = 0.99
 VELOCITY_MIN_COVER = 0.99
 
 
+_USED = 'logged {name} used'
+
+
+def velocity_used(name: str, note: str) -> bool:
+    """Whether :func:`logged_derivative`'s ``note`` says the logged ``name`` was used."""
+    return note.startswith(_USED.format(name=name) + ' (')
+
+
 def logged_derivative(pos_f: NDArray[np.float64], vel: NDArray[np.float64] | None,
                       ok: NDArray[np.bool_], use: NDArray[np.bool_], sos, padlen: int | None,
                       period_s: float, name: str, use_logged: bool = False
@@ -238,7 +246,7 @@ def logged_derivative(pos_f: NDArray[np.float64], vel: NDArray[np.float64] | Non
     elif abs(shift) > VELOCITY_MAX_SHIFT_SAMPLES * period_s:
         why = 'does not agree: it lags or leads the position by more than a sample'
     elif use_logged:
-        return v, dv, f'logged {name} used ({fig})'
+        return v, dv, f'{_USED.format(name=name)} ({fig})'
     else:
         why = 'agrees; the regressions use the derivative (velocity_use: check)'
     return *derivative, f'logged {name} {why} ({fig})'

@@ -381,9 +381,9 @@ def parameter_change_doc(comm: CommissionedFdi, rec: Recording, params: FdiParam
     doc['changes'] = compare_parameters(identified, fit.estimates, ModelTolerances.load(),
                                         sigmas)
     doc['logged_velocities'] = {k: list(v) for k, v in fit.velocities.items()}
-    used = {k for k, v in fit.velocities.items() if ' used (' in v[0]}
-    was = {k for k, v in (info.get('logged_velocities') or {}).items()
-           if isinstance(v, list) and v and ' used (' in str(v[0])}
+    used = set(fit.velocities_used)
+    was = info.get('logged_velocities_used') or []
+    was = {str(k) for k in was} if isinstance(was, list) else set()
     if used != was:
         doc['note'] = ('the commissioning and this identification differ in the logged '
                        f'velocities they use ({", ".join(sorted(was)) or "none"} against '
