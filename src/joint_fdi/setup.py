@@ -40,6 +40,7 @@ setup(
             'fdi_benchmark = joint_fdi.bench.replay_throughput:main',
             'campaign = joint_fdi.evaluation.campaign.cli:main',
             'campaign_report = joint_fdi.evaluation.report.document:main',
+            'campaign_reisolate = joint_fdi.evaluation.campaign.reisolate:main',
             'supervisor = joint_fdi.nodes.supervisor_node:main',
             'fdi_reaction_benchmark = joint_fdi.evaluation.closed_loop:main',
         ],

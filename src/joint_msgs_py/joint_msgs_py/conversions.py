@@ -340,11 +340,19 @@ def fdi_residuals_values(msg: JointState):
             np.asarray(msg.velocity, dtype=np.float64), np.asarray(msg.effort) > 0.5)
 
 
-def fdi_verdict_msg(t_ns: int, suspect: str, flagged: Sequence[str]) -> String:
-    """The isolation verdict: suspected component ('' = none) and the flagged residuals."""
+def fdi_verdict_msg(t_ns: int, suspect: str, flagged: Sequence[str],
+                    suspects: Sequence[str] | None = None) -> String:
+    """The isolation verdict message.
+
+    Its string ('' = none; ``a|b`` a set), the members ranked (``suspects``, default: the
+    string split at ``|``) and the flagged residuals.
+    """
     import yaml
+    if suspects is None:
+        suspects = [s for s in suspect.split('|') if s]
     return String(data=yaml.safe_dump({'stamp_ns': int(t_ns), 'suspect': suspect,
-                                       'flagged': list(flagged)}, sort_keys=False))
+                                       'suspects': list(suspects), 'flagged': list(flagged)},
+                                      sort_keys=False))
 
 
 def fdi_verdict_values(msg: String) -> tuple[int, str, list]:

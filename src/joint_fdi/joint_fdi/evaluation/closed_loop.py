@@ -38,7 +38,9 @@ from joint_fdi.core.alignment import Aligner
 from joint_fdi.core.detector import FdiCore
 from joint_fdi.core.signals import G_CMD, G_IQ, G_SW, GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES, N_RES
 from joint_fdi.evaluation.simulated_runs import SIM_INPUTS, TOPIC_GROUP
-from joint_fdi.online.fault_management import ReactionPolicy, Supervisor, load_policy, off_policy
+from joint_fdi.online.fault_management import (
+    ReactionPolicy, Supervisor, load_policy, off_policy, policy_from_dict,
+)
 
 
 class ClosedLoopError(ValueError):
@@ -315,6 +317,39 @@ def reaction_benchmark(faults=BENCH_FAULTS, runs=BENCH_RUNS, policy: ReactionPol
             'rows': rows, 'wall_s': time.perf_counter() - t0}
 
 
+def stop_counts(result: dict, policy: ReactionPolicy | None = None) -> dict:
+    """Safe stops against what each run's true fault calls for (evaluation only).
+
+    The truth's component (:func:`joint_fdi.evaluation.report.scenario_summary.
+    expected_component`) and its rule in ``policy`` (default: the result's own): a *needless*
+    stop is a safe stop in a run whose fault does not call for one (or has no fault); a
+    *missed* stop, none where it does.  Rows whose label is not a benchmark fault are skipped.
+    Returns ``{'runs', 'stops', 'needless', 'missed', 'needless_runs', 'missed_runs'}``.
+    """
+    from joint_fdi.evaluation.report.scenario_summary import expected_component
+    pol = policy if policy is not None else policy_from_dict(result['policy'])
+    spec_of = dict(BENCH_FAULTS)
+    out = {'runs': 0, 'stops': 0, 'needless': 0, 'missed': 0, 'needless_runs': [],
+           'missed_runs': []}
+    for r in result['rows']:
+        if r['fault'] not in spec_of:
+            continue
+        spec = spec_of[r['fault']]
+        truth = expected_component(spec['kind'], spec['target']) if spec else ''
+        wants = bool(truth) and pol.rule(truth).action == 'safe_stop'
+        stopped = any(a[2] == 'safe_stop' for a in r['on']['actions'])
+        label = f"{r['fault']} ({r['trajectory']})"
+        out['runs'] += 1
+        out['stops'] += stopped
+        if stopped and not wants:
+            out['needless'] += 1
+            out['needless_runs'].append(label)
+        if wants and not stopped:
+            out['missed'] += 1
+            out['missed_runs'].append(label)
+    return out
+
+
 def _f(x: float, scale: float = 1.0, fmt: str = '.2f') -> str:
     return 'n/a' if x is None or not math.isfinite(x) else format(x * scale, fmt)
 
@@ -376,8 +411,15 @@ def main(argv: list[str] | None = None) -> int:
               f'{args.trajectories!r}', file=sys.stderr)
         return 2
     result = reaction_benchmark(faults, runs, pol, args.seed, progress=True)
+    result['stops'] = stop_counts(result, pol)
     print(markdown(result))
-    print(f'\n{len(result["rows"]) * 2} runs in {result["wall_s"]:.0f} s wall')
+    st = result['stops']
+    print(f'\nsafe stops: {st["stops"]} of {st["runs"]} runs with the reaction; needless '
+          f'(the fault does not call for one): {st["needless"]}'
+          + (f' ({", ".join(st["needless_runs"])})' if st['needless_runs'] else '')
+          + f'; missed: {st["missed"]}'
+          + (f' ({", ".join(st["missed_runs"])})' if st['missed_runs'] else ''))
+    print(f'{len(result["rows"]) * 2} runs in {result["wall_s"]:.0f} s wall')
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1, allow_nan=True))
         print(f'wrote {args.json}')

@@ -265,6 +265,52 @@ def markdown(variants: Sequence[str], pairs: bool = False) -> str:
     return '\n'.join(lines)
 
 
+def variant_groups(variant: str) -> tuple[str, ...]:
+    """The FDI's signal groups of a variant (a stream per group)."""
+    from joint_fdi.core.signals import GROUP_NAMES, INPUT_GROUP, INPUT_NAMES
+    inputs = _inputs(variant)
+    if inputs is None:
+        return GROUP_NAMES
+    return tuple(g for i, g in enumerate(GROUP_NAMES)
+                 if any(INPUT_GROUP[k] == i for k, n in enumerate(INPUT_NAMES) if n in inputs))
+
+
+def ambiguity_config(variants: Sequence[str] = tuple(VARIANT_INPUTS)) -> dict:
+    """The core's ambiguity table (``config/fdi_isolability.yaml``) from the toolbox analysis.
+
+    Per variant: its signal groups and, per component the isolation can name, the other
+    components it cannot be told from (only rows that hold another one).
+    """
+    from joint_fdi.core.isolation import COMPONENTS
+    sets = {}
+    for v in variants:
+        iso = isolability(v)
+        rows = {}
+        for c in iso.components:
+            others = [x for x in iso.ambiguity(c) if x != c and x in COMPONENTS]
+            if c in COMPONENTS and others:
+                rows[c] = others
+        sets[v] = {'groups': list(variant_groups(v)), 'ambiguity': rows}
+    return {'fdi_isolability': {'signal_sets': sets}}
+
+
+_CONFIG_HEADER = """\
+# The structural ambiguity the isolation widens its verdicts with (joint_fdi.core.isolation):
+# per signal set, each component the structure of the joint cannot tell apart from the listed
+# ones.  Generated -- do not edit -- by
+#   fdi_isolability --config src/joint_fdi/joint_fdi/config/fdi_isolability.yaml
+# from the declared diagnosis model (joint_fdi.evaluation.structural_model) with the Linkoping
+# Fault Diagnosis Toolbox; test_isolability.py checks it against a fresh analysis.
+"""
+
+
+def config_text(variants: Sequence[str] = tuple(VARIANT_INPUTS)) -> str:
+    """``fdi_isolability.yaml`` as text."""
+    import yaml
+    return _CONFIG_HEADER + yaml.safe_dump(ambiguity_config(variants), sort_keys=True,
+                                           default_flow_style=None, width=96)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='fdi_isolability', description=__doc__.split('\n')[0])
     ap.add_argument('--out', default=None,
@@ -272,6 +318,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--variants', default='full,prototype',
                     help=f'comma-separated signal sets ({", ".join(VARIANT_INPUTS)})')
     ap.add_argument('--pairs', action='store_true', help='also every pair of candidates')
+    ap.add_argument('--config', default=None, metavar='YAML',
+                    help="write the core's ambiguity table there (fdi_isolability.yaml) "
+                         'for every variant')
     a = ap.parse_args(argv)
     variants = [v.strip() for v in a.variants.split(',') if v.strip()]
     try:
@@ -281,6 +330,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (IsolabilityError, sm.StructuralModelError) as err:
         print(f'fdi_isolability: {err}', file=sys.stderr)
         return 2
+    if a.config is not None:
+        try:
+            Path(a.config).write_text(config_text())
+        except OSError as err:
+            print(f'fdi_isolability: cannot write {a.config}: {err}', file=sys.stderr)
+            return 2
+        print(f'wrote {a.config}')
+        if a.out is None:
+            return 0
     if a.out is None:
         print(text)
         return 0

@@ -53,32 +53,38 @@ EQUATIONS: dict[str, tuple[str, ...]] = {
     'gravity': ('taug', 'q'),
     'link_friction': ('taufl', 'wq'),
     # the motor: surface magnets, torque from the q current and the rotor angle (cogging);
-    # the delta's voltage equations in the dq frame; the line currents from the windings' and
-    # a current leaving at a terminal (zero when healthy)
+    # the delta's voltage equations in the dq frame; the line currents the windings draw
     'motor_torque': ('taum', 'iq', 'thm'),
     'voltage_d': ('did', 'id', 'iq', 'vd', 'wm'),
     'voltage_q': ('diq', 'iq', 'id', 'vq', 'wm'),
-    'line_1': ('i1', 'id', 'iq', 'thm', 's_a'),
-    'line_2': ('i2', 'id', 'iq', 'thm', 's_b'),
-    'line_3': ('i3', 'id', 'iq', 'thm', 's_c'),
-    'terminal_a': ('s_a',),
-    'terminal_b': ('s_b',),
-    'terminal_c': ('s_c',),
+    'line_1': ('i1', 'id', 'iq', 'thm'),
+    'line_2': ('i2', 'id', 'iq', 'thm'),
+    'line_3': ('i3', 'id', 'iq', 'thm'),
     # inverter and bus: the dq voltage the duties apply from the bus
     'inverter_d': ('vd', 'duty_a', 'duty_b', 'duty_c', 'udc', 'thm'),
     'inverter_q': ('vq', 'duty_a', 'duty_b', 'duty_c', 'udc', 'thm'),
     'bus': ('udc',),
-    # the drive's ADCs (an error e, zero when healthy), the readings, and its i_q: the Park
-    # transform of the line currents it measures, with its encoder's angle
+    # what a current reading holds beyond the line current the windings draw: its ADC's error
+    # e and a current s leaving the delta at that terminal, between the sensor and the motor
+    # (both zero when healthy).  They enter every relation as their sum x: y_i = i_line + x --
+    # a side current and an ADC offset on that line are the same to every signal
     'adc_1': ('e1',),
     'adc_2': ('e2',),
     'adc_3': ('e3',),
     'adc_u': ('eu',),
-    'reading_i1': ('y_i1', 'i1', 'e1'),
-    'reading_i2': ('y_i2', 'i2', 'e2'),
-    'reading_i3': ('y_i3', 'i3', 'e3'),
+    'terminal_a': ('s_a',),
+    'terminal_b': ('s_b',),
+    'terminal_c': ('s_c',),
+    'excess_1': ('x1', 'e1', 's_a'),
+    'excess_2': ('x2', 'e2', 's_b'),
+    'excess_3': ('x3', 'e3', 's_c'),
+    'reading_i1': ('y_i1', 'i1', 'x1'),
+    'reading_i2': ('y_i2', 'i2', 'x2'),
+    'reading_i3': ('y_i3', 'i3', 'x3'),
     'reading_u_dc': ('y_udc', 'udc', 'eu'),
-    'drive_iq': ('y_iq', 'iq', 'e1', 'e2', 'e3', 's_a', 's_b', 's_c', 'y_thm', 'thm'),
+    # the drive's i_q: the Park transform of its readings with its encoder's angle, i.e. the
+    # windings' i_q (the d current drops out) plus the transformed excesses
+    'drive_iq': ('y_iq', 'iq', 'x1', 'x2', 'x3', 'y_thm', 'thm'),
     # the drive's torque control as the FDI models it: the commanded torque sets the current
     # reference, the closed current loop makes its i_q follow it (the loop's internals are the
     # drive's: duties follow from them, measured in the full variant)

@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from joint_fdi.core.detector import FdiError
+from joint_fdi.core.isolation import members
 from joint_fdi.core.params import FdiParameterError, load_fdi_params
 from joint_fdi.core.rate import for_period
 from joint_fdi.core.recording import COMM_EVENTS
@@ -31,7 +32,7 @@ from joint_fdi.core.signals import RESIDUAL_NAMES
 from joint_fdi.core.thresholds import ThresholdError, Thresholds
 from joint_fdi.io.commissioning_folder import CommissioningError, load_commissioning
 from joint_fdi.online.live_pipeline import (
-    DIAGNOSTIC_GROUPS, FLAG_NAMES, LiveError, LiveFdi, MalformedMessage,
+    DIAGNOSTIC_GROUPS, FLAG_NAMES, LiveError, LiveFdi, MalformedMessage, isolation_status,
 )
 from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
 from joint_msgs_py import interface as itf
@@ -152,13 +153,15 @@ class FdiNode(Node):
             self._send(self.pub_flags, itf.restamp(self.msg_flags, o.stamp_ns))
             if o.verdict_changed:
                 flagged = [RESIDUAL_NAMES[i] for i in o.flags.nonzero()[0]]
-                self._send(self.pub_verdict, itf.fdi_verdict_msg(o.stamp_ns, o.verdict, flagged))
+                self._send(self.pub_verdict, itf.fdi_verdict_msg(o.stamp_ns, o.verdict, flagged,
+                                                                 members(o.verdict)))
             if o.diag_due:
                 diag = self.live.diagnostics(o.t)
                 for g, statuses in diag.items():
                     self._send(self.pub_diag[g], itf.diagnostics_msg(o.stamp_ns, statuses))
                 self._send(self.pub_all, itf.diagnostics_msg(
-                    o.stamp_ns, [s for g in DIAGNOSTIC_GROUPS for s in diag[g]]))
+                    o.stamp_ns, [isolation_status(o.verdict)]
+                    + [s for g in DIAGNOSTIC_GROUPS for s in diag[g]]))
         self.live.mark_published(outs, time.perf_counter())
         self.cpu1 = time.process_time()
 

@@ -35,7 +35,8 @@ stops while it is driven is ``stuck`` (its friction factor is then only a lower 
 **Hypotheses** follow the verdict: a sensor -> its own; ``position_torque_sensors`` -> q,
 theta_m, tau_J; ``inverter_motor`` -> the three current sensors (the isolation may blame the
 inverter for a current sensor); ``mechanics`` (the position sensors agree) -> motor and link
-friction and the torque sensor, which the mechanics residuals read directly; ``unknown`` -> all.
+friction and the torque sensor, which the mechanics residuals read directly; ``unknown`` -> all;
+a set verdict (``a|b``) -> its first, most suspected member's.
 Hypotheses on one relation (obs_q; the current sum) compete by BIC of their fit residuals in the
 relation's common unit; those within 10 (no decisive difference: an offset on q shifts obs_q
 exactly like one on theta_m) are returned as ``alternatives``.  Across relations the largest
@@ -58,7 +59,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from joint_fdi.core.isolation import COMPONENTS, GENERIC
+from joint_fdi.core.isolation import GENERIC, SEP, is_verdict, members
 from joint_fdi.core.params import FdiParams
 from joint_fdi.core.signals import (
     GROUP_NAMES, IN_TAU_J, N_GROUPS, N_IN, N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES,
@@ -148,16 +149,21 @@ def _check(t, u, valid, residuals, flags, verdict, params):
     if len(verdict) != n:
         raise FaultIdentificationError(f'verdict must have one entry per sample ({n}), got '
                                        f'{len(verdict)}')
-    known = set(COMPONENTS) | {''}
-    bad = next((v for v in verdict if v not in known), None)
+    bad = next((v for v in verdict if not is_verdict(v)), None)
     if bad is not None:
         raise FaultIdentificationError(f'unknown verdict {bad!r} (known: '
-                                       "isolation.COMPONENTS or '' for none)")
+                                       "isolation.COMPONENTS, sets of them joined by '|', or "
+                                       "'' for none)")
     if not isinstance(params, FdiParams):
         raise FaultIdentificationError(f'params must be FdiParams, got {type(params).__name__}')
     return (t, arrays['u'].astype(np.float64), arrays['valid'],
             arrays['residuals'].astype(np.float64), arrays['flags'].astype(bool),
-            tuple(verdict))
+            tuple(_most_suspected(v) for v in verdict))
+
+
+def _most_suspected(verdict: str) -> str:
+    """A set verdict's first member (the one the hypotheses start from); others as given."""
+    return members(verdict)[0] if SEP in verdict else verdict
 
 
 def _compatible(a: str, b: str) -> bool:

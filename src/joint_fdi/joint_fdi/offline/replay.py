@@ -41,6 +41,7 @@ import yaml
 
 from joint_fdi.core.conditions import track_conditions
 from joint_fdi.core.detector import FdiCore, FdiError, FdiOutput
+from joint_fdi.core.isolation import members
 from joint_fdi.core.params import FdiParameterError, FdiParams, load_fdi_params, replace_model
 from joint_fdi.core.recording import Recording
 from joint_fdi.core.signals import INPUT_NAMES, METHODS, RESIDUALS
@@ -152,6 +153,14 @@ def detection_events(t: NDArray[np.float64], residuals: NDArray[np.float64],
     return out
 
 
+def _set_text(verdict: str) -> str:
+    """A verdict for a reader: its component, or 'one of {a, b}' (most suspected first)."""
+    ms = members(verdict)
+    if not ms:
+        return 'none'
+    return ms[0] if len(ms) == 1 else 'one of {' + ', '.join(ms) + '}'
+
+
 def verdict_timeline(t: NDArray[np.float64], verdict: list) -> list[tuple[float, str]]:
     """``[(t_s from the start, suspect)]`` at every change of the verdict ('' = none)."""
     out, prev = [], None
@@ -189,7 +198,8 @@ def _summary_doc(r: ReplayResult, thresholds: Thresholds) -> dict:
             'method': e.method, 'residual': e.residual, 'first_s': round(e.start_s, 6),
             'last_s': round(e.end_s, 6), 'flagged_s': round(e.flagged_s, 6),
             'peak_over_threshold': round(e.peak_ratio, 4), 'kind': e.kind} for e in r.events],
-        'verdicts': [{'t_s': round(t, 6), 'suspect': v or 'none'} for t, v in r.verdicts],
+        'verdicts': [{'t_s': round(t, 6), 'suspect': v or 'none',
+                      'suspects': list(members(v))} for t, v in r.verdicts],
         'communication': rec.comm,
         'not_evaluated': dict(av.missing) if av else {},
         'conditions': r.conditions,
@@ -250,7 +260,7 @@ def _summary_md(r: ReplayResult, doc: dict) -> str:
             for c in r.parameter_faults) + ' beyond the declared tolerance: a fault of the '
             'recording as a whole** (section "Parameters against the commissioning").']
     lines += ['', '## Verdict timeline', '']
-    lines += [f'- {t:.3f} s: {v or "none"}' for t, v in r.verdicts] or ['- none']
+    lines += [f'- {t:.3f} s: {_set_text(v)}' for t, v in r.verdicts] or ['- none']
     lines += ['', '## Communication', '', '| group | ' + ' | '.join(
         next(iter(r.recording.comm.values()), {}).keys()) + ' |']
     if r.recording.comm:

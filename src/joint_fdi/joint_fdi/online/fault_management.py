@@ -11,7 +11,10 @@ verdict (:data:`joint_fdi.core.isolation.COMPONENTS`, ``''`` = no fault) to an a
 - ``safe_stop``: controlled braking for ``safe_stop.brake_s``, then the inverter off.
 
 A verdict the file does not list gets the ``default`` rule (a component added to the FDI later
-is never silently ignored).  ``while_tolerating`` overrides rules while the motor encoder is
+is never silently ignored).  A set verdict (``power_source|bus_voltage_sensor``: the
+isolation cannot tell its members apart) stops safely only when every member calls for a
+stop, and tolerates a sensor only when the set is that sensor alone
+(:meth:`ReactionPolicy.rule`).  ``while_tolerating`` overrides rules while the motor encoder is
 tolerated: the estimate needs q and tau_J, so losing one of them then calls for a stop.
 
 :class:`Supervisor` turns a stream of verdicts into actions: a verdict's action is taken once
@@ -116,12 +119,28 @@ class ReactionPolicy:
                                 f'{self.latch_tolerate!r}')
 
     def rule(self, verdict: str, tolerating: bool = False) -> Rule:
-        """The rule for ``verdict`` ('' = no fault: ``none``); overrides while tolerating."""
+        """The rule for ``verdict`` ('' = no fault: ``none``); overrides while tolerating.
+
+        A set verdict (``a|b``, :func:`joint_fdi.core.isolation.members`) that the file does
+        not list as such acts on what its members share: ``safe_stop`` only when every member
+        calls for it; otherwise the least severe member action, where tolerating a sensor
+        counts as ``warn`` (a sensor is switched out only when the set is that sensor alone).
+        Its confirmation is the longest of its members'.
+        """
         if not verdict:
             return Rule('none', 0.0)
         if tolerating and verdict in self.while_tolerating:
             return self.while_tolerating[verdict]
-        return self.rules.get(verdict, self.default)
+        if verdict in self.rules:
+            return self.rules[verdict]
+        from joint_fdi.core.isolation import members
+        ms = members(verdict)
+        if len(ms) <= 1:
+            return self.rules.get(ms[0] if ms else verdict, self.default)
+        each = [self.rule(m, tolerating) for m in ms]
+        acts = ['warn' if r.action.startswith('tolerate') else r.action for r in each]
+        action = min(acts, key=SEVERITY.__getitem__)
+        return Rule(action, max(r.confirm_s for r in each))
 
     def to_dict(self, confirm_s: float | None = None) -> dict:
         """The policy as the YAML file's mapping (every rule with its confirmation time)."""

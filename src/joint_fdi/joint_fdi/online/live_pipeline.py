@@ -114,6 +114,24 @@ def residual_status(method: str, res, r: float, flagged: bool, threshold: float,
         'margin (-)': _fmt(margin), 'flagged (-)': 'true' if flagged else 'false'})
 
 
+def isolation_status(verdict: str) -> tuple:
+    """The isolation's status for ``/diagnostics``: the verdict as its ranked set.
+
+    OK without a verdict; WARN with one (the supervisor decides what it calls for).  Values:
+    ``suspects (-)`` (the members, most suspected first, comma-separated), ``set size (-)``,
+    and ``verdict (-)`` (the verdict topic's string).
+    """
+    from joint_fdi.core.isolation import members
+    ms = members(verdict)
+    if not ms:
+        return ('joint_fdi/isolation', OK, 'no fault', {'suspects (-)': '', 'set size (-)': 0,
+                                                        'verdict (-)': ''})
+    text = ms[0] if len(ms) == 1 else f'one of {{{", ".join(ms)}}}: the signals cannot ' \
+        'tell them apart'
+    return ('joint_fdi/isolation', WARN, text, {'suspects (-)': ', '.join(ms),
+                                                'set size (-)': len(ms), 'verdict (-)': verdict})
+
+
 def summary_status(group: str, statuses: list) -> tuple:
     """The summary status of a diagnostic group: the worst level of its statuses."""
     level = max((s[1] for s in statuses), default=OK)

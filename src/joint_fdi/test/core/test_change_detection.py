@@ -245,10 +245,12 @@ def test_consequence_of_a_sensor_fault_keeps_its_verdict_for_the_hold_only():
     ringing = flags('par_iso_theta_m', 'par_iso_tau_j')                      # mechanics alone
     t = np.array([1.0, 1.2, 1.45, 1.55, 1.7])
     rows = np.vstack([onset, ringing, ringing, ringing, ringing])
+    # (every signal: the structure cannot tell the motor side's mechanics from the windings)
+    mech = 'mechanics|inverter_motor'
     iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
-    assert iso.run(t, rows) == ['link_encoder'] * 3 + ['mechanics'] * 2
+    assert iso.run(t, rows) == ['link_encoder'] * 3 + [mech] * 2
     iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
-    assert [iso2.step(a, b) for a, b in zip(t, rows)] == ['link_encoder'] * 3 + ['mechanics'] * 2
+    assert [iso2.step(a, b) for a, b in zip(t, rows)] == ['link_encoder'] * 3 + [mech] * 2
 
 
 def test_the_tolerance_term_is_a_dead_zone_of_the_change_tests():

@@ -111,10 +111,13 @@ def _flags(*names):
     (('obs_i1', 'obs_i3'), 'inverter_motor'),
     (('obs_tau_cmd',), 'command'),       # currents consistent with the switching: the command
     (('obs_tau_cmd', 'obs_i2'), 'inverter_motor'),
-    (('obs_tau_ext', 'lim_tau_j'), 'mechanics'),
-    (('obs_momentum',), 'mechanics'),
-    (('chg_obs_momentum',), 'mechanics'),  # a step of the link balance: load or its sensor
-    (('lim_u_dc',), 'power_source'),
+    # the link balance alone: a load, or the torque reading it is computed from
+    (('obs_tau_ext', 'lim_tau_j'), 'mechanics|torque_sensor'),
+    (('obs_momentum',), 'mechanics|torque_sensor'),
+    (('chg_obs_momentum',), 'mechanics|torque_sensor'),
+    (('obs_tau_ext', 'par_none', 'par_iso_q', 'par_iso_tau_j'), 'mechanics'),
+    # the bus out of band, the observer consistent: the bus, or a reading error it misses
+    (('lim_u_dc',), 'power_source|bus_voltage_sensor'),
     (('lim_u_dc', 'obs_i1', 'obs_i2', 'obs_i3'), 'bus_voltage_sensor'),
     (('cusum_obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m'), 'torque_sensor'),
     (('glr_lim_i_sum', 'cusum_obs_i2'), 'current_sensor_2'),
@@ -131,7 +134,7 @@ def _flags(*names):
     # a missed command with theta_m's parity equation failing is still the command path
     (('obs_tau_cmd', 'par_iso_theta_m'), 'command'),
     (('obs_tau_cmd', 'obs_q'), 'position_torque_sensors'),
-    (('obs_i2',), 'current_sensor_2'),
+    (('obs_i2',), 'current_sensor_2|bus_voltage_sensor'),
     (('spec_dir_amp',), 'mechanics'),
     (('lim_i_q',), 'inverter_motor'),
     (('est_k',), 'unknown'),
@@ -166,3 +169,65 @@ def test_verdict_is_held_then_cleared():
     assert iso3.run(t, rows) == ['link_encoder'] * 4 + ['']      # cleared 0.5 s after
     iso4 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
     assert [iso4.step(a, b) for a, b in zip(t, rows)] == ['link_encoder'] * 4 + ['']
+
+
+def test_verdict_sets_read_and_write():
+    from joint_fdi.core.isolation import is_verdict, members, verdict_of
+    assert members('') == () and members('none') == ()
+    assert members('mechanics|torque_sensor') == ('mechanics', 'torque_sensor')
+    assert members('position_torque_sensors|mechanics') == (
+        'link_encoder', 'motor_encoder', 'torque_sensor', 'mechanics')
+    assert verdict_of(['torque_sensor', 'mechanics', 'torque_sensor']) == \
+        'torque_sensor|mechanics'
+    assert is_verdict('comm:i_q') and is_verdict('power_source|bus_voltage_sensor')
+    assert not is_verdict('gearbox') and not is_verdict('mechanics|gearbox')
+
+
+def test_the_structure_widens_a_verdict_and_the_signals_pick_the_table():
+    from joint_fdi.core.isolation import AmbiguityTable, load_ambiguity, widen
+    table = load_ambiguity()
+    full = table.for_groups(GROUP_NAMES)
+    proto = table.for_groups(('link_encoder', 'motor_encoder', 'joint_torque', 'i_q'))
+    assert widen('current_sensor_2', full) == 'current_sensor_2|inverter_motor'
+    assert widen('link_encoder', full) == 'link_encoder'
+    assert widen('comm:i_q', full) == 'comm:i_q' and widen('unknown', full) == 'unknown'
+    assert set(widen('mechanics', proto).split('|')) == {
+        'mechanics', 'inverter_motor', 'current_sensor_1', 'current_sensor_2',
+        'current_sensor_3'}
+    assert widen('mechanics', proto).startswith('mechanics|')      # the rule's first stays
+    # fewer signals than any stored set: the coarsest (the prototype's)
+    assert table.for_groups(('link_encoder', 'joint_torque')) == proto
+    # the prototype's streams plus the bus: still the prototype's table, not the full one
+    assert table.for_groups(('link_encoder', 'motor_encoder', 'joint_torque', 'i_q',
+                             'bus_voltage')) == proto
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert iso.step(1.0, np.array(_flags('lim_i_sum', 'obs_i2'))) == \
+        'current_sensor_2|inverter_motor'
+    bare = Isolator(availability(GROUP_NAMES), hold_s=0.5, ambiguity=AmbiguityTable({}))
+    assert bare.step(1.0, np.array(_flags('lim_i_sum', 'obs_i2'))) == 'current_sensor_2'
+
+
+@pytest.mark.parametrize('data, words', [
+    ({}, 'needs fdi_isolability.signal_sets'),
+    ({'fdi_isolability': {'signal_sets': {'x': {'groups': ['q']}}}}, 'exactly groups'),
+    ({'fdi_isolability': {'signal_sets': {'x': {'groups': ['gps'], 'ambiguity': {}}}}},
+     'groups must be'),
+    ({'fdi_isolability': {'signal_sets': {'x': {'groups': [], 'ambiguity': {
+        'gear': ['mechanics']}}}}}, "'gear' is no component"),
+    ({'fdi_isolability': {'signal_sets': {'x': {'groups': [], 'ambiguity': {
+        'mechanics': 'inverter_motor'}}}}}, 'is no component'),
+])
+def test_a_bad_ambiguity_table_is_refused(data, words):
+    from joint_fdi.core.isolation import AmbiguityTable, IsolabilityTableError
+    with pytest.raises(IsolabilityTableError, match=words):
+        AmbiguityTable.from_dict(data, 'x.yaml')
+
+
+def test_a_wider_verdict_keeps_the_narrower_one_held():
+    """A set that holds the held verdict and more (the evidence weaker later) keeps it."""
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    sensor = np.array(_flags('lim_u_dc', 'obs_i1', 'obs_i2', 'obs_i3'))
+    weak = np.array(_flags('lim_u_dc'))
+    t = [1.0, 1.2, 1.4, 2.0]
+    assert [iso.step(a, r) for a, r in zip(t, [sensor, weak, weak, weak])] == [
+        'bus_voltage_sensor'] * 3 + ['power_source|bus_voltage_sensor']

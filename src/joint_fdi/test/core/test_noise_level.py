@@ -170,7 +170,8 @@ def test_isolation_names_a_noisy_reading_only_while_the_model_residuals_are_quie
         return f
     assert suspect(flags('sig_noise_tau_j')) == 'torque_sensor'
     assert suspect(flags('sig_jump_tau_j')) == 'torque_sensor'
-    assert suspect(flags('sig_noise_u_dc')) == 'power_source'
+    # the observer consistent: the bus -- or a reading noise the windings filter out
+    assert suspect(flags('sig_noise_u_dc')) == 'power_source|bus_voltage_sensor'
     assert suspect(flags('sig_noise_u_dc', 'obs_i1', 'obs_i2')) == 'bus_voltage_sensor'
     # with the motor balance failing the signal checks do not decide
     assert suspect(flags('sig_noise_tau_j', 'par_none', 'par_iso_q', 'par_iso_tau_j',

@@ -320,3 +320,37 @@ def test_cli_lists_runs_and_rejects_bad_input(tmp_path, capsys) -> None:
                      (['--seeds', '0-x'], 'bad seed'), (['--magnitudes', '-1'], 'levels')):
         assert main(tiny + bad) == 2
         assert msg in capsys.readouterr().err
+
+
+def test_reisolating_the_records_gives_the_campaigns_verdicts(tiny, tmp_path, capsys) -> None:
+    """The isolation needs only what a record holds: isolated again with the same rules, every
+    verdict is the campaign's; with other rules (no structural table) the command writes the
+    changed verdicts where the report reads them."""
+    from joint_fdi.core import isolation
+    from joint_fdi.evaluation.campaign import reisolate as ri
+    grid, out, results = tiny
+    summaries, counts = ri.reisolate(out)
+    assert counts == {'runs': len(grid), 'changed': 0, 'skipped': 0, 'errors': []}
+    by_id = {r['id']: r for r in results}
+    for s in summaries:
+        r = by_id[s['id']]
+        assert {k: s[k] for k in ri.VERDICT_FIELDS} == {k: r[k] for k in ri.VERDICT_FIELDS}
+        assert Path(s['record']).is_absolute() and Path(s['record']).exists()
+    assert ri.main([str(out), '--check']) == 0
+    assert '0 verdicts changed' in capsys.readouterr().out
+    dst = tmp_path / 'again'
+    assert ri.main([str(out), '--out', str(dst), '--jobs', '2']) == 0
+    meta = json.loads((dst / CAMPAIGN_JSON).read_text())
+    assert meta['reisolated_from'] == str(out.resolve())
+    assert len(read_summaries(dst)[0]) == len(grid)
+    # bad input: a clear message, nothing written
+    assert ri.main([str(out)]) == 2
+    assert ri.main([str(out), '--out', str(out)]) == 2
+    assert ri.main([str(tmp_path / 'nowhere'), '--check']) == 2
+    err = capsys.readouterr().err
+    assert 'give --out DST or --check' in err and 'must not be the source' in err
+    assert 'cannot read' in err
+    # the sensor offset on q isolates to the link encoder, held as the set widens
+    sc = next(s for s in grid if s.fault and s.fault['kind'] == 'sensor_offset')
+    verdict, _ = ri.record_verdicts(out / results[grid.index(sc)]['record'])
+    assert isolation.members(max(set(verdict) - {''}, key=verdict.count))[0] == 'link_encoder'

@@ -23,19 +23,30 @@ def test_a_component_is_never_isolable_from_itself():
         assert sorted(flat) == sorted(r.components)
 
 
-def test_every_signal_isolates_every_component_but_the_motor_sides_mechanics():
-    """With every signal each component has a relation of its own, with one exception: the
-    motor side's mechanical faults (a blocked motor, its friction, a bearing, a torque ripple)
-    move only the tests through the motor balance and the motor's torque, and a winding fault
-    enters the torque equation too -- so they cannot be told from a winding fault.  A winding
-    fault also moves the voltage equations, which no mechanical fault enters: the reverse
-    holds, and the two are no class."""
+def test_every_signal_isolates_every_component_but_two_pairs():
+    """With every signal each component has a relation of its own, with two exceptions.
+
+    - The motor side's mechanical faults (a blocked motor, its friction, a bearing, a torque
+      ripple) move only the tests through the motor balance and the motor's torque, and a
+      winding fault enters the torque equation too -- so they cannot be told from a winding
+      fault.  A winding fault also moves the voltage equations, which no mechanical fault
+      enters: the reverse holds.
+    - A current leaving the delta at a terminal (between the sensor and the motor) and an ADC
+      error of that line's reading enter every relation as their sum: a current sensor and
+      the inverter / motor cannot be told apart, both ways.
+    """
     r = iso.isolability('full')
     assert not r.undetectable
+    currents = ('current_sensor_1', 'current_sensor_2', 'current_sensor_3')
     for c in r.components:
-        want = ('inverter_motor', 'mechanics') if c == 'mechanics' else (c,)
+        want = {'mechanics': ('inverter_motor', 'mechanics'),
+                'inverter_motor': (*currents, 'inverter_motor')}.get(
+            c, (c, 'inverter_motor') if c in currents else (c,))
         assert r.ambiguity(c) == want, c
-    assert all(len(cls) == 1 for cls in r.classes)
+    assert (*currents, 'inverter_motor') in r.classes
+    assert [cls for cls in r.classes if len(cls) > 1] == [(*currents, 'inverter_motor')]
+    side = set(r.confused_faults('inverter_motor'))
+    assert side == {('side_current', t) for t in 'abc'}
 
 
 def test_the_prototype_confuses_what_only_the_motor_balance_sees():
@@ -57,13 +68,15 @@ def test_the_prototype_confuses_what_only_the_motor_balance_sees():
 
 def test_line_currents_take_the_current_sensors_out_of_the_prototypes_class():
     """The drive's i_q is the Park transform of the line currents it measures: logged, they
-    give each current sensor its own relation; the windings and the mechanics still share the
-    motor balance without the phase voltages (the duties and the bus are not logged)."""
+    give each current sensor its own relation (shared only with a side current on that line);
+    the windings and the mechanics still share the motor balance without the phase voltages
+    (the duties and the bus are not logged)."""
     advice = dict(iso.sensor_advice('prototype'))
     got = {c: after[0] for c, _before, after in advice[('line_currents',)]}
     for k in ('current_sensor_1', 'current_sensor_2', 'current_sensor_3'):
-        assert got[k] == (k,)
-    assert got['inverter_motor'] == ('inverter_motor', 'mechanics')
+        assert got[k] == (k, 'inverter_motor')         # a side current on that line
+    assert got['inverter_motor'] == ('current_sensor_1', 'current_sensor_2', 'current_sensor_3',
+                                     'inverter_motor', 'mechanics')
     # the bus voltage alone adds a relation of the bus only, which no prototype fault enters
     assert advice[('u_dc',)] == []
     # candidates the variant already has are not offered
@@ -110,3 +123,26 @@ def test_the_report_is_written(tmp_path):
     assert '## prototype (q, theta_m, tau_j, i_q)' in text
     assert '| line_currents | current_sensor:' in text
     assert 'mechanics: {' + ', '.join(PROTO_LOOP) + '}' in text
+
+
+def test_the_shipped_ambiguity_table_is_the_toolboxs():
+    """``config/fdi_isolability.yaml`` (what the core widens its verdicts with) is what a fresh
+    analysis of the declared model gives: regenerate it with ``fdi_isolability --config``."""
+    import yaml
+
+    from joint_fdi.core.isolation import load_ambiguity
+    shipped = load_ambiguity()
+    fresh = yaml.safe_load(iso.config_text())
+    from joint_fdi.core.isolation import AmbiguityTable
+    assert AmbiguityTable.from_dict(fresh) == shipped
+    # the variants' groups are the recordings': the prototype's four streams
+    assert shipped.signal_sets['prototype'][0] == ('link_encoder', 'motor_encoder',
+                                                   'joint_torque', 'i_q')
+
+
+def test_the_config_is_written_and_a_bad_path_is_refused(tmp_path, capsys):
+    out = tmp_path / 'amb.yaml'
+    assert iso.main(['--config', str(out)]) == 0
+    assert out.read_text() == iso.config_text()
+    assert iso.main(['--config', str(tmp_path / 'no' / 'such' / 'x.yaml')]) == 2
+    assert 'cannot write' in capsys.readouterr().err

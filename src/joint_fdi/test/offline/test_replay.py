@@ -150,7 +150,8 @@ def test_a_q_offset_in_a_csv_log_is_detected_by_obs_q(run, tmp_path) -> None:
     assert 1.0 <= first['first_s'] <= 1.01
     assert first['flagged_s'] > 0.9 and first['peak_over_threshold'] > 10.0
     assert all(d['first_s'] >= 1.0 for d in doc['detections'])
-    assert doc['verdicts'][0] == {'t_s': 0.0, 'suspect': 'none'} and len(doc['verdicts']) > 1
+    assert doc['verdicts'][0] == {'t_s': 0.0, 'suspect': 'none', 'suspects': []}
+    assert len(doc['verdicts']) > 1
     assert 1.0 <= doc['verdicts'][1]['t_s'] <= 1.01
     md = (out / 'summary.md').read_text()
     assert '| observers | obs_q | 1.0' in md and 'steady' in md

@@ -218,3 +218,25 @@ def test_drive_off_command():
     off = itf.command_off_msg(5, 0.1, 0.0, 0.0)
     assert itf.command_drive_enabled(on) and not itf.command_drive_enabled(off)
     assert itf.command_value(off) == 0.0 and itf.command_reference(off)[0] == 0.1
+
+
+def test_a_set_verdict_stops_only_when_every_member_calls_for_it():
+    """A set the isolation cannot split: a stop needs every member to call for one, and a
+    sensor is tolerated only when it is the set alone."""
+    p = load_policy()
+    stop = p.rule('mechanics|inverter_motor')
+    assert stop.action == 'safe_stop'
+    assert stop.confirm_s == max(p.rule('mechanics').confirm_s,
+                                 p.rule('inverter_motor').confirm_s)
+    assert p.rule('power_source|bus_voltage_sensor').action == 'warn'
+    assert p.rule('mechanics|torque_sensor').action == 'warn'
+    assert p.rule('motor_encoder').action == 'tolerate_motor_encoder'
+    assert p.rule('motor_encoder|mechanics').action == 'warn'
+    # while tolerating, losing the torque sensor is a stop, and so is a set of stops
+    assert p.rule('torque_sensor|mechanics', tolerating=True).action == 'safe_stop'
+    # a class name the file lists keeps its own rule
+    assert p.rule('position_torque_sensors') == p.rules['position_torque_sensors']
+    sup = Supervisor(p)
+    acts = _run(sup, [('power_source|bus_voltage_sensor', 100)])
+    # confirmed after the longest of its members' confirmations (power_source's 0.05 s)
+    assert set(acts[:49]) == {'none'} and set(acts[51:]) == {'warn'}

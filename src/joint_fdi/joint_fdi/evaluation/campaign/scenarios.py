@@ -17,7 +17,6 @@ from typing import Any
 
 import yaml
 
-from joint_fdi.core.isolation import COMPONENTS
 from joint_fdi.evaluation.fault_cases import (
     PROTOTYPE_INPUTS, SOFTWARE_HEALTHY, SOFTWARE_KINDS, SOFTWARE_TARGETS, Case, catalogue_cases,
     prototype_cases,
@@ -51,8 +50,6 @@ FDI_MODEL_UNAVAILABLE: dict[str, str] = {}
 COMMISSION_SEED_OFFSET = 5000
 #: duration of the commissioning run [s]
 COMMISSION_DURATION_S = 8.0
-#: verdict vocabulary of the records: index i is VERDICTS[i]; the last one is "no verdict"
-VERDICTS = tuple(COMPONENTS) + ('',)
 _FIELDS = ('id', 'fault', 'onset_s', 'trajectory', 'seed', 'load_nm', 'duration_s', 'variant')
 #: fields added later, with their defaults: a scenario at the default is written without them
 #: into its id, so the ids (and records) of nominal scenarios stay what they were

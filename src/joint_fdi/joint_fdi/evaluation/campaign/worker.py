@@ -36,7 +36,7 @@ import numpy as np
 from joint_fdi.core.signals import RESIDUAL_NAMES
 from joint_fdi.evaluation.campaign.records import summarize
 from joint_fdi.evaluation.campaign.scenarios import (
-    COMMISSION_DURATION_S, COMMISSION_SEED_OFFSET, VARIANTS, VERDICTS, CampaignError, Scenario,
+    COMMISSION_DURATION_S, COMMISSION_SEED_OFFSET, VARIANTS, CampaignError, Scenario,
 )
 from joint_fdi.evaluation.fault_cases import apply_software_fault
 from joint_fdi.evaluation.observability import (
@@ -188,6 +188,23 @@ def _identification(**available: Any) -> dict | None:
         return {'error': f'{type(err).__name__}: {err}'}
 
 
+def encode_verdicts(verdicts) -> tuple[tuple[str, ...], np.ndarray]:
+    """``(vocabulary, per-sample index)`` of a run's verdicts (the record's compact form).
+
+    The vocabulary is the run's distinct verdicts ('' first); each must name known components
+    (:func:`joint_fdi.core.isolation.is_verdict`).
+    """
+    from joint_fdi.core.isolation import is_verdict
+    vocab = tuple(sorted(set(verdicts) | {''}))
+    bad = [v for v in vocab if not is_verdict(v)]
+    if bad:
+        raise CampaignError(f'verdict {bad[0]!r} names no component of isolation.COMPONENTS')
+    if len(vocab) > 255:
+        raise CampaignError(f'{len(vocab)} distinct verdicts in one run (at most 255)')
+    code = {v: i for i, v in enumerate(vocab)}
+    return vocab, np.array([code[v] for v in verdicts], dtype=np.uint8)
+
+
 def _run(sc: Scenario, out_dir: Path, t0: float) -> dict:
     from joint_faults.schedule import Schedule
     from joint_fdi.core.detector import FdiCore
@@ -212,16 +229,12 @@ def _run(sc: Scenario, out_dir: Path, t0: float) -> dict:
         core = FdiCore(fdi_params, thresholds, rec.groups)
     out = core.run_recording(rec)
     enabled = tuple(core.availability.enabled)
-    code = {v: i for i, v in enumerate(VERDICTS)}
-    try:
-        verdict_idx = np.array([code[v] for v in out.verdict], dtype=np.uint8)
-    except KeyError as err:
-        raise CampaignError(f'verdict {err.args[0]!r} is not in isolation.COMPONENTS') from None
+    vocab, verdict_idx = encode_verdicts(out.verdict)
     arrays = {
         't': out.t, 'u': rec.u.astype(np.float32), 'valid': rec.valid,
         'comm_code': rec.comm_code, 'residuals': out.residuals.astype(np.float32),
         'flags': np.packbits(out.flags, axis=1), 'n_residuals': np.int64(out.flags.shape[1]),
-        'verdict': verdict_idx, 'verdicts': np.array(VERDICTS),
+        'verdict': verdict_idx, 'verdicts': np.array(vocab),
         'used_trace': np.asarray(out.used_trace, dtype=bool),
         'groups': np.array(rec.groups), 'enabled': np.array(enabled, dtype=str),
         'residual_names': np.array(RESIDUAL_NAMES),

@@ -41,10 +41,18 @@ def expected_component(kind: str, target: str) -> str:
 
 
 def isolated_right(truth: str, verdict: str) -> bool:
-    """The verdict names the faulty component (or, for a class truth, one of the class)."""
+    """The verdict names the faulty component alone (for a class truth, one of the class).
+
+    A set verdict (``a|b``, :func:`joint_fdi.core.isolation.members`) is not isolated to the
+    component, even when the faulty one is its first.
+    """
+    from joint_fdi.core.isolation import members
+    ms = members(verdict or '')
+    if len(ms) != 1:
+        return False
     if truth == 'current_sensor':
-        return verdict.startswith('current_sensor')
-    return verdict == truth
+        return ms[0].startswith('current_sensor')
+    return ms[0] == truth
 
 
 #: verdicts the identification may make specific (a class, or the mechanics that a torque-sensor

@@ -35,11 +35,12 @@ _TRUTH_CLASS = {'current_sensor': {'current_sensor', *CURRENT_TARGETS.values()}}
 
 
 def verdict_set(verdict: str) -> frozenset:
-    """The components a verdict names (empty: no verdict)."""
-    from joint_fdi.core.isolation import GENERIC
-    if not verdict or verdict == 'none':
-        return frozenset()
-    return frozenset(GENERIC.get(verdict, {verdict}))
+    """The components a verdict names (empty: no verdict; ``unknown``: every component)."""
+    from joint_fdi.core.isolation import GENERIC, members
+    out: set[str] = set()
+    for m in members(verdict or ''):
+        out |= GENERIC.get(m, {m})
+    return frozenset(out)
 
 
 def _ambiguity(truth: str, var: str) -> set:

@@ -1,0 +1,160 @@
+"""Isolate a finished campaign again from its records: ``campaign_reisolate SRC --out DST``.
+
+The isolation (:class:`joint_fdi.core.isolation.Isolator`) uses only a run's flags, its
+per-group validity and communication codes, its signal groups and the residuals that ran --
+all stored in the run's record (``<id>.npz``).  So a change of the isolation rules or of the
+structural ambiguity table is scored on the same flags without simulating again: each summary
+of ``SRC/summaries.jsonl`` gets the verdict fields that :func:`records.summarize` derives from
+the new verdicts (``verdict``, ``verdict_changes``, ``verdict_changes_dropped``); everything
+else (detection, delays, observability, identification) is the flags', unchanged.
+
+``DST`` gets ``summaries.jsonl`` (each ``record`` the absolute path of ``SRC``'s record) and
+``campaign.json`` (``SRC``'s, with ``reisolated_from``), so ``campaign_report DST`` reports it.
+With ``--check`` nothing is written: the command says how many verdicts the current rules
+change (0 when the records were made by them).
+"""
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+import json
+import os
+from pathlib import Path
+import sys
+
+import numpy as np
+
+from joint_fdi.evaluation.campaign.scenarios import CampaignError, Scenario
+
+#: the summary fields the verdicts determine
+VERDICT_FIELDS = ('verdict', 'verdict_changes', 'verdict_changes_dropped')
+
+
+def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
+    """``(per-sample verdicts, verdict fields of the summary)`` of one record, isolated anew."""
+    from joint_fdi.core.detector import FdiCore
+    from joint_fdi.core.isolation import Isolator
+    from joint_fdi.core.signals import Availability
+    from joint_fdi.evaluation.campaign.records import summarize
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            n_res = int(z['n_residuals'])
+            t = z['t']
+            flags = np.unpackbits(z['flags'], axis=1, count=n_res).astype(bool)
+            valid, code = z['valid'], z['comm_code']
+            groups = tuple(str(g) for g in z['groups'])
+            enabled = tuple(str(g) for g in z['enabled'])
+            sc = Scenario.from_yaml(str(z['scenario_yaml']))
+    except (OSError, ValueError) as err:
+        raise CampaignError(f'cannot read campaign record {path}: {err}') from None
+    except KeyError as err:
+        raise CampaignError(f'{path} is not a campaign record (no {err.args[0]!r})') from None
+    iso = Isolator(Availability(groups=groups, current='', enabled=enabled, missing={}))
+    verdict = iso.run(np.asarray(t, np.float64), flags, FdiCore._comm_ok(valid, code))
+    s = summarize(sc, t, flags, verdict, code, groups, enabled)
+    return verdict, {k: s[k] for k in VERDICT_FIELDS}
+
+
+def _one(args: tuple[str, str]) -> tuple[str, dict | str]:
+    sid, path = args
+    try:
+        return sid, record_verdicts(path)[1]
+    except CampaignError as err:
+        return sid, str(err)
+
+
+def reisolate(src: str | os.PathLike, jobs: int = 1) -> tuple[list[dict], dict]:
+    """The summaries of campaign folder ``src`` with verdicts from the current isolation.
+
+    Returns ``(summaries, counts)``: ``counts`` has ``runs``, ``changed`` (runs whose verdict
+    fields changed), ``skipped`` (summaries without a record: failed runs) and ``errors``.
+    """
+    src = Path(src)
+    path = src / 'summaries.jsonl'
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as err:
+        raise CampaignError(f'cannot read {path}: {err}') from None
+    summaries = []
+    for k, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            summaries.append(json.loads(line))
+        except json.JSONDecodeError as err:
+            raise CampaignError(f'{path}:{k}: not JSON: {err}') from None
+    todo = [(s['id'], str((src / s['record']).resolve())) for s in summaries
+            if s.get('status') == 'ok' and s.get('record')]
+    if jobs > 1 and len(todo) > 1:
+        with ProcessPoolExecutor(jobs) as ex:
+            got = dict(ex.map(_one, todo, chunksize=16))
+    else:
+        got = dict(map(_one, todo))
+    counts = {'runs': len(summaries), 'changed': 0, 'skipped': 0, 'errors': []}
+    out = []
+    for s in summaries:
+        new = got.get(s.get('id'))
+        if new is None:
+            counts['skipped'] += 1
+            out.append(s)
+            continue
+        if isinstance(new, str):
+            counts['errors'].append(new)
+            out.append(s)
+            continue
+        if any(s.get(k) != new[k] for k in VERDICT_FIELDS):
+            counts['changed'] += 1
+        out.append(dict(s, **new, record=str((src / s['record']).resolve())))
+    return out, counts
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    doc = __doc__.split('\n')[0]
+    ap = argparse.ArgumentParser(prog='campaign_reisolate', description=doc)
+    ap.add_argument('src', help='a campaign folder (summaries.jsonl and the records)')
+    ap.add_argument('--out', default=None, help='folder for the re-isolated summaries')
+    ap.add_argument('--check', action='store_true',
+                    help='write nothing; say how many verdicts change')
+    ap.add_argument('--jobs', type=int, default=1, help='worker processes (default 1)')
+    a = ap.parse_args(argv)
+    if (a.out is None) == (not a.check):
+        print('campaign_reisolate: give --out DST or --check', file=sys.stderr)
+        return 2
+    if a.jobs < 1:
+        print('campaign_reisolate: --jobs must be >= 1', file=sys.stderr)
+        return 2
+    src = Path(a.src)
+    if a.out is not None and Path(a.out).resolve() == src.resolve():
+        print('campaign_reisolate: --out must not be the source folder', file=sys.stderr)
+        return 2
+    try:
+        summaries, counts = reisolate(src, a.jobs)
+    except CampaignError as err:
+        print(f'campaign_reisolate: {err}', file=sys.stderr)
+        return 2
+    for e in counts['errors'][:5]:
+        print(f'campaign_reisolate: {e}', file=sys.stderr)
+    print(f"{counts['runs']} runs: {counts['changed']} verdicts changed, "
+          f"{counts['skipped']} without a record, {len(counts['errors'])} unreadable")
+    if a.check:
+        return 1 if counts['errors'] else 0
+    out = Path(a.out)
+    try:
+        meta = json.loads((src / 'campaign.json').read_text()) \
+            if (src / 'campaign.json').exists() else {}
+        meta['reisolated_from'] = str(src.resolve())
+        out.mkdir(parents=True, exist_ok=True)
+        (out / 'campaign.json').write_text(json.dumps(meta, indent=1))
+        tmp = out / 'summaries.jsonl.tmp'
+        tmp.write_text(''.join(json.dumps(s) + '\n' for s in summaries))
+        os.replace(tmp, out / 'summaries.jsonl')
+    except (OSError, json.JSONDecodeError) as err:
+        print(f'campaign_reisolate: cannot write {out}: {err}', file=sys.stderr)
+        return 2
+    print(f'wrote {out / "summaries.jsonl"}')
+    return 1 if counts['errors'] else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
