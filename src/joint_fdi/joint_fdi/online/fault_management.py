@@ -36,6 +36,7 @@ from typing import Any
 
 import yaml
 
+from joint_fdi.core.isolation import members
 from joint_msgs_py.names import FDI_ACTIONS as ACTIONS
 
 SEVERITY = {a: i for i, a in enumerate(ACTIONS)}
@@ -133,7 +134,6 @@ class ReactionPolicy:
             return self.while_tolerating[verdict]
         if verdict in self.rules:
             return self.rules[verdict]
-        from joint_fdi.core.isolation import members
         ms = members(verdict)
         if len(ms) <= 1:
             return self.rules.get(ms[0] if ms else verdict, self.default)

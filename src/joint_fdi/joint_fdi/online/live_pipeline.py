@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from joint_fdi.core.alignment import Aligner, AlignError, Sample
 from joint_fdi.core.detector import FdiCore
+from joint_fdi.core.isolation import members
 from joint_fdi.core.params import FdiParams
 from joint_fdi.core.recording import COMM_EVENTS, COMM_MISSING, COMM_NONFINITE
 from joint_fdi.core.signals import GROUP_NAMES, METHODS, N_RES, RESIDUALS, labelled_name
@@ -121,7 +122,6 @@ def isolation_status(verdict: str) -> tuple:
     ``suspects (-)`` (the members, most suspected first, comma-separated), ``set size (-)``,
     and ``verdict (-)`` (the verdict topic's string).
     """
-    from joint_fdi.core.isolation import members
     ms = members(verdict)
     if not ms:
         return ('joint_fdi/isolation', OK, 'no fault', {'suspects (-)': '', 'set size (-)': 0,
