@@ -262,6 +262,8 @@ def markdown(variants: Sequence[str], pairs: bool = False) -> str:
             lines.append(f'| {" + ".join(sensors)} | {what} |')
         lines += ['', 'Candidates: ' + '; '.join(f'`{k}` {d}' for k, (_, _, d) in
                                                  CANDIDATES.items()) + '.', '']
+    from joint_fdi.evaluation.residual_structure import markdown as residual_markdown
+    lines += residual_markdown(variants)
     return '\n'.join(lines)
 
 

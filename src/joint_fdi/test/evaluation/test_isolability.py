@@ -146,3 +146,40 @@ def test_the_config_is_written_and_a_bad_path_is_refused(tmp_path, capsys):
     assert out.read_text() == iso.config_text()
     assert iso.main(['--config', str(tmp_path / 'no' / 'such' / 'x.yaml')]) == 2
     assert 'cannot write' in capsys.readouterr().err
+
+
+def test_every_residual_is_a_test_of_the_model():
+    """Each model-based residual's equations over-determine their unknowns (redundancy >= 1)
+    and hold an MSO set: it is a test of the declared model, not an estimate."""
+    from joint_fdi.evaluation.residual_structure import residual_structure
+    for v in ('full', 'prototype'):
+        rs = residual_structure(v)
+        assert rs.residuals and all(r >= 1 for r in rs.redundancy), v
+        assert all(m >= 1 for m in rs.n_mso), v
+        assert not rs.unseen, v          # every fault the model detects moves some residual
+    full = residual_structure('full')
+    sens = dict(zip(full.residuals, full.sensitive))
+    # the spring relation sees the torque sensor and the gear, not a load on the link
+    assert ('sensor_offset', 'tau_j') in sens['obs_q'] and ('gear_break', 'gear') in sens['obs_q']
+    assert ('link_blocked', 'link') not in sens['obs_q']
+    # the parity equation with tau_J replaced is blind to the torque sensor (5.54)
+    assert ('sensor_offset', 'tau_j') not in sens['par_iso_tau_j']
+    assert ('sensor_offset', 'q') not in sens['par_iso_q']
+
+
+def test_the_residuals_reach_what_the_model_allows_but_the_named_gaps():
+    """The FDI's residual set against the model: the component pairs the model tells apart and
+    the residuals do not are exactly the ones with a named missing test (the link-side balance
+    with q, theta_m or tau_J replaced; the observer on the nominal bus; the drive's i_q against
+    the line currents; the command and current checks without the motor encoder's angle)."""
+    from joint_fdi.evaluation.residual_structure import MISSING_TESTS, residual_structure
+    for v in ('full', 'prototype'):
+        rs = residual_structure(v)
+        assert set(rs.missing) == set(MISSING_TESTS[v]), v
+        base = iso.isolability(v)
+        # never finer than the model: every pair the model confuses, the residuals confuse
+        for a in base.components:
+            for b in base.components:
+                if base.not_isolable[base.components.index(a)][base.components.index(b)]:
+                    assert rs.not_isolable[rs.components.index(a)][rs.components.index(b)]
+    assert 'torque-sensor fault does not' in MISSING_TESTS['full'][('mechanics', 'torque_sensor')]
