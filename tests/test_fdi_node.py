@@ -103,7 +103,9 @@ def test_graph_with_fdi_records_every_sample(graph_run):
     assert len(diag) >= DURATION * 10
     names = {s.name for s in diag[-1].status}
     assert {'joint_fdi/limits', 'joint_fdi/communication',
-            'joint_fdi/parity/par_none'} <= names
+            'joint_fdi/parity/par_none', 'joint_fdi/isolation'} <= names
+    iso = next(s for s in diag[-1].status if s.name == 'joint_fdi/isolation')
+    assert {kv.key for kv in iso.values} == {'suspects (-)', 'set size (-)', 'verdict (-)'}
     fdi_log = (Path(f'{graph_run[1]}.logs') / 'fdi.log').read_text()
     assert re.search(rf'^fdi: samples={n} latency_p50_ms=\S+ p99_ms=\S+ .*cpu_s=', fdi_log,
                      re.M)
@@ -138,6 +140,11 @@ def test_offline_replay_equals_online(graph_run):
     verdicts = [itf.fdi_verdict_values(m)[1] for t, m in msgs if t == itf.TOPIC_FDI_VERDICT]
     changes = [o.verdict for o in outs if o.verdict_changed]
     assert verdicts == changes
+    import yaml
+    for t, m in msgs:
+        if t == itf.TOPIC_FDI_VERDICT:
+            d = yaml.safe_load(m.data)
+            assert d['suspects'] == [s for s in d['suspect'].split('|') if s]
 
 
 def test_replay_command_equals_online(graph_run, tmp_path):

@@ -228,3 +228,24 @@ def test_latency_statistics(sim):
     lat = live.latency()
     assert lat['n'] == len(outs) > 90
     assert lat['p50_ms'] == pytest.approx(2.0) and lat['max_ms'] == pytest.approx(2.0)
+
+
+def test_the_isolation_status_names_the_set():
+    """``/diagnostics``' isolation status: OK without a verdict, WARN with one; a set reads as
+    'one of {...}' with its members ranked; the verdict message carries them as a list."""
+    from joint_fdi.online.live_pipeline import isolation_status
+    from joint_msgs_py import interface as itf
+    import yaml
+    name, level, text, values = isolation_status('')
+    assert name == 'joint_fdi/isolation' and level == 0 and values['set size (-)'] == 0
+    _, level, text, values = isolation_status('link_encoder')
+    assert level == 1 and text == 'link_encoder' and values['suspects (-)'] == 'link_encoder'
+    _, level, text, values = isolation_status('power_source|bus_voltage_sensor')
+    assert text.startswith('one of {power_source, bus_voltage_sensor}')
+    assert values['set size (-)'] == 2 and values['verdict (-)'] == \
+        'power_source|bus_voltage_sensor'
+    msg = itf.fdi_verdict_msg(5, 'mechanics|torque_sensor', ['obs_tau_ext'])
+    d = yaml.safe_load(msg.data)
+    assert d['suspects'] == ['mechanics', 'torque_sensor']
+    assert itf.fdi_verdict_values(msg) == (5, 'mechanics|torque_sensor', ['obs_tau_ext'])
+    assert yaml.safe_load(itf.fdi_verdict_msg(5, '', []).data)['suspects'] == []
