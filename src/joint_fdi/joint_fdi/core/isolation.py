@@ -115,6 +115,17 @@ def verdict_of(names: Sequence[str]) -> str:
     return SEP.join(out)
 
 
+def braces(verdict: str) -> str:
+    """A verdict for a table or a sentence: its component, or ``{a, b}`` for a set.
+
+    (A ``|`` would split a Markdown table's cell.)
+    """
+    ms = members(verdict)
+    if len(ms) <= 1 or SEP not in verdict:
+        return verdict
+    return '{' + ', '.join(ms) + '}'
+
+
 def is_verdict(verdict: str) -> bool:
     """Whether ``verdict`` is '' or a set of known components (or a class name)."""
     return verdict == '' or all(m in COMPONENTS for m in members(verdict))

@@ -38,6 +38,7 @@ from joint_fdi.core.alignment import Aligner
 from joint_fdi.core.detector import FdiCore
 from joint_fdi.core.signals import G_CMD, G_IQ, G_SW, GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES, N_RES
 from joint_fdi.evaluation.simulated_runs import SIM_INPUTS, TOPIC_GROUP
+from joint_fdi.core.isolation import braces
 from joint_fdi.online.fault_management import (
     ReactionPolicy, Supervisor, load_policy, off_policy, policy_from_dict,
 )
@@ -363,7 +364,7 @@ def markdown(result: dict) -> str:
     deg = 180.0 / math.pi
     for r in result['rows']:
         off, on = r['off'], r['on']
-        act = f'{on["first_verdict"] or "-"} -> {on["first_action"]}' \
+        act = f'{braces(on["first_verdict"]) or "-"} -> {on["first_action"]}' \
             if on['first_action'] != 'none' else '- (none)'
         if on['early_actions']:
             act += f' ({on["early_actions"]} before the onset)'

@@ -231,3 +231,10 @@ def test_a_wider_verdict_keeps_the_narrower_one_held():
     t = [1.0, 1.2, 1.4, 2.0]
     assert [iso.step(a, r) for a, r in zip(t, [sensor, weak, weak, weak])] == [
         'bus_voltage_sensor'] * 3 + ['power_source|bus_voltage_sensor']
+
+
+def test_a_set_is_written_in_braces_for_tables():
+    from joint_fdi.core.isolation import braces
+    assert braces('mechanics|torque_sensor') == '{mechanics, torque_sensor}'
+    assert braces('link_encoder') == 'link_encoder' and braces('') == ''
+    assert braces('position_torque_sensors') == 'position_torque_sensors'

@@ -213,7 +213,8 @@ def render_markdown(a: dict, reactions: dict | None = None) -> str:
             'after the onset (`none`: no verdict).', '']
     truths = sorted({t for t, _ in a['confusion']})
     verdicts = sorted({v for _, v in a['confusion']})
-    out.append('| true component | ' + ' | '.join(f'`{v}`' for v in verdicts) + ' |')
+    from joint_fdi.core.isolation import braces
+    out.append('| true component | ' + ' | '.join(f'`{braces(v)}`' for v in verdicts) + ' |')
     out.append('|---|' + '---|' * len(verdicts))
     for t in truths:
         out.append(f'| `{t}` | ' + ' | '.join(str(a['confusion'].get((t, v), '')) or ''
