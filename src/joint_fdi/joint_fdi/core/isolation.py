@@ -434,13 +434,17 @@ class Isolator:
         A wider verdict (a set holding every member of the held one, or ``unknown``) keeps the
         narrower one isolated before; a consequence verdict (its first member a drive or
         mechanics suspect) keeps a sensor verdict that the flags produced directly within the
-        last ``hold_s``; the verdict itself is held ``hold_s`` after the last flag.
+        last ``hold_s``, and after that joins it (the ringing, or a new fault: both suspects)
+        while the flags go on; the verdict itself is held ``hold_s`` after the last flag.
         """
         held = self._verdict
         if held and t <= self._until and _narrower(held, s):
             pass                    # a wider set: the narrower one isolated before stays
         elif held and t <= self._direct_until and _consequence(held, s):
             pass                    # the ringing after a sensor fault, for hold_s at most
+        elif held and t <= self._until and _consequence(held, s):
+            # still ringing, or a new fault of the drive / mechanics: both stay suspects
+            self._verdict = verdict_of([held, s])
         else:
             self._verdict = s
             self._direct_until = t + self.hold_s

@@ -235,7 +235,10 @@ def test_link_friction_is_part_of_the_balance_and_the_change_residual_is_its_two
     assert abs(chg[-1]) < 2.0 * math.exp(-1.9 / pr.change_slow_s) + 0.1
 
 
-def test_consequence_of_a_sensor_fault_keeps_its_verdict_for_the_hold_only():
+def test_consequence_of_a_sensor_fault_keeps_its_verdict_for_the_hold_then_names_both():
+    """The drive / mechanics pattern after a sensor verdict is its ringing for hold_s; if it
+    goes on, it may be the ringing or a new fault: the verdict names the sensor and the new
+    pattern's components (the sensor first), never the new pattern alone while it lasts."""
     def flags(*names):
         f = np.zeros(N_RES, bool)
         for n in names:
@@ -246,11 +249,15 @@ def test_consequence_of_a_sensor_fault_keeps_its_verdict_for_the_hold_only():
     t = np.array([1.0, 1.2, 1.45, 1.55, 1.7])
     rows = np.vstack([onset, ringing, ringing, ringing, ringing])
     # (every signal: the structure cannot tell the motor side's mechanics from the windings)
-    mech = 'mechanics|inverter_motor'
+    both = 'link_encoder|mechanics|inverter_motor'
     iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
-    assert iso.run(t, rows) == ['link_encoder'] * 3 + [mech] * 2
+    assert iso.run(t, rows) == ['link_encoder'] * 3 + [both] * 2
     iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
-    assert [iso2.step(a, b) for a, b in zip(t, rows)] == ['link_encoder'] * 3 + [mech] * 2
+    assert [iso2.step(a, b) for a, b in zip(t, rows)] == ['link_encoder'] * 3 + [both] * 2
+    # after a pause longer than the hold the new pattern stands alone
+    iso3 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    t3 = np.array([1.0, 1.2, 2.0])
+    assert iso3.run(t3, np.vstack([onset, ringing, ringing]))[-1] == 'mechanics|inverter_motor'
 
 
 def test_the_tolerance_term_is_a_dead_zone_of_the_change_tests():
