@@ -385,6 +385,19 @@ def _narrower(held: str, s: str) -> bool:
 
 
 @lru_cache(maxsize=4096)
+def _common(held_raw: str, raw: str) -> str:
+    """What two evidence sets of the rules (``a|b``, not a class name) share.
+
+    In the held one's order; '' unless they overlap and neither holds the other.
+    """
+    if SEP not in held_raw or SEP not in raw:
+        return ''
+    h, n = members(held_raw), members(raw)
+    both = [m for m in h if m in n]
+    return SEP.join(both) if both and len(both) < min(len(h), len(n)) else ''
+
+
+@lru_cache(maxsize=4096)
 def _consequence(held: str, s: str) -> bool:
     """Whether ``s`` may be the ringing after the sensor fault ``held`` names first."""
     ms, mh = members(s), members(held)
@@ -416,13 +429,20 @@ class Isolator:
         self._verdict = ''
         self._until = -np.inf
         self._direct_until = -np.inf
+        self._raw = ''              # the instant rule's own set (before the structure)
+        self._held_raw = ''         # the evidence set behind the held verdict
 
     def _instant(self, flags, valid) -> str:
         if valid is not None:
             gaps = np.flatnonzero(self._avail & (np.asarray(valid) == 0))
             if gaps.size:
+                self._raw = ''
                 return f'comm:{GROUP_NAMES[gaps[0]]}'
         s = suspect(flags, self._line_observer)
+        self._raw = s
+        return self._widen(s)
+
+    def _widen(self, s: str) -> str:
         w = self._widened.get(s)
         if w is None:
             w = self._widened[s] = widen(s, self.ambiguity)
@@ -432,21 +452,31 @@ class Isolator:
         """Take the instant verdict ``s`` at ``t`` (non-empty).
 
         A wider verdict (a set holding every member of the held one, or ``unknown``) keeps the
-        narrower one isolated before; a consequence verdict (its first member a drive or
-        mechanics suspect) keeps a sensor verdict that the flags produced directly within the
-        last ``hold_s``, and after that joins it (the ringing, or a new fault: both suspects)
-        while the flags go on; the verdict itself is held ``hold_s`` after the last flag.
+        narrower one isolated before; two overlapping evidence sets of the rules in a row
+        narrow to what they share (one fault explains both); a consequence verdict (its first
+        member a drive or mechanics suspect) keeps a sensor verdict that the flags produced
+        directly within the last ``hold_s``, and after that joins it (the ringing, or a new
+        fault: both suspects) while the flags go on; the verdict itself is held ``hold_s``
+        after the last flag.
         """
         held = self._verdict
+        both = _common(self._held_raw, self._raw) if held and t <= self._until else ''
         if held and t <= self._until and _narrower(held, s):
             pass                    # a wider set: the narrower one isolated before stays
+        elif both:
+            # two evidence sets in a row: one fault explains both, so it is in both
+            self._held_raw = both
+            self._verdict = self._widen(both)
+            self._direct_until = t + self.hold_s
         elif held and t <= self._direct_until and _consequence(held, s):
             pass                    # the ringing after a sensor fault, for hold_s at most
         elif held and t <= self._until and _consequence(held, s):
             # still ringing, or a new fault of the drive / mechanics: both stay suspects
             self._verdict = verdict_of([held, s])
+            self._held_raw = ''
         else:
             self._verdict = s
+            self._held_raw = self._raw
             self._direct_until = t + self.hold_s
         if s == held:
             self._direct_until = t + self.hold_s

@@ -238,3 +238,25 @@ def test_a_set_is_written_in_braces_for_tables():
     assert braces('mechanics|torque_sensor') == '{mechanics, torque_sensor}'
     assert braces('link_encoder') == 'link_encoder' and braces('') == ''
     assert braces('position_torque_sensors') == 'position_torque_sensors'
+
+
+def test_two_evidence_sets_in_a_row_narrow_to_what_they_share():
+    """The bus out of band (the bus or its reading), then one observer current off (a current
+    reading or the bus reading the observer predicts from): one fault explains both -- the bus
+    reading.  Sets the structure adds are no evidence and are not intersected."""
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    bus = np.array(_flags('lim_u_dc'))
+    one = np.array(_flags('obs_i2'))
+    assert iso.step(1.0, bus) == 'power_source|bus_voltage_sensor'
+    assert iso.step(1.1, one) == 'bus_voltage_sensor'
+    # after a pause longer than the hold, the second set stands alone (widened)
+    iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    iso2.step(1.0, bus)
+    assert iso2.step(2.0, one) == 'current_sensor_2|bus_voltage_sensor|inverter_motor'
+    # a structural widening is no evidence: a current sensor (with the side current the
+    # structure adds), then the mechanics (with the windings it adds) -- no intersection
+    iso3 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert iso3.step(1.0, np.array(_flags('lim_i_sum', 'obs_i2'))) == \
+        'current_sensor_2|inverter_motor'
+    assert iso3.step(1.1, np.array(_flags('par_none', 'par_iso_q', 'par_iso_tau_j',
+                                          'par_iso_theta_m'))) != 'inverter_motor'
