@@ -74,19 +74,17 @@ COMPONENTS = ('link_encoder', 'motor_encoder', 'torque_sensor', 'current_sensor_
 HOLD_S = 0.5
 #: the separator of a verdict's members (most suspected first)
 SEP = '|'
+#: class names a verdict may use for a fixed set of members (in rank order)
+_CLASS_MEMBERS = {'position_torque_sensors': ('link_encoder', 'motor_encoder', 'torque_sensor')}
 #: verdicts that name a class of components; a held verdict inside the class is kept (the
 #: specific one was isolated from a more telling pattern, e.g. the transient at the onset)
-GENERIC = {'position_torque_sensors': {'link_encoder', 'motor_encoder', 'torque_sensor'},
-           'unknown': set(COMPONENTS)}
+GENERIC = {**{k: set(v) for k, v in _CLASS_MEMBERS.items()}, 'unknown': set(COMPONENTS)}
 #: a sensor fault makes the controller and the filters of the model residuals ring; while a
 #: sensor verdict is held, the drive / mechanics patterns that follow are its consequence
 SENSORS = {'link_encoder', 'motor_encoder', 'torque_sensor', 'current_sensor_1',
            'current_sensor_2', 'current_sensor_3', 'bus_voltage_sensor'}
 CONSEQUENCE = {s: SENSORS for s in ('mechanics', 'inverter_motor', 'command',
                                     'position_torque_sensors')}
-
-#: class names a verdict may use for a fixed set of members
-_CLASS_MEMBERS = {'position_torque_sensors': ('link_encoder', 'motor_encoder', 'torque_sensor')}
 
 
 def members(verdict: str) -> tuple[str, ...]:
