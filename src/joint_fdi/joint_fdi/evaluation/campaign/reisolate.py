@@ -25,7 +25,7 @@ import sys
 
 import numpy as np
 
-from joint_fdi.evaluation.campaign.scenarios import CampaignError, Scenario
+from joint_fdi.evaluation.campaign.scenarios import SUMMARIES, CampaignError, Scenario
 
 #: the summary fields the verdicts determine
 VERDICT_FIELDS = ('verdict', 'verdict_changes', 'verdict_changes_dropped')
@@ -68,22 +68,15 @@ def reisolate(src: str | os.PathLike, jobs: int = 1) -> tuple[list[dict], dict]:
     """The summaries of campaign folder ``src`` with verdicts from the current isolation.
 
     Returns ``(summaries, counts)``: ``counts`` has ``runs``, ``changed`` (runs whose verdict
-    fields changed), ``skipped`` (summaries without a record: failed runs) and ``errors``.
+    fields changed), ``skipped`` (summaries without a record: failed runs) and ``errors``
+    (unreadable records, and lines of ``summaries.jsonl`` that are no summary: left out).
     """
+    from joint_fdi.evaluation.campaign.runner import read_summaries
     src = Path(src)
-    path = src / 'summaries.jsonl'
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as err:
-        raise CampaignError(f'cannot read {path}: {err}') from None
-    summaries = []
-    for k, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            summaries.append(json.loads(line))
-        except json.JSONDecodeError as err:
-            raise CampaignError(f'{path}:{k}: not JSON: {err}') from None
+    path = src / SUMMARIES
+    if not path.is_file():
+        raise CampaignError(f'cannot read {path}: no such file (run the campaign first)')
+    summaries, unreadable = read_summaries(src)
     todo = [(s['id'], str((src / s['record']).resolve())) for s in summaries
             if s.get('status') == 'ok' and s.get('record')]
     if jobs > 1 and len(todo) > 1:
@@ -91,7 +84,9 @@ def reisolate(src: str | os.PathLike, jobs: int = 1) -> tuple[list[dict], dict]:
             got = dict(ex.map(_one, todo, chunksize=16))
     else:
         got = dict(map(_one, todo))
-    counts = {'runs': len(summaries), 'changed': 0, 'skipped': 0, 'errors': []}
+    counts = {'runs': len(summaries), 'changed': 0, 'skipped': 0,
+              'errors': [f'{path}: {unreadable} line(s) are no summary (left out)']
+              if unreadable else []}
     out = []
     for s in summaries:
         new = got.get(s.get('id'))
