@@ -49,3 +49,6 @@
       change_fast_s: 0.02                # chg_obs_momentum: fast mean (noise, quantization)
       change_slow_s: 1.0                 # ... minus the slow mean (a load, a drift: followed)
       noise_window_s: 0.05               # window of the noise-level estimates (sig_noise_*)
+      bus_fit_window_s: 0.05             # est_u_dc / est_u_bus: the bus fit's window (~17 L/R)
+      bus_reference_s: 10.0              # ... against a slow mean of the reading
+      bus_fit_spread: 1.0                # ... beyond this many times the fit's spread

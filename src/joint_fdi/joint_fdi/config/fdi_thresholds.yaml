@@ -461,6 +461,14 @@ fdi_thresholds:
         - 0.0
         - 0.0
         - 1.266609081772563
+    est_u_dc:
+      threshold: 0.12744140625
+      unit: V
+      fault_free_max: 0.0
+    est_u_bus:
+      threshold: 0.12744140625
+      unit: V
+      fault_free_max: 0.0
     cusum_obs_q:
       threshold: 531.3972022729472
       unit: '-'

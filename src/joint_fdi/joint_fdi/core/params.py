@@ -154,6 +154,19 @@ class ProcessingParams(Validated):
     noise_window_s: float = _f(
         's', 0.0, 10.0, lo_open=True, default=0.05,
         doc='window of the noise-level estimates (sig_noise_*; at least 16 samples)')
+    bus_fit_window_s: float = _f(
+        's', 0.0, 10.0, lo_open=True, default=0.05,
+        doc='window of the bus-voltage fit (est_u_dc, est_u_bus): how much of the bus '
+            'reading\'s deviation from its reference the line currents confirm, a few '
+            'winding time constants L/R')
+    bus_reference_s: float = _f(
+        's', 0.0, 1e4, lo_open=True, default=10.0,
+        doc='time constant of the bus reference the fit compares the reading with (a slow '
+            'mean of the reading: a battery\'s level is followed, an abrupt change shows)')
+    bus_fit_spread: float = _f(
+        '-', 0.0, 100.0, default=1.0,
+        doc='est_u_dc / est_u_bus count a share only beyond this many times the fit\'s '
+            'spread, sqrt(unexplained / explained current energy) (0: the raw shares)')
     rls_confidence_sigmas: float = _f(
         '-', 0.0, 100.0, default=3.0,
         doc='est_k_rls / est_n_rls are the distance of the model value from the estimate\'s '

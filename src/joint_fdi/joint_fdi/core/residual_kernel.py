@@ -56,7 +56,7 @@ from joint_fdi.core.signals import (
     IN_TAU_J, IN_TAU_M_DES, IN_THETA_M, IN_UDC, N_GROUPS, N_IN, N_RES, R_EST_K, R_EST_K_RLS,
     R_EST_N, R_EST_N_RLS, R_LIM_DQ, R_LIM_DTHM, R_LIM_I1, R_LIM_IQ, R_LIM_ISUM, R_LIM_TJ, R_LIM_UDC,
     R_CHG_MOM, R_OBS_I1, R_OBS_MOM, R_OBS_Q, R_OBS_TCMD, R_OBS_TD, R_OBS_TEXT, R_OBS_TF,
-    R_OBS_TM, R_PAR_I1, R_PAR_NONE, R_PAR_Q, R_PAR_THM, R_PAR_TJ,
+    R_OBS_TM, R_PAR_I1, R_PAR_NONE, R_PAR_Q, R_PAR_THM, R_PAR_TJ, R_EST_UDC, R_EST_UBUS,
 )
 
 TWO_PI = 2.0 * math.pi
@@ -69,8 +69,9 @@ ZETA = 1.0 / math.sqrt(2.0)      # Butterworth damping of the low-pass different
  P_OBS_A, P_OBS_B, P_NSUB, P_OBS_AS, P_OBS_BS,
  P_VF_A00, P_VF_A01, P_VF_A10, P_VF_A11, P_VF_B0, P_VF_B1, P_VF_W,
  P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W, P_KO, P_VREST,
- P_RLS_SPEED, P_FCL, P_FVL, P_CHG_AF, P_CHG_AS, P_RLS_CI) = range(49)
-P_LEN = 49
+ P_RLS_SPEED, P_FCL, P_FVL, P_CHG_AF, P_CHG_AS, P_RLS_CI,
+ P_BUS_A, P_BUS_REF_A, P_BUS_SPREAD) = range(52)
+P_LEN = 52
 TRACE_MAX = 256                  # PWM periods per sample the state can hold
 CURRENT_LINE = 1.0
 CURRENT_IQ = 2.0
@@ -106,7 +107,13 @@ S_MOM = S_SEEN + N_GROUPS        # momentum observer: integral, initial momentum
 S_OP = S_MOM + 3                 # operating point of the sample (OP_* slots)
 S_CHG = S_OP + 5                 # change residual: fast mean, slow mean, started
 S_RLS_E2 = S_CHG + 3             # mean squared prediction error of the RLS of K, of N
-S_LEN = S_RLS_E2 + 2
+S_IOBS_REF = S_RLS_E2 + 2        # line-current observer on the bus reference: i_ab, i_bc, i_ca
+#: the bus fit (est_u_dc, est_u_bus): windowed sums of |d|^2, r_ref . d, |r_ref|^2 (d: the
+#: observer on the reading minus the one on the reference, r_ref: the latter minus the
+#: measured currents, summed over the three lines), the squared deviation of the reading from
+#: the reference, and the reference itself
+S_BUS = S_IOBS_REF + 3
+S_LEN = S_BUS + 5
 #: operating point (dynamic thresholds): |dq^|, |ddq^|, |tau_J| (filtered), |dtheta_m / N| and
 #: the nearness to rest exp(-(dtheta_m / (N v_rest))^2), 1 at a velocity reversal, where the
 #: friction's presliding regime makes the model residuals largest
@@ -179,6 +186,9 @@ def parameter_vector(params: FdiParams, current_mode: float) -> NDArray[np.float
     pv[P_CHG_AF] = -math.expm1(-t / pr.change_fast_s)
     pv[P_CHG_AS] = -math.expm1(-t / pr.change_slow_s)
     pv[P_RLS_CI] = pr.rls_confidence_sigmas
+    pv[P_BUS_A] = -math.expm1(-t / pr.bus_fit_window_s)
+    pv[P_BUS_REF_A] = -math.expm1(-t / pr.bus_reference_s)
+    pv[P_BUS_SPREAD] = pr.bus_fit_spread
     return pv
 
 
@@ -376,10 +386,16 @@ def _start(st, pv, x) -> None:
     st[S_IOBS] = a
     st[S_IOBS + 1] = b
     st[S_IOBS + 2] = c
+    st[S_IOBS_REF] = a
+    st[S_IOBS_REF + 1] = b
+    st[S_IOBS_REF + 2] = c
     st[S_PREV_THM] = thm
     for i in range(3):
         st[S_PREV_DUTY + i] = x[IN_DUTY_A + i]
     st[S_PREV_UDC] = x[IN_UDC] if st[S_AVAIL + G_UDC] > 0.0 else pv[P_UDC_NOM]
+    for j in range(4):
+        st[S_BUS + j] = 0.0
+    st[S_BUS + 4] = st[S_PREV_UDC]
     _rls_init(st, S_RLS_K, k, 0.0, RLS_K_P0[0], RLS_K_P0[1])
     _rls_init(st, S_RLS_N, n, 0.0, RLS_N_P0[0], RLS_N_P0[1])
     st[S_PREV_HAS_TRACE] = 0.0
@@ -610,6 +626,9 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
     e_ca = ke * w_mean * table_lookup(table, th_mid + TWO_PI / 3.0)
     nsub = int(pv[P_NSUB])
     used_trace = 1 if nsub > 0 and st[S_PREV_HAS_TRACE] > 0.0 else 0
+    # the same observer on the bus reference (a slow mean of the reading), for the bus fit
+    uref = st[S_BUS + 4]
+    y_ab, y_bc, y_ca = st[S_IOBS_REF], st[S_IOBS_REF + 1], st[S_IOBS_REF + 2]
     if st[S_N] == 0.0:
         # first sample: the observer starts on the measured currents
         x_ab, x_bc, x_ca = st[S_IOBS], st[S_IOBS + 1], st[S_IOBS + 2]
@@ -623,27 +642,44 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
             e_ab = ke * w_mean * table_lookup(table, th_j)
             e_bc = ke * w_mean * table_lookup(table, th_j - TWO_PI / 3.0)
             e_ca = ke * w_mean * table_lookup(table, th_j + TWO_PI / 3.0)
-            va = st[S_PREV_TRACE + j] * udc
-            vb = st[S_PREV_TRACE + nsub + j] * udc
-            vc = st[S_PREV_TRACE + 2 * nsub + j] * udc
+            da = st[S_PREV_TRACE + j]
+            db = st[S_PREV_TRACE + nsub + j]
+            dc = st[S_PREV_TRACE + 2 * nsub + j]
+            va, vb, vc = da * udc, db * udc, dc * udc
             x_ab = oa * x_ab + ob * (va - vb - e_ab)
             x_bc = oa * x_bc + ob * (vb - vc - e_bc)
             x_ca = oa * x_ca + ob * (vc - va - e_ca)
+            va, vb, vc = da * uref, db * uref, dc * uref
+            y_ab = oa * y_ab + ob * (va - vb - e_ab)
+            y_bc = oa * y_bc + ob * (vb - vc - e_bc)
+            y_ca = oa * y_ca + ob * (vc - va - e_ca)
     else:
         oa, ob = pv[P_OBS_A], pv[P_OBS_B]
         x_ab = oa * st[S_IOBS] + ob * (va - vb - e_ab)
         x_bc = oa * st[S_IOBS + 1] + ob * (vb - vc - e_bc)
         x_ca = oa * st[S_IOBS + 2] + ob * (vc - va - e_ca)
+        va = st[S_PREV_DUTY] * uref
+        vb = st[S_PREV_DUTY + 1] * uref
+        vc = st[S_PREV_DUTY + 2] * uref
+        y_ab = oa * y_ab + ob * (va - vb - e_ab)
+        y_bc = oa * y_bc + ob * (vb - vc - e_bc)
+        y_ca = oa * y_ca + ob * (vc - va - e_ca)
+    st[S_IOBS_REF] = y_ab
+    st[S_IOBS_REF + 1] = y_bc
+    st[S_IOBS_REF + 2] = y_ca
     st[S_IOBS] = x_ab
     st[S_IOBS + 1] = x_bc
     st[S_IOBS + 2] = x_ca
     r[R_OBS_I1] = (x_ab - x_ca) - i1
     r[R_OBS_I1 + 1] = (x_bc - x_ab) - i2
     r[R_OBS_I1 + 2] = (x_ca - x_bc) - i3
+    _bus_fit(st, pv, r, udc - uref, x_ab - y_ab, x_bc - y_bc, x_ca - y_ca,
+             (y_ab - y_ca) - i1, (y_bc - y_ab) - i2, (y_ca - y_bc) - i3)
     st[S_PREV_THM] = thm
     for i in range(3):
         st[S_PREV_DUTY + i] = x[IN_DUTY_A + i]
     st[S_PREV_UDC] = x[IN_UDC] if st[S_AVAIL + G_UDC] > 0.0 else pv[P_UDC_NOM]
+    st[S_BUS + 4] += pv[P_BUS_REF_A] * (st[S_PREV_UDC] - st[S_BUS + 4])
     _keep_trace(st, pv, valid, trace, has_trace)
 
     # ---- not evaluated: disabled, warming up, or a signal missing / recovering
@@ -680,6 +716,43 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
             st[S_CHG + 1] += pv[P_CHG_AS] * (x_m - st[S_CHG + 1])
         r[R_CHG_MOM] = st[S_CHG] - st[S_CHG + 1]
     return used_trace
+
+
+@numba.njit(cache=True, error_model='numpy')
+def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
+    """est_u_dc, est_u_bus: which share of the bus reading's deviation the currents confirm.
+
+    The observer is linear in the bus voltage: run on the reference bus ``U_ref`` (a slow mean
+    of the reading) and on the reading ``U_ref + dev``, their difference ``d`` (per delta
+    branch, ``d_*``) is its response to ``dev`` alone.  If the bus really is ``U_ref + a dev``,
+    the measured currents are the reference observer's plus ``a`` times that response: the
+    windowed least-squares fit of ``r_ref + a d = 0`` over the three line currents (``r1..r3``:
+    reference observer minus measured) gives ``a^`` (1: the bus changed, as read -- the power
+    source; 0: the currents show none of it -- the reading is wrong).  Each share counts only
+    beyond ``P_BUS_SPREAD`` times the fit's spread ``w`` = sqrt(unexplained / explained energy)
+    (in units of the share), as a share of at most all of the deviation, and is scaled by the
+    RMS deviation: est_u_dc = (min(|1 - a^|, 1) - w)+ dev_rms, est_u_bus = (min(a^, 1) - w)+
+    dev_rms, in volts (a bus that moved against the reading confirms none of it).  A share
+    counts only where the response explains more of the currents than is left unexplained
+    (w < 1): no deviation, or one too small against the currents' own errors (the model's, the
+    noise's) for the fit to tell, gives 0.
+    """
+    a = pv[P_BUS_A]
+    l1, l2, l3 = d_ab - d_ca, d_bc - d_ab, d_ca - d_bc      # the response per line current
+    st[S_BUS] += a * (l1 * l1 + l2 * l2 + l3 * l3 - st[S_BUS])
+    st[S_BUS + 1] += a * (r1 * l1 + r2 * l2 + r3 * l3 - st[S_BUS + 1])
+    st[S_BUS + 2] += a * (r1 * r1 + r2 * r2 + r3 * r3 - st[S_BUS + 2])
+    st[S_BUS + 3] += a * (dev * dev - st[S_BUS + 3])
+    sdd, snd = st[S_BUS], st[S_BUS + 1]
+    if not sdd > 0.0:
+        r[R_EST_UDC] = 0.0
+        r[R_EST_UBUS] = 0.0
+        return
+    share = -snd / sdd
+    w = pv[P_BUS_SPREAD] * math.sqrt(max(st[S_BUS + 2] - snd * snd / sdd, 0.0) / sdd)
+    rms = math.sqrt(st[S_BUS + 3])
+    r[R_EST_UDC] = max(min(abs(1.0 - share), 1.0) - w, 0.0) * rms
+    r[R_EST_UBUS] = max(min(share, 1.0) - w, 0.0) * rms
 
 
 @numba.njit(cache=True, error_model='numpy')

@@ -51,6 +51,8 @@ class Residual:
 
 
 _LIM, _EST, _OBS, _PAR, _CHG, _SIG = METHODS
+#: the bus-voltage fit's signals: the line-current observer's and the bus reading
+_BUS_NEEDS = ('line_currents', 'motor_encoder', 'switching', 'bus_voltage')
 _R = Residual
 RESIDUALS: tuple[Residual, ...] = (
     _R('lim_i1', 'A', _LIM, ('line_currents',), '5.3', '|i1|', True),
@@ -112,6 +114,12 @@ RESIDUALS: tuple[Residual, ...] = (
        'beyond: 7.2 (change of the generalized momentum residual)',
        'obs_momentum, its fast mean minus its slow mean: an abrupt change of the link-side '
        'torque balance, with an unknown constant load (and drifts) removed'),
+    _R('est_u_dc', 'V', _EST, _BUS_NEEDS, 'beyond: ch. 4 bus sensor against power source',
+       'the part of the bus reading\'s deviation from its slow reference that the line '
+       'currents do not show (the reading is wrong), beyond the fit\'s spread', True),
+    _R('est_u_bus', 'V', _EST, _BUS_NEEDS, 'beyond: ch. 4 power source against bus sensor',
+       'the part of the bus reading\'s deviation from its slow reference that the line '
+       'currents confirm (the bus itself changed), beyond the fit\'s spread', True),
 )
 #: residuals the change detection (CUSUM and GLR on the residual normalized by its threshold,
 #: thesis outlook 7.2) watches: the model residuals whose faults are small and persistent
@@ -158,9 +166,10 @@ N_RES = len(RESIDUALS)
  R_EST_K, R_EST_N, R_EST_K_RLS, R_EST_N_RLS,
  R_OBS_TD, R_OBS_TM, R_OBS_TF, R_OBS_TEXT, R_OBS_TCMD, R_OBS_Q, R_OBS_I1, R_OBS_I2, R_OBS_I3,
  R_PAR_NONE, R_PAR_I1, R_PAR_I2, R_PAR_I3, R_PAR_Q, R_PAR_THM, R_PAR_TJ,
- R_LIM_UDC, R_OBS_MOM, R_CHG_MOM) = range(RESIDUAL_INDEX['chg_obs_momentum'] + 1)
+ R_LIM_UDC, R_OBS_MOM, R_CHG_MOM, R_EST_UDC,
+ R_EST_UBUS) = range(RESIDUAL_INDEX['est_u_bus'] + 1)
 #: the residuals the compiled kernel computes (the change statistics follow them)
-N_KERNEL = R_CHG_MOM + 1
+N_KERNEL = R_EST_UBUS + 1
 N_CHANGE = len(CHANGE_BASES)
 CHANGE_BASE_INDEX = tuple(RESIDUAL_INDEX[b] for b in CHANGE_BASES)
 R_CUSUM0 = RESIDUAL_INDEX[f'cusum_{CHANGE_BASES[0]}']

@@ -21,6 +21,10 @@ then on every sample the fit still misses, times the margin: ``min(fixed, margin
 is never above the fixed threshold and, like it, above *every* fault-free residual of the
 calibration -- the calibration runs checked against their own thresholds flag nothing.
 
+The bus fit's shares (``est_u_dc``, ``est_u_bus``) are exactly 0 on a fault-free bus wherever
+the currents cannot resolve the reading's noise, so their fault-free maximum sets no scale:
+their thresholds are at least ``lim_u_dc``'s (:data:`BUS_SHARES`), no finer than the bus check.
+
 Model tolerances (:mod:`joint_fdi.core.tolerances`): the FDI adds, per sample, the deviation the
 model's declared (or identified) uncertainty explains, ``tol(t)``; the threshold that flags is
 ``min(fixed, margin (a + b . op)) + tol(t)`` (:class:`joint_fdi.core.detector.FdiCore`).  The
@@ -58,7 +62,11 @@ from joint_fdi.core.tolerances import ModelTolerances, ToleranceError
 #: position crosses zero, which no operating point describes)
 DYNAMIC = tuple(i for i, r in enumerate(RESIDUALS[:N_KERNEL])
                 if r.method in ('estimation', 'observers', 'parity')
-                and r.name not in ('est_k', 'est_n'))
+                and r.name not in ('est_k', 'est_n', 'est_u_dc', 'est_u_bus'))
+#: the bus fit's shares of the reading's deviation (est_u_dc, est_u_bus): no finer than the
+#: bus check itself (their threshold is at least lim_u_dc's): a fault-free bus fit is exactly 0
+#: wherever the currents cannot resolve the reading's noise, which sets no scale
+BUS_SHARES = (RESIDUAL_INDEX['est_u_dc'], RESIDUAL_INDEX['est_u_bus'])
 BLOCK = 10        # samples per block maximum in the envelope fit
 #: smallest change-test threshold (in thresholds) at :data:`CHANGE_FLOOR_PERIOD_S` and slower:
 #: a CUSUM must have gathered two thresholds above the drift, a GLR a mean shift of one
@@ -92,7 +100,7 @@ def change_floor(params, cusum_min_s: float = 0.0) -> NDArray[np.float64]:
 
 DEFAULT_MARGIN = 1.5
 #: residuals whose accuracy depends on the drive's duty trace
-TRACE_RESIDUALS = ('obs_i1', 'obs_i2', 'obs_i3')
+TRACE_RESIDUALS = ('obs_i1', 'obs_i2', 'obs_i3', 'est_u_dc', 'est_u_bus')
 _TRACE_IDX = np.array([RESIDUAL_INDEX[n] for n in TRACE_RESIDUALS])
 _TRACE_MASK = np.zeros(N_RES, dtype=bool)
 _TRACE_MASK[_TRACE_IDX] = True
@@ -375,6 +383,11 @@ def _calibrate(residual_runs, margin, floor):
     floor = np.zeros(N_RES) if floor is None else np.asarray(floor, dtype=np.float64)
     vals = np.where(seen, np.maximum(margin * np.where(seen, peak, 0.0), floor), np.inf)
     vals = np.where(vals > 0.0, vals, np.where(seen, np.maximum(floor, 1e-12), np.inf))
+    lim = vals[RESIDUAL_INDEX['lim_u_dc']]
+    if math.isfinite(lim):
+        for i in BUS_SHARES:
+            if seen[i]:
+                vals[i] = max(vals[i], lim)
     return vals, ffm
 
 

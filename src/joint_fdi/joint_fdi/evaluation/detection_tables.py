@@ -42,6 +42,7 @@ import sys
 import numpy as np
 from numpy.typing import NDArray
 
+from joint_fdi.core.isolation import braces
 from joint_fdi.core.signals import RESIDUAL_INDEX, RESIDUAL_NAMES
 from joint_fdi.evaluation.fault_cases import (
     PROTOTYPE_INPUTS, PROTOTYPE_ROWS, SOFTWARE_KINDS, Case, apply_software_fault, catalogue_cases,
@@ -222,7 +223,7 @@ def _result_rows(results: Sequence[CaseResult], names: Sequence[str]) -> list[li
         if r.error:
             rows.append(lead + [r.error] + [''] * (len(names) + 1))
         else:
-            rows.append(lead + [r.marks[n] for n in names] + [r.comm, r.verdict])
+            rows.append(lead + [r.marks[n] for n in names] + [r.comm, braces(r.verdict)])
     return rows
 
 
@@ -278,7 +279,7 @@ def markdown(full: Sequence[CaseResult], proto: Sequence[CaseResult], seed: int 
                 rows.append(lead + [r.error] + [''] * (len(names) + 1))
                 continue
             rows.append(lead + [f'{r.marks[n]} / {_THESIS_MARK[thesis[i]]}'
-                                for i, n in enumerate(names)] + [r.comm, r.verdict])
+                                for i, n in enumerate(names)] + [r.comm, braces(r.verdict)])
         lines += [f'**Table {sub}: prototype, {title}**', '']
         lines += _md_table(['fault', 'magnitude'] + [f'`{n}`' for n in names]
                            + ['comm', 'verdict'], rows)

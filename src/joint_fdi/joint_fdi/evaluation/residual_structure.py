@@ -64,8 +64,6 @@ _LINK_THM = ('the link-side balance with theta_m replaced by N (q + tau_J/K) (th
 _LINK_TJ = ('the link-side balance with tau_J replaced by the spring K (theta_m/N - q) and its '
             'hysteresis: a load moves it, a torque-sensor fault does not -- the relation the '
             'issue names; its threshold carries the hysteresis band unless the FDI models it')
-_NOMINAL_BUS = ('the line-current observer on the nominal bus voltage instead of the measured '
-                'one: a real bus change and the inverter move it, a bus-reading error does not')
 _DRIVE_IQ = ("the drive's i_q against the Park transform of the line currents: the drive's own "
              'current reading moves it, a late or lost command does not')
 _CMD_ANGLE = ('obs_tau_cmd with the Park angle from N (q + tau_J/K) instead of theta_m: the '
@@ -77,8 +75,6 @@ MISSING_TESTS = {
         ('mechanics', 'link_encoder'): _LINK_Q,
         ('mechanics', 'motor_encoder'): _LINK_THM,
         ('mechanics', 'torque_sensor'): _LINK_TJ,
-        ('power_source', 'bus_voltage_sensor'): _NOMINAL_BUS,
-        ('inverter_motor', 'bus_voltage_sensor'): _NOMINAL_BUS,
         ('inverter_motor', 'motor_encoder'): _OBS_ANGLE,
         ('command', 'current_sensor'): _DRIVE_IQ,
         ('current_sensor', 'command'): _DRIVE_IQ,
@@ -123,6 +119,13 @@ def residual_equations(current: str = 'line') -> dict[str, tuple[str, ...]]:
         if current == 'line' else ('drive_iq', 'excess_1', 'excess_2', 'excess_3',
                                    'current_control', 'command', 'sensor_theta_m'),
         'obs_i1': observer, 'obs_i2': observer, 'obs_i3': observer,
+        # the bus fit: the observer on the reading against the one on the bus's reference (its
+        # level before): the part of the reading's deviation the currents do not show tests
+        # the reading; the part they confirm tests the bus -- the observer on the bus model
+        # instead of the reading, which a real bus change and the inverter move, a reading
+        # error does not
+        'est_u_dc': observer,
+        'est_u_bus': _without(observer, 'reading_u_dc', 'adc_u') + ('bus',),
         'par_none': bal,
         'par_iso_q': _without(bal, 'sensor_q') + ('spring',),
         'par_iso_theta_m': _without(bal, 'sensor_theta_m') + ('spring',),

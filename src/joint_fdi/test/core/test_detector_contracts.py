@@ -106,15 +106,17 @@ def _flags(*names):
     (('obs_q', 'par_none', 'par_iso_theta_m', 'par_iso_tau_j'), 'link_encoder'),
     (('obs_q', 'par_none', 'par_iso_q', 'par_iso_tau_j'), 'motor_encoder'),
     (('obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m'), 'torque_sensor'),
-    (('obs_q',), 'position_torque_sensors'),
+    # q^ alone: one of its three readings, or the spring / gear itself
+    (('obs_q',), 'position_torque_sensors|mechanics'),
     (('lim_dq',), 'mechanics'),
     (('obs_i1', 'obs_i3'), 'inverter_motor'),
     (('obs_tau_cmd',), 'command'),       # currents consistent with the switching: the command
     (('obs_tau_cmd', 'obs_i2'), 'inverter_motor'),
-    # the link balance alone: a load, or the torque reading it is computed from
-    (('obs_tau_ext', 'lim_tau_j'), 'mechanics|torque_sensor'),
-    (('obs_momentum',), 'mechanics|torque_sensor'),
-    (('chg_obs_momentum',), 'mechanics|torque_sensor'),
+    # the link balance alone: a load, or a reading it is computed from (the torque, the
+    # velocities and q^ of its damping and inertia terms)
+    (('obs_tau_ext', 'lim_tau_j'), 'mechanics|torque_sensor|link_encoder|motor_encoder'),
+    (('obs_momentum',), 'mechanics|torque_sensor|link_encoder|motor_encoder'),
+    (('chg_obs_momentum',), 'mechanics|torque_sensor|link_encoder|motor_encoder'),
     (('obs_tau_ext', 'par_none', 'par_iso_q', 'par_iso_tau_j'), 'mechanics'),
     # the bus out of band, the observer consistent: the bus, or a reading error it misses
     (('lim_u_dc',), 'power_source|bus_voltage_sensor'),
@@ -133,14 +135,57 @@ def _flags(*names):
     (('lim_dtheta_m',), 'mechanics'),
     # a missed command with theta_m's parity equation failing is still the command path
     (('obs_tau_cmd', 'par_iso_theta_m'), 'command'),
-    (('obs_tau_cmd', 'obs_q'), 'position_torque_sensors'),
-    (('obs_i2',), 'current_sensor_2|bus_voltage_sensor'),
+    (('obs_tau_cmd', 'obs_q'), 'position_torque_sensors|mechanics'),
+    # an encoder's parity pattern with the joint torque jumping: the gear (a ratchet) too
+    (('obs_q', 'par_none', 'par_iso_q', 'par_iso_tau_j', 'lim_tau_j'), 'motor_encoder|mechanics'),
+    (('obs_q', 'par_none', 'par_iso_theta_m', 'par_iso_tau_j', 'sig_jump_tau_j'),
+     'link_encoder|mechanics'),
+    (('obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m', 'lim_tau_j'), 'torque_sensor'),
+    (('obs_i2',), 'current_sensor_2|bus_voltage_sensor|motor_encoder'),
+    # the bus fit: the currents show none of the reading's deviation, or all of it; the
+    # reading's own checks need not flag (the fit resolves a tenth of a volt)
+    (('lim_u_dc', 'est_u_dc'), 'bus_voltage_sensor'),
+    (('est_u_dc',), 'bus_voltage_sensor'),
+    (('lim_u_dc', 'est_u_bus'), 'power_source'),
+    (('est_u_bus', 'obs_i1', 'obs_i2'), 'power_source'),
+    (('sig_noise_u_dc', 'est_u_bus'), 'power_source'),
+    (('lim_u_dc', 'est_u_dc', 'est_u_bus'), 'power_source|bus_voltage_sensor'),
+    (('lim_u_dc', 'est_u_dc', 'est_u_bus', 'obs_i1', 'obs_i2'), 'power_source|bus_voltage_sensor'),
+    # only the relations through the spring fail: tau_J does not enter 5.54, the FDI has no
+    # link-side test to tell a position reading from the spring or gear
+    (('obs_q', 'par_iso_tau_j'), 'link_encoder|motor_encoder|mechanics'),
+    (('par_iso_tau_j',), 'link_encoder|motor_encoder|mechanics'),
+    (('par_iso_tau_j', 'est_n_rls', 'obs_tau_d'), 'link_encoder|motor_encoder|mechanics'),
+    (('par_iso_tau_j', 'par_none'), 'mechanics'),
     (('spec_dir_amp',), 'mechanics'),
     (('lim_i_q',), 'inverter_motor'),
     (('est_k',), 'unknown'),
 ])
 def test_isolation_rules(names, expected):
     assert suspect(_flags(*names)) == expected
+
+
+def test_the_bus_fit_exonerates_the_bus_reading_where_it_runs():
+    # one observer current off, the bus fit quiet: not the bus reading (the fit resolves a
+    # tenth of a volt of it, the observer volts); without the fit it stays a suspect
+    assert suspect(_flags('obs_i2'), bus_fit=True) == 'current_sensor_2|motor_encoder'
+    assert suspect(_flags('obs_i2'), bus_fit=False) == \
+        'current_sensor_2|bus_voltage_sensor|motor_encoder'
+    assert suspect(_flags('obs_i2', 'est_u_dc'), bus_fit=True) == 'bus_voltage_sensor'
+    av = availability(set(GROUP_NAMES))
+    assert 'est_u_dc' in av.enabled and Isolator(av)._bus_fit
+    # the isolator exonerates only without a bus flag in the hold: a spike of the reading
+    # (its jump check) kicks the observer of one line for a few winding time constants
+    one = np.array(_flags('obs_i2'))
+    iso = Isolator(av, hold_s=0.5)
+    # (the observer takes theta_m's angle; the structure adds a side current)
+    assert iso.step(1.0, one) == 'current_sensor_2|motor_encoder|inverter_motor'
+    iso = Isolator(av, hold_s=0.5)
+    assert iso.step(1.0, np.array(_flags('sig_jump_u_dc'))) == 'power_source|bus_voltage_sensor'
+    assert iso.step(1.003, one) == 'bus_voltage_sensor'
+    assert iso.step(2.0, one).startswith('current_sensor_2|')
+    assert not Isolator(availability({'link_encoder', 'motor_encoder', 'joint_torque',
+                                      'i_q'}))._bus_fit
 
 
 def test_isolation_without_line_observer_names_the_drive():
@@ -154,13 +199,14 @@ def test_verdict_is_held_then_cleared():
     iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
     f = np.array(_flags('obs_q'))
     z = np.zeros(N_RES, dtype=bool)
-    assert iso.step(1.0, f) == 'position_torque_sensors'
-    assert iso.step(1.4, z) == 'position_torque_sensors'
+    # q^ alone: its three readings or the spring, and the structure adds the windings
+    pts = 'link_encoder|motor_encoder|torque_sensor|mechanics|inverter_motor'
+    assert iso.step(1.0, f) == pts
+    assert iso.step(1.4, z) == pts
     assert iso.step(1.51, z) == ''
     t = np.array([1.0, 1.4, 1.51, 1.6])
     iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
-    assert iso2.run(t, np.vstack([f, z, z, f])) == [
-        'position_torque_sensors', 'position_torque_sensors', '', 'position_torque_sensors']
+    assert iso2.run(t, np.vstack([f, z, z, f])) == [pts, pts, '', pts]
     # a specific verdict (from the onset's transient) survives the generic pattern that follows
     onset = np.array(_flags('obs_q', 'par_none', 'par_iso_theta_m', 'par_iso_tau_j'))
     iso3 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
@@ -243,16 +289,19 @@ def test_a_set_is_written_in_braces_for_tables():
 def test_two_evidence_sets_in_a_row_narrow_to_what_they_share():
     """The bus out of band (the bus or its reading), then one observer current off (a current
     reading or the bus reading the observer predicts from): one fault explains both -- the bus
-    reading.  Sets the structure adds are no evidence and are not intersected."""
-    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    reading.  Sets the structure adds are no evidence and are not intersected.  (With the bus
+    fit disabled, as a commissioning may: running, it exonerates the reading itself.)"""
+    from joint_fdi.core.detector import _without
+    no_fit = _without(availability(GROUP_NAMES), {'est_u_dc': 'x', 'est_u_bus': 'x'})
+    iso = Isolator(no_fit, hold_s=0.5)
     bus = np.array(_flags('lim_u_dc'))
     one = np.array(_flags('obs_i2'))
     assert iso.step(1.0, bus) == 'power_source|bus_voltage_sensor'
     assert iso.step(1.1, one) == 'bus_voltage_sensor'
     # after a pause longer than the hold, the second set stands alone (widened)
-    iso2 = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    iso2 = Isolator(no_fit, hold_s=0.5)
     iso2.step(1.0, bus)
-    assert iso2.step(2.0, one) == 'current_sensor_2|bus_voltage_sensor|inverter_motor'
+    assert iso2.step(2.0, one) == 'current_sensor_2|bus_voltage_sensor|motor_encoder|inverter_motor'
     # a structural widening is no evidence: a current sensor (with the side current the
     # structure adds), then the mechanics (with the windings it adds) -- no intersection
     iso3 = Isolator(availability(GROUP_NAMES), hold_s=0.5)

@@ -301,6 +301,63 @@ def test_line_current_observer_settles_on_the_dc_current():
     np.testing.assert_allclose(r[-100:, RI['obs_i1']], 0.0, atol=1e-9)
 
 
+def _bus_case(fp, true_bus, reading):
+    """At rest, constant duties: line currents that follow the averaged inverter exactly on the
+    bus ``true_bus`` (one value per sample, the period's), with the bus reading ``reading``."""
+    m = fp.model
+    pv = kn.parameter_vector(fp, kn.CURRENT_LINE)
+    oa, ob = pv[kn.P_OBS_A], pv[kn.P_OBS_B]
+    duty = np.array([0.55, 0.5, 0.48])
+    dv = np.array([duty[0] - duty[1], duty[1] - duty[2], duty[2] - duty[0]])
+    n = true_bus.size
+    ph = np.empty((n, 3))
+    ph[0] = dv * true_bus[0] / m.resistance_ohm
+    for k in range(1, n):
+        ph[k] = oa * ph[k - 1] + ob * dv * true_bus[k - 1]
+    z = np.zeros(n)
+    sig = dict(q=z, theta_m=z, tau_j=z, i1=ph[:, 0] - ph[:, 2], i2=ph[:, 1] - ph[:, 0],
+               i3=ph[:, 2] - ph[:, 1], duty_a=z + duty[0], duty_b=z + duty[1],
+               duty_c=z + duty[2], u_dc=reading)
+    return run(fp, np.arange(n) * T, sig), pv
+
+
+def _deviation_rms(pv, reading):
+    """The bus fit's RMS deviation of the reading from its reference, by its definition."""
+    ref, d2, out = reading[0], 0.0, np.empty(reading.size)
+    for k in range(reading.size):
+        # the value the observer used for the period that ended at sample k
+        used = reading[k - 1] if k else reading[0]
+        dev = used - ref
+        d2 += pv[kn.P_BUS_A] * (dev * dev - d2)
+        out[k] = math.sqrt(d2)
+        ref += pv[kn.P_BUS_REF_A] * (reading[k] - ref)
+    return out
+
+
+def test_bus_fit_tells_a_real_bus_drop_from_a_reading_error():
+    """The bus drops 6 V and the reading follows: the currents confirm all of it (est_u_bus is
+    the deviation, est_u_dc 0).  The bus stays and the reading is 6 V off: the currents show
+    none of it (est_u_dc the deviation, est_u_bus 0).  Before either: both 0."""
+    fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+    u0 = fp.model.bus_voltage_v
+    n, k0 = 1500, 800
+    step = np.where(np.arange(n) >= k0, -6.0, 0.0)
+    r, pv = _bus_case(fp, u0 + step, u0 + step)
+    rms = _deviation_rms(pv, u0 + step)
+    after = slice(k0 + 200, n)
+    np.testing.assert_allclose(r[after, RI['est_u_bus']], rms[after], rtol=1e-6)
+    assert rms[-1] == pytest.approx(6.0, rel=0.1)
+    np.testing.assert_allclose(r[after, RI['est_u_dc']], 0.0, atol=1e-9)
+    warm = int(round(fp.processing.warmup_s / T))
+    np.testing.assert_allclose(r[warm:k0, [RI['est_u_dc'], RI['est_u_bus']]], 0.0, atol=1e-12)
+    # the reading 6 V off the bus: the reference drifts toward it (10 s), so the currents show
+    # slightly less than none of it -- a share clipped at all of the deviation
+    r, pv = _bus_case(fp, np.full(n, u0), u0 + step)
+    rms = _deviation_rms(pv, u0 + step)
+    np.testing.assert_allclose(r[after, RI['est_u_dc']], rms[after], rtol=0.02)
+    np.testing.assert_allclose(r[after, RI['est_u_bus']], 0.0, atol=1e-12)
+
+
 def test_missing_samples_switch_off_dependent_residuals_only():
     fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
     t, sig, _ = synthetic(fp)

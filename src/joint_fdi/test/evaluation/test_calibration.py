@@ -58,6 +58,12 @@ def test_constant_residual_closed_form() -> None:
     expect = 1.5 * np.abs(r[0])
     expect[expect == 0.0] = 1e-12                   # a threshold must be > 0
     expect[CHANGE_SLICE] = np.inf                   # fixed thresholds: no change tests
+    # the bus fit's shares are no finer than the bus check
+    lim = expect[RESIDUAL_INDEX['lim_u_dc']]
+    for name in ('est_u_dc', 'est_u_bus'):
+        i = RESIDUAL_INDEX[name]
+        expect[i] = max(expect[i], lim)
+    assert th.values[RESIDUAL_INDEX['est_u_dc']] == lim    # (their value here is the smaller)
     np.testing.assert_allclose(th.values, expect, rtol=1e-15, atol=0)
 
 

@@ -354,3 +354,23 @@ def test_reisolating_the_records_gives_the_campaigns_verdicts(tiny, tmp_path, ca
     sc = next(s for s in grid if s.fault and s.fault['kind'] == 'sensor_offset')
     verdict, _ = ri.record_verdicts(out / results[grid.index(sc)]['record'])
     assert isolation.members(max(set(verdict) - {''}, key=verdict.count))[0] == 'link_encoder'
+
+
+def test_a_record_of_an_older_residual_set_is_mapped_by_name() -> None:
+    """Residuals added since a record was made did not run in it: they never flag there."""
+    from joint_fdi.evaluation.campaign.reisolate import _by_name
+    old = tuple(n for n in RESIDUAL_NAMES if n not in ('est_u_dc', 'est_u_bus'))
+    flags = np.zeros((3, len(old)), dtype=bool)
+    flags[1, old.index('lim_u_dc')] = True
+    flags[2, old.index('cusum_obs_q')] = True
+    out = _by_name(flags, old, 'r.npz')
+    assert out.shape == (3, N_RES) and out.sum() == 2
+    assert out[1, RESIDUAL_INDEX['lim_u_dc']] and out[2, RESIDUAL_INDEX['cusum_obs_q']]
+    assert not out[:, RESIDUAL_INDEX['est_u_dc']].any()
+    same = np.ones((2, N_RES), dtype=bool)
+    assert _by_name(same, RESIDUAL_NAMES, 'r.npz') is same
+    for names, fl, msg in ((old + ('gone',), np.zeros((1, len(old) + 1), bool), "'gone'"),
+                           (old, np.zeros((1, 3), bool), 'residual names for 3 flags'),
+                           (None, np.zeros((1, 3), bool), f'this FDI has {N_RES}')):
+        with pytest.raises(CampaignError, match=msg):
+            _by_name(fl, names, 'r.npz')

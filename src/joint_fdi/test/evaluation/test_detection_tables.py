@@ -105,3 +105,14 @@ def test_cli_without_markers_exits_2_and_leaves_readme(tmp_path, capsys) -> None
     assert MARK_START in capsys.readouterr().err
     assert readme.read_text() == '# title\n'
     assert main(['--jobs', '0']) == 2
+
+
+def test_a_verdict_set_keeps_the_markdown_row_whole() -> None:
+    """A set verdict 'a|b' is written {a, b}: a bare | would split the table's cell."""
+    from joint_fdi.evaluation.detection_tables import CaseResult, _result_rows
+    case = Case('sensor_hold u_dc', 'sensor_hold', 'u_dc', None, '-')
+    res = CaseResult(case, marks={'lim_u_dc': '-'}, comm='-',
+                     verdict='power_source|bus_voltage_sensor')
+    row = _result_rows([res], ['lim_u_dc'])[0]
+    assert row[-1] == '{power_source, bus_voltage_sensor}'
+    assert not any('|' in cell for cell in row)

@@ -42,6 +42,8 @@ def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
             n_res = int(z['n_residuals'])
             t = z['t']
             flags = np.unpackbits(z['flags'], axis=1, count=n_res).astype(bool)
+            names = tuple(str(n) for n in z['residual_names']) \
+                if 'residual_names' in z.files else None
             valid, code = z['valid'], z['comm_code']
             groups = tuple(str(g) for g in z['groups'])
             enabled = tuple(str(g) for g in z['enabled'])
@@ -50,10 +52,33 @@ def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
         raise CampaignError(f'cannot read campaign record {path}: {err}') from None
     except KeyError as err:
         raise CampaignError(f'{path} is not a campaign record (no {err.args[0]!r})') from None
+    flags = _by_name(flags, names, path)
     iso = Isolator(Availability(groups=groups, current='', enabled=enabled, missing={}))
     verdict = iso.run(np.asarray(t, np.float64), flags, FdiCore._comm_ok(valid, code))
     s = summarize(sc, t, flags, verdict, code, groups, enabled)
     return verdict, {k: s[k] for k in VERDICT_FIELDS}
+
+
+def _by_name(flags: np.ndarray, names: tuple[str, ...] | None, path) -> np.ndarray:
+    """A record's flags in the current residual order.
+
+    A record of an older residual set (a residual added since) is mapped by name: a residual it
+    lacks did not run (it is not among the record's enabled ones) and never flags.  One this
+    FDI no longer has cannot be placed: an error.
+    """
+    from joint_fdi.core.signals import N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES
+    if names is None or names == RESIDUAL_NAMES:
+        if flags.shape[1] != N_RES:
+            raise CampaignError(f'{path}: {flags.shape[1]} residuals, this FDI has {N_RES}')
+        return flags
+    gone = [n for n in names if n not in RESIDUAL_INDEX]
+    if gone:
+        raise CampaignError(f'{path}: residual {gone[0]!r} is not one of this FDI\'s')
+    if len(names) != flags.shape[1]:
+        raise CampaignError(f'{path}: {len(names)} residual names for {flags.shape[1]} flags')
+    out = np.zeros((flags.shape[0], N_RES), dtype=bool)
+    out[:, [RESIDUAL_INDEX[n] for n in names]] = flags
+    return out
 
 
 def _one(args: tuple[str, str]) -> tuple[str, dict | str]:

@@ -64,12 +64,17 @@ def refined_verdict(s: dict) -> str:
     """The verdict after fault identification (the two-stage isolation, offline only).
 
     Where the signature rules leave a class or ``mechanics`` and the identification's best
-    hypothesis names one component, that component; otherwise the signature verdict.
+    hypothesis names one component, that component; likewise where they leave a set and the
+    identification names one of its members; otherwise the signature verdict.
     """
+    from joint_fdi.core.isolation import SEP, members
     verdict = s.get('verdict') or ''
     est = (s.get('identification') or {}).get('estimate') or {}
     comp = est.get('component') or ''
-    if verdict in REFINABLE and comp and comp not in REFINABLE and not comp.startswith('comm:'):
+    if not comp or comp in REFINABLE or comp.startswith('comm:'):
+        return verdict
+    if verdict in REFINABLE or (SEP in verdict and comp in members(verdict)):
+        # a class, the mechanics, or a set the identification picks one member of
         return comp
     return verdict
 
