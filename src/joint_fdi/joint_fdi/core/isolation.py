@@ -266,21 +266,20 @@ def effective(flags) -> tuple:
     return tuple(f.tolist())
 
 
-def suspect(flags, line_observer: bool = True, bus_fit: bool = False) -> str:
+def suspect(flags, line_observer: bool = True) -> str:
     """The component the flag pattern points to ('' if none).
 
     ``flags``: one bool per residual (:data:`~joint_fdi.core.signals.RESIDUAL_NAMES`);
     ``line_observer``: whether the line-current observer runs on this recording (with it, a
-    drive that misses its command while the currents are consistent is the command path);
-    ``bus_fit``: whether the bus fit (``est_u_dc``, ``est_u_bus``) runs (with it, a bus reading
-    that stays consistent with the currents is exonerated where the observer flags one line).
+    drive that misses its command while the currents are consistent is the command path).
+    The bus fit's exoneration of the bus reading needs the history (:class:`Isolator`).
     """
     raw_i = tuple(bool(flags[_I[n]]) for n in ('obs_i1', 'obs_i2', 'obs_i3'))
-    return _suspect(effective(flags), raw_i, bool(line_observer), bool(bus_fit))
+    return _suspect(effective(flags), raw_i, bool(line_observer))
 
 
 @lru_cache(maxsize=8192)
-def _suspect(f: tuple, raw_i: tuple, line_observer: bool, bus_fit: bool = False) -> str:
+def _suspect(f: tuple, raw_i: tuple, line_observer: bool) -> str:
     """The signature rules (module docstring), in order; ``raw_i``: the observer's own flags."""
     if not any(f):
         return ''
@@ -317,7 +316,7 @@ def _suspect(f: tuple, raw_i: tuple, line_observer: bool, bus_fit: bool = False)
     # ---- the position and torque sensors: q^ and the sensor-isolating parity equations
     if f[_I['obs_q']] or _any(f, 'lim_dq', 'lim_dtheta_m'):
         return _position_suspect(f)
-    return _drive_or_mechanics_suspect(f, line_observer, bus_fit)
+    return _drive_or_mechanics_suspect(f, line_observer)
 
 
 def _signal_suspect(f: tuple) -> str:
@@ -392,7 +391,7 @@ def _spring_only(f: tuple) -> bool:
                                                  or f[_I['par_iso_theta_m']]))
 
 
-def _drive_or_mechanics_suspect(f: tuple, line_observer: bool, bus_fit: bool = False) -> str:
+def _drive_or_mechanics_suspect(f: tuple, line_observer: bool) -> str:
     """Consistent sensors: the command path, the inverter / motor, or the mechanics."""
     if f[_I['obs_tau_cmd']]:
         return 'command' if _command_path(f, line_observer) else 'inverter_motor'
@@ -402,14 +401,10 @@ def _drive_or_mechanics_suspect(f: tuple, line_observer: bool, bus_fit: bool = F
     if sum(obs_i) == 1:
         # one observed current off while the currents still sum to zero: a reading error
         # below the sum's threshold -- or the bus reading the observer predicts all three from
-        # (the phase with the largest current crosses first); the bus fit, finer than the
-        # observer to a bus-reading error (it resolves a tenth of a volt, the observer volts),
-        # quiet where it runs: not the bus reading
-        # -- or the motor encoder, whose angle the observer takes for the back-EMF (a slow
-        # drift of theta_m moves one line before q^ - q crosses its threshold)
-        k = obs_i.index(True) + 1
-        return f'current_sensor_{k}|motor_encoder' if bus_fit else \
-            f'current_sensor_{k}|bus_voltage_sensor|motor_encoder'
+        # (the phase with the largest current crosses first; where the bus fit runs, the
+        # isolator exonerates it) -- or the motor encoder, whose angle the observer takes for
+        # the back-EMF (a slow drift of theta_m moves one line before q^ - q crosses)
+        return f'current_sensor_{obs_i.index(True) + 1}|bus_voltage_sensor|motor_encoder'
     if not _motor_side(f) and not f[_I['par_iso_theta_m']] and _any(
             f, 'obs_tau_ext', 'obs_momentum', 'chg_obs_momentum', 'lim_tau_j'):
         # only the link-side balance fails: a load or link friction -- or an offset of the
@@ -502,7 +497,6 @@ class Isolator:
             if gaps.size:
                 self._raw = ''
                 return f'comm:{GROUP_NAMES[gaps[0]]}'
-        # (the bus fit's exoneration of the bus reading waits for the history: _update)
         s = suspect(flags, self._line_observer)
         self._raw = s
         return self._widen(s)

@@ -168,10 +168,8 @@ def test_isolation_rules(names, expected):
 def test_the_bus_fit_exonerates_the_bus_reading_where_it_runs():
     # one observer current off, the bus fit quiet: not the bus reading (the fit resolves a
     # tenth of a volt of it, the observer volts); without the fit it stays a suspect
-    assert suspect(_flags('obs_i2'), bus_fit=True) == 'current_sensor_2|motor_encoder'
-    assert suspect(_flags('obs_i2'), bus_fit=False) == \
-        'current_sensor_2|bus_voltage_sensor|motor_encoder'
-    assert suspect(_flags('obs_i2', 'est_u_dc'), bus_fit=True) == 'bus_voltage_sensor'
+    assert suspect(_flags('obs_i2')) == 'current_sensor_2|bus_voltage_sensor|motor_encoder'
+    assert suspect(_flags('obs_i2', 'est_u_dc')) == 'bus_voltage_sensor'
     av = availability(set(GROUP_NAMES))
     assert 'est_u_dc' in av.enabled and Isolator(av)._bus_fit
     # the isolator exonerates only without a bus flag in the hold: a spike of the reading
