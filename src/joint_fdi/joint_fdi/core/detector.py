@@ -123,7 +123,7 @@ class FdiCore:
         self.avail = np.array([1 if g in av.groups else 0 for g in GROUP_NAMES], dtype=np.uint8)
         self.state = kn.new_state()
         kn.fdi_init(self.state, self.avail)
-        self.isolator = Isolator(av)
+        self.isolator = Isolator(av, spectral_window_s=(spectral or SpectralParams()).max_window_s)
         self.change = ChangeDetector(
             params, thresholds.values[R_CUSUM0:R_CUSUM0 + N_CHANGE])
         #: the order-spectrum detector (signal models), when its signals are there

@@ -111,9 +111,11 @@ S_IOBS_REF = S_RLS_E2 + 2        # line-current observer on the bus reference: i
 #: the bus fit (est_u_dc, est_u_bus): windowed sums of |d|^2, r_ref . d, |r_ref|^2 (d: the
 #: observer on the reading minus the one on the reference, r_ref: the latter minus the
 #: measured currents, summed over the three lines), the squared deviation of the reading from
-#: the reference, and the reference itself
+#: the reference, the reference itself; then the same three sums of the sample-to-sample
+#: increments of d and r_ref, and d and r_ref per line of the previous sample
 S_BUS = S_IOBS_REF + 3
-S_LEN = S_BUS + 5
+S_BUS_INC = S_BUS + 5
+S_LEN = S_BUS_INC + 9
 #: operating point (dynamic thresholds): |dq^|, |ddq^|, |tau_J| (filtered), |dtheta_m / N| and
 #: the nearness to rest exp(-(dtheta_m / (N v_rest))^2), 1 at a velocity reversal, where the
 #: friction's presliding regime makes the model residuals largest
@@ -396,6 +398,8 @@ def _start(st, pv, x) -> None:
     for j in range(4):
         st[S_BUS + j] = 0.0
     st[S_BUS + 4] = st[S_PREV_UDC]
+    for j in range(9):
+        st[S_BUS_INC + j] = 0.0     # (the observers start on the measured currents: d = 0)
     _rls_init(st, S_RLS_K, k, 0.0, RLS_K_P0[0], RLS_K_P0[1])
     _rls_init(st, S_RLS_N, n, 0.0, RLS_N_P0[0], RLS_N_P0[1])
     st[S_PREV_HAS_TRACE] = 0.0
@@ -719,6 +723,14 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
 
 
 @numba.njit(cache=True, error_model='numpy')
+def _share(sdd: float, snd: float, snn: float, spread: float) -> tuple:
+    """The least-squares share ``-snd / sdd`` and its spread (inf: no response to fit)."""
+    if not sdd > 0.0:
+        return 0.0, math.inf
+    return -snd / sdd, spread * math.sqrt(max(snn - snd * snd / sdd, 0.0) / sdd)
+
+
+@numba.njit(cache=True, error_model='numpy')
 def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     """est_u_dc, est_u_bus: which share of the bus reading's deviation the currents confirm.
 
@@ -735,7 +747,11 @@ def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     dev_rms, in volts (a bus that moved against the reading confirms none of it).  A share
     counts only where the response explains more of the currents than is left unexplained
     (w < 1): no deviation, or one too small against the currents' own errors (the model's, the
-    noise's) for the fit to tell, gives 0.
+    noise's) for the fit to tell, gives 0.  The same fit runs on the sample-to-sample
+    increments of ``d`` and ``r_ref``, and the one with the smaller spread decides: a fast
+    deviation (noise, a spike, a step's moment) is resolved there against the currents'
+    smooth model errors (a warm winding, a weaker magnet: the adaptive thresholds' tolerance
+    terms), which leave the fit of the levels no share to tell.
     """
     a = pv[P_BUS_A]
     l1, l2, l3 = d_ab - d_ca, d_bc - d_ab, d_ca - d_bc      # the response per line current
@@ -743,13 +759,26 @@ def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     st[S_BUS + 1] += a * (r1 * l1 + r2 * l2 + r3 * l3 - st[S_BUS + 1])
     st[S_BUS + 2] += a * (r1 * r1 + r2 * r2 + r3 * r3 - st[S_BUS + 2])
     st[S_BUS + 3] += a * (dev * dev - st[S_BUS + 3])
-    sdd, snd = st[S_BUS], st[S_BUS + 1]
-    if not sdd > 0.0:
+    # the same fit on the increments: a fast deviation (noise, a spike, the moment of a step)
+    # against the currents' smooth model errors (a warm winding, a weaker magnet), which the
+    # fit of the levels cannot tell from a steady deviation
+    p = S_BUS_INC + 3
+    k1, k2, k3 = l1 - st[p], l2 - st[p + 1], l3 - st[p + 2]
+    q1, q2, q3 = r1 - st[p + 3], r2 - st[p + 4], r3 - st[p + 5]
+    st[p], st[p + 1], st[p + 2] = l1, l2, l3
+    st[p + 3], st[p + 4], st[p + 5] = r1, r2, r3
+    st[S_BUS_INC] += a * (k1 * k1 + k2 * k2 + k3 * k3 - st[S_BUS_INC])
+    st[S_BUS_INC + 1] += a * (q1 * k1 + q2 * k2 + q3 * k3 - st[S_BUS_INC + 1])
+    st[S_BUS_INC + 2] += a * (q1 * q1 + q2 * q2 + q3 * q3 - st[S_BUS_INC + 2])
+    share, w = _share(st[S_BUS], st[S_BUS + 1], st[S_BUS + 2], pv[P_BUS_SPREAD])
+    share_i, w_i = _share(st[S_BUS_INC], st[S_BUS_INC + 1], st[S_BUS_INC + 2],
+                          pv[P_BUS_SPREAD])
+    if w_i < w:
+        share, w = share_i, w_i         # the more certain of the two fits
+    if not math.isfinite(w):
         r[R_EST_UDC] = 0.0
         r[R_EST_UBUS] = 0.0
         return
-    share = -snd / sdd
-    w = pv[P_BUS_SPREAD] * math.sqrt(max(st[S_BUS + 2] - snd * snd / sdd, 0.0) / sdd)
     rms = math.sqrt(st[S_BUS + 3])
     r[R_EST_UDC] = max(min(abs(1.0 - share), 1.0) - w, 0.0) * rms
     r[R_EST_UBUS] = max(min(share, 1.0) - w, 0.0) * rms

@@ -125,7 +125,8 @@ def _flags(*names):
     (('glr_lim_i_sum', 'cusum_obs_i2'), 'current_sensor_2'),
     # the sum flags with two observer residuals and no parity pattern: the first of them
     (('lim_i_sum', 'obs_i1', 'obs_i3'), 'current_sensor_1'),
-    (('lim_i_sum',), 'unknown'),
+    # the sum alone: one of its readings, or a current leaving the delta
+    (('lim_i_sum',), 'current_sensor_1|current_sensor_2|current_sensor_3|inverter_motor'),
     # the observer takes the rotor angle from theta_m: with q^ and the motor-side balance
     # failing but 5.49 (theta_m replaced) quiet, the motor encoder; with 5.49 too, the drive
     (('obs_i1', 'obs_i2', 'obs_q', 'par_none'), 'motor_encoder'),
@@ -307,3 +308,53 @@ def test_two_evidence_sets_in_a_row_narrow_to_what_they_share():
         'current_sensor_2|inverter_motor'
     assert iso3.step(1.1, np.array(_flags('par_none', 'par_iso_q', 'par_iso_tau_j',
                                           'par_iso_theta_m'))) != 'inverter_motor'
+
+
+def test_the_spectra_after_a_motor_encoder_spike_stay_its_consequence():
+    """The order spectra hold up to max_window_s of the past: flagging alone after a sensor
+    that reaches them whole (theta_m) was isolated, they still see its spike -- while a torque
+    sensor named first (its reading enters the spectra divided by N) does not keep them."""
+    av = availability(GROUP_NAMES)
+    spike = np.array(_flags('obs_q', 'lim_dtheta_m'))
+    spectra = np.array(_flags('spec_pos_amp', 'spec_dir_amp'))
+    z = np.zeros(N_RES, dtype=bool)
+    iso = Isolator(av, hold_s=0.5, spectral_window_s=5.0)
+    t = [1.0, 1.7, 2.2, 5.9, 6.5]
+    assert [iso.step(a, r) for a, r in zip(t, [spike, z, spectra, spectra, z])] == [
+        'motor_encoder', '', 'motor_encoder', 'motor_encoder', '']
+    # beyond the window the spectra hold only what came since: the mechanics
+    iso = Isolator(av, hold_s=0.5, spectral_window_s=5.0)
+    iso.step(1.0, spike)
+    assert iso.step(6.1, spectra).startswith('mechanics')
+    # a torque-sensor pattern first: the spectra that follow are not its consequence
+    iso = Isolator(av, hold_s=0.5, spectral_window_s=5.0)
+    assert iso.step(1.0, np.array(_flags('obs_q', 'par_none', 'par_iso_q',
+                                         'par_iso_theta_m'))) == 'torque_sensor'
+    assert iso.step(1.7, spectra).startswith('mechanics')
+
+
+def test_the_spring_relation_alone_without_a_jolt_names_the_link_encoder():
+    """Only the spring relation fails and the link side stays still (no torque jolt, no
+    link-balance flag since the flags began): not the gear (which loads the spring), and with
+    the line currents' Park transform not theta_m -- the link encoder.  With the drive's i_q,
+    both encoders; a jolt first keeps the gear in the set."""
+    spring = np.array(_flags('par_iso_tau_j', 'obs_q'))
+    full = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert full.step(1.0, spring) == 'link_encoder'
+    proto = Isolator(availability({'link_encoder', 'motor_encoder', 'joint_torque', 'i_q'}),
+                     hold_s=0.5)
+    assert proto.step(1.0, spring) == 'link_encoder|motor_encoder'
+    jolt = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    jolt.step(1.0, np.array(_flags('sig_jump_tau_j')))
+    assert jolt.step(1.01, spring).startswith('link_encoder|motor_encoder|mechanics')
+    load = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    load.step(1.0, np.array(_flags('chg_obs_momentum')))
+    assert 'mechanics' in load.step(1.01, spring)
+    # after the flags stopped for longer than the hold, a new episode starts still
+    jolt.step(3.0, spring)
+    assert jolt.step(3.01, spring) == 'link_encoder'
+    # a verdict without the link encoder held: the spring pattern is its tail
+    held = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert held.step(1.0, np.array(_flags('obs_q', 'par_none', 'par_iso_q',
+                                          'par_iso_tau_j'))) == 'motor_encoder'
+    assert held.step(1.1, spring) == 'motor_encoder'

@@ -301,17 +301,22 @@ def test_line_current_observer_settles_on_the_dc_current():
     np.testing.assert_allclose(r[-100:, RI['obs_i1']], 0.0, atol=1e-9)
 
 
-def _bus_case(fp, true_bus, reading):
+def _bus_case(fp, true_bus, reading, resistance_ohm=None):
     """At rest, constant duties: line currents that follow the averaged inverter exactly on the
-    bus ``true_bus`` (one value per sample, the period's), with the bus reading ``reading``."""
+    bus ``true_bus`` (one value per sample, the period's), with the bus reading ``reading``
+    (``resistance_ohm``: the winding's, if not the FDI model's)."""
     m = fp.model
     pv = kn.parameter_vector(fp, kn.CURRENT_LINE)
     oa, ob = pv[kn.P_OBS_A], pv[kn.P_OBS_B]
+    res = m.resistance_ohm if resistance_ohm is None else resistance_ohm
+    if resistance_ohm is not None:
+        oa = math.exp(-res * T / (m.inductance_h - m.mutual_inductance_h))
+        ob = (1.0 - oa) / res
     duty = np.array([0.55, 0.5, 0.48])
     dv = np.array([duty[0] - duty[1], duty[1] - duty[2], duty[2] - duty[0]])
     n = true_bus.size
     ph = np.empty((n, 3))
-    ph[0] = dv * true_bus[0] / m.resistance_ohm
+    ph[0] = dv * true_bus[0] / res
     for k in range(1, n):
         ph[k] = oa * ph[k - 1] + ob * dv * true_bus[k - 1]
     z = np.zeros(n)
@@ -355,6 +360,27 @@ def test_bus_fit_tells_a_real_bus_drop_from_a_reading_error():
     r, pv = _bus_case(fp, np.full(n, u0), u0 + step)
     rms = _deviation_rms(pv, u0 + step)
     np.testing.assert_allclose(r[after, RI['est_u_dc']], rms[after], rtol=0.02)
+    np.testing.assert_allclose(r[after, RI['est_u_bus']], 0.0, atol=1e-12)
+
+
+def test_bus_fit_resolves_a_noisy_bus_on_a_warm_winding():
+    """The winding 25 % warmer than the FDI's model: the currents are 20 % off the observer's
+    all the time, far more than their response to 2 V of bus noise, so the fit of the levels
+    leaves no share to tell.  The fit of the increments does (the model error is smooth, the
+    noise is not): a noisy bus that the reading follows is the bus (est_u_bus most of the
+    deviation, est_u_dc 0), a noisy reading of a steady bus is the reading."""
+    fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+    u0 = fp.model.bus_voltage_v
+    n, k0 = 1500, 800
+    noise = np.where(np.arange(n) >= k0, np.random.default_rng(3).normal(0.0, 2.0, n), 0.0)
+    warm = 1.25 * fp.model.resistance_ohm
+    after = slice(k0 + 200, n)
+    r, pv = _bus_case(fp, u0 + noise, u0 + noise, resistance_ohm=warm)
+    rms = _deviation_rms(pv, u0 + noise)
+    assert np.all(r[after, RI['est_u_bus']] > 0.6 * rms[after])
+    np.testing.assert_allclose(r[after, RI['est_u_dc']], 0.0, atol=1e-12)
+    r, pv = _bus_case(fp, np.full(n, u0), u0 + noise, resistance_ohm=warm)
+    assert np.all(r[after, RI['est_u_dc']] > 0.6 * rms[after])
     np.testing.assert_allclose(r[after, RI['est_u_bus']], 0.0, atol=1e-12)
 
 

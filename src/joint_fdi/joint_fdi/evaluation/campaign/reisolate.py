@@ -53,7 +53,9 @@ def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
     except KeyError as err:
         raise CampaignError(f'{path} is not a campaign record (no {err.args[0]!r})') from None
     flags = _by_name(flags, names, path)
-    iso = Isolator(Availability(groups=groups, current='', enabled=enabled, missing={}))
+    # the motor current as the campaign's FDI takes it (current_source auto)
+    current = 'line' if 'line_currents' in groups else 'iq' if 'i_q' in groups else ''
+    iso = Isolator(Availability(groups=groups, current=current, enabled=enabled, missing={}))
     verdict = iso.run(np.asarray(t, np.float64), flags, FdiCore._comm_ok(valid, code))
     s = summarize(sc, t, flags, verdict, code, groups, enabled)
     return verdict, {k: s[k] for k in VERDICT_FIELDS}
