@@ -306,7 +306,8 @@ def suspect(flags, line_observer: bool = True) -> str:
     ``flags``: one bool per residual (:data:`~joint_fdi.core.signals.RESIDUAL_NAMES`);
     ``line_observer``: whether the line-current observer runs on this recording (with it, a
     drive that misses its command while the currents are consistent is the command path).
-    The bus fit's exoneration of the bus reading needs the history (:class:`Isolator`).
+    The bus fit's exoneration of the bus reading, the link encoder named from the spring
+    relation alone and the spectra kept a sensor's need the history (:class:`Isolator`).
     """
     raw_i = tuple(bool(flags[_I[n]]) for n in ('obs_i1', 'obs_i2', 'obs_i3'))
     return _suspect(effective(flags), raw_i, bool(line_observer))
