@@ -23,6 +23,8 @@ The rules follow the structure of the residuals:
   U_dc's checks go with its band check, against the line-current observer.  With model
   residuals flagging the signal checks are left to the model rules: a drive or an encoder
   fault makes the joint itself vibrate, and the torque sensor then rightly measures it;
+  where the motor-side balance ``par_none`` does not run, nothing exonerates the joint and
+  the verdict is ``torque_sensor|mechanics`` (:class:`Isolator`);
 - beyond the thesis (chapter 4's power source and command path): the bus reading off (its
   band ``lim_u_dc``, its noise or jump checks, or the bus fit): the bus fit tells which -- the
   line currents show none of the reading's deviation from its reference (``est_u_dc``): the
@@ -275,6 +277,12 @@ _BASES = np.array(CHANGE_BASE_INDEX)
 _NB = len(CHANGE_BASE_INDEX)
 
 
+def _signal_only(flags) -> bool:
+    """Only the signal-based checks flag (no model-based residual, no change test)."""
+    f = effective(flags)
+    return not any(f[i] for i in _MODEL)
+
+
 def model_pattern(flags) -> tuple[bool, bool, bool]:
     """(a model-based residual flags, of them only the order spectra, the link side moves).
 
@@ -518,6 +526,9 @@ class Isolator:
         self._avail = np.array([g in availability.groups for g in GROUP_NAMES])
         self._line_observer = 'obs_i1' in availability.enabled
         self._bus_fit = 'est_u_dc' in availability.enabled
+        #: the motor-side balance with every measured signal runs (it exonerates the joint
+        #: when only the torque reading's own checks flag)
+        self._motor_balance = 'par_none' in availability.enabled
         #: the motor current is the line currents' Park transform at theta_m's angle
         self._park = availability.current == 'line'
         table = load_ambiguity() if ambiguity is None else ambiguity
@@ -547,6 +558,11 @@ class Isolator:
                 self._model = self._spectral_only = self._jolt_now = False
                 return f'comm:{GROUP_NAMES[gaps[0]]}'
         s = suspect(flags, self._line_observer)
+        if s == 'torque_sensor' and not self._motor_balance and _signal_only(flags):
+            # the torque reading jumped or shook with no model residual flagging -- but the
+            # motor-side balance that would see the joint itself jolt or shake does not run
+            # (disabled, e.g. by a commissioning): the joint stays a suspect
+            s = 'torque_sensor|mechanics'
         self._raw = s
         self._model, self._spectral_only, self._jolt_now = model_pattern(flags) if s \
             else (False, False, False)

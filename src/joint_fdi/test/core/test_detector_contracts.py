@@ -358,3 +358,18 @@ def test_the_spring_relation_alone_without_a_jolt_names_the_link_encoder():
     assert held.step(1.0, np.array(_flags('obs_q', 'par_none', 'par_iso_q',
                                           'par_iso_tau_j'))) == 'motor_encoder'
     assert held.step(1.1, spring) == 'motor_encoder'
+
+
+def test_a_torque_reading_that_shakes_alone_keeps_the_joint_where_no_motor_balance_runs():
+    """The torque reading's own checks alone name the torque sensor only while the motor-side
+    balance that would see the joint itself jolt or shake runs; disabled (as a commissioning
+    may), the joint stays a suspect."""
+    from joint_fdi.core.detector import _without
+    shake = np.array(_flags('sig_noise_tau_j'))
+    assert Isolator(availability(GROUP_NAMES), hold_s=0.5).step(1.0, shake) == 'torque_sensor'
+    off = _without(availability(GROUP_NAMES), {'par_none': 'commissioning'})
+    assert Isolator(off, hold_s=0.5).step(1.0, shake).startswith('torque_sensor|mechanics')
+    # a model residual flagging with it: the rules decide as before
+    assert Isolator(off, hold_s=0.5).step(1.0, np.array(_flags('sig_noise_tau_j', 'obs_q'))) \
+        == Isolator(availability(GROUP_NAMES), hold_s=0.5).step(
+            1.0, np.array(_flags('sig_noise_tau_j', 'obs_q')))
