@@ -545,7 +545,7 @@ class Isolator:
         self._raw = ''              # the instant rule's own set (before the structure)
         self._held_raw = ''         # the evidence set behind the held verdict
         self._model = self._spectral_only = self._jolt_now = False
-        self._jolt = False          # the joint torque jolted since the flags began
+        self._jolt = False          # the link side moved since the flags began
         #: the last sensor verdict the model residuals (not the spectra) produced ...
         self._sensor = ''
         self._sensor_t = -np.inf    # ... and when
@@ -640,8 +640,10 @@ class Isolator:
         if s == held:
             self._direct_until = t + self.hold_s
         self._until = t + self.hold_s
-        if self._model and not self._spectral_only and self._verdict and all(
-                m in SPECTRAL_SOURCES for m in members(s) + members(self._verdict)):
+        if self._model and not self._spectral_only and self._verdict \
+                and members(self._verdict)[0] in SPECTRAL_SOURCES \
+                and all(m in SPECTRAL_SOURCES for m in members(self._raw)):
+            # (the verdict with what the structure adds: a line's side current)
             self._sensor, self._sensor_t = self._verdict, t
 
     def step(self, t: float, flags: NDArray[np.bool_], valid=None) -> str:

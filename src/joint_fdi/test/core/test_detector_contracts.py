@@ -326,6 +326,11 @@ def test_the_spectra_after_a_motor_encoder_spike_stay_its_consequence():
     iso = Isolator(av, hold_s=0.5, spectral_window_s=5.0)
     iso.step(1.0, spike)
     assert iso.step(6.1, spectra).startswith('mechanics')
+    # a line current's spike reaches them whole too (its verdict with the side current)
+    iso = Isolator(av, hold_s=0.5, spectral_window_s=5.0)
+    assert iso.step(1.0, np.array(_flags('lim_i_sum', 'obs_i2'))) == \
+        'current_sensor_2|inverter_motor'
+    assert iso.step(1.7, spectra) == 'current_sensor_2|inverter_motor'
     # a torque-sensor pattern first: the spectra that follow are not its consequence
     iso = Isolator(av, hold_s=0.5, spectral_window_s=5.0)
     assert iso.step(1.0, np.array(_flags('obs_q', 'par_none', 'par_iso_q',
