@@ -277,20 +277,13 @@ _BASES = np.array(CHANGE_BASE_INDEX)
 _NB = len(CHANGE_BASE_INDEX)
 
 
-def _signal_only(flags) -> bool:
-    """Only the signal-based checks flag (no model-based residual, no change test)."""
-    f = effective(flags)
-    return not any(f[i] for i in _MODEL)
-
-
-def model_pattern(flags) -> tuple[bool, bool, bool]:
+def _pattern(f: tuple) -> tuple[bool, bool, bool]:
     """(a model-based residual flags, of them only the order spectra, the link side moves).
 
-    A change test counts.  The link side moves: the joint torque jolts or shakes (its reading
-    jumps, its noise level leaves its band, it leaves its range) or the link-side balance
-    fails.
+    ``f``: the effective flags (:func:`effective`: a change test counts).  The link side
+    moves: the joint torque jolts or shakes (its reading jumps, its noise level leaves its
+    band, it leaves its range) or the link-side balance fails.
     """
-    f = effective(flags)
     spectra = any(f[i] for i in _SPECTRAL)
     others = any(f[i] for i in _MODEL if i not in _SPECTRAL)
     return spectra or others, spectra and not others, any(f[i] for i in _JOLT)
@@ -317,8 +310,12 @@ def suspect(flags, line_observer: bool = True) -> str:
     The bus fit's exoneration of the bus reading, the link encoder named from the spring
     relation alone and the spectra kept a sensor's need the history (:class:`Isolator`).
     """
-    raw_i = tuple(bool(flags[_I[n]]) for n in ('obs_i1', 'obs_i2', 'obs_i3'))
-    return _suspect(effective(flags), raw_i, bool(line_observer))
+    return _suspect(effective(flags), _observer_own(flags), bool(line_observer))
+
+
+def _observer_own(flags) -> tuple:
+    """The line-current observer residuals' own flags (without their change tests)."""
+    return tuple(bool(flags[_I[n]]) for n in ('obs_i1', 'obs_i2', 'obs_i3'))
 
 
 @lru_cache(maxsize=8192)
@@ -557,15 +554,16 @@ class Isolator:
                 self._raw = ''
                 self._model = self._spectral_only = self._jolt_now = False
                 return f'comm:{GROUP_NAMES[gaps[0]]}'
-        s = suspect(flags, self._line_observer)
-        if s == 'torque_sensor' and not self._motor_balance and _signal_only(flags):
+        f = effective(flags)
+        s = _suspect(f, _observer_own(flags), self._line_observer)
+        self._model, self._spectral_only, self._jolt_now = _pattern(f) if s \
+            else (False, False, False)
+        if s == 'torque_sensor' and not self._motor_balance and not self._model:
             # the torque reading jumped or shook with no model residual flagging -- but the
             # motor-side balance that would see the joint itself jolt or shake does not run
             # (disabled, e.g. by a commissioning): the joint stays a suspect
             s = 'torque_sensor|mechanics'
         self._raw = s
-        self._model, self._spectral_only, self._jolt_now = model_pattern(flags) if s \
-            else (False, False, False)
         return self._widen(s)
 
     def _widen(self, s: str) -> str:
