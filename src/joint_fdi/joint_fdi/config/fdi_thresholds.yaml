@@ -598,10 +598,10 @@ fdi_thresholds:
       unit: '-'
       fault_free_max: 0.5107074897298293
     sig_jump_tau_j:
-      threshold: 7.220282414353505
+      threshold: 6.361115593054498
       unit: '-'
-      fault_free_max: 4.813521609569004
+      fault_free_max: 4.2407437287029985
     sig_jump_u_dc:
-      threshold: 6.420617128917977
+      threshold: 7.095672746137071
       unit: '-'
-      fault_free_max: 4.280411419278651
+      fault_free_max: 4.730448497424714

@@ -28,14 +28,31 @@ value, or ``fdi_commission``'s median over the user's log):
 
     sig_noise_<s> = ln(sigma^ / sigma_ref),  clipped to +- :data:`CLIP`.
 
-The same state gives a **jump check** (a spike, an abrupt offset: thesis Fig. 3.5, 4.15), the
-third difference against the level before it:
+The same state gives a **jump check** (a spike, an abrupt offset: thesis Fig. 3.5, 4.15) that
+tells a jump of the *reading* from a jump of the joint's motion.  A reading's step ``a`` leaves
+the third differences ``(a, -2a, a)``, a spike ``(a, -3a, 3a, -a)``; the signal around them is
+unchanged.  The torque of a real joint is a spring's and continuous, but its slope or curvature
+can change within a sample: link friction that sticks (the deflection then ramps at the motor's
+speed), a load or contact that starts.  Sampled, a change ``b`` of the slope at a fraction
+``phi`` of the period gives ``(b (1 - phi), b (2 phi - 1), -b phi)`` -- as large as a step's,
+and the bare third difference flags it as one (a link friction 10x its value named the torque
+sensor).  What tells them apart is what the event leaves behind: over a window of third
+differences, their sum is the change of the curvature and their first moment the change of the
+slope, both zero for a step or a spike of the reading and the whole event for the motion:
 
-    sig_jump_<s> = |d3_k| / sqrt(m_(k-1))
+    E_k = max |d3_i|, i in k-6..k-2 (the window's middle five),
+    M0_k = sum d3_i,  M1_k = sum (i - k + 4) d3_i,   i in k-8..k,
+    sig_jump_<s> = max(0, E_k - |M1_k| - |M0_k|) / sqrt(m_(k-9))
 
-(about 1 for white noise; a spike of a reading whose noise is sigma gives up to 3 a /
-(sqrt(20) sigma)).  A jump flags for the 3-4 samples its third differences last: a peak, never
-a lasting flag -- a lasting offset is the model residuals' to hold.
+(``m_(k-9)``: the level before the window).  Any step, spike or kink whose largest third
+difference lies in the middle five lies wholly in the window, so a step gives ``2 a``, a spike
+``3 a`` (as the bare third difference did) and a kink of the slope or the curvature, of any
+size, nothing beyond the noise.  Over the calibration runs the fault-free maximum is 4.2 for
+tau_J (the bare check's: 4.8) and 4.7 for U_dc (4.3): the check is as sensitive to the
+reading's own jumps as before.  A jump flags for the samples
+whose window holds its whole pattern, from 2 samples after the reading jumped: a peak, never a
+lasting flag -- a lasting offset is the model residuals' to hold, and a jump of the motion
+theirs alone.
 
 The level's threshold is calibrated like every other one (margin x the fault-free maximum of
 |r|), so it flags a noise level that rose *or* fell beyond what fault-free runs show:
@@ -71,9 +88,15 @@ CLIP = 20.0
 HUBER = 3.0
 #: the shortest window (samples), whatever the rate
 MIN_WINDOW = 16
-#: per sensor: the last three readings, the mean square, the valid samples in a row (then one
-#: count of the samples since the first valid one, for the warm-up)
-N_ST = 5
+#: the jump check's window of third differences (the middle JUMP_MID either side of its centre
+#: hold the event's largest one)
+JUMP_HALF = 4
+JUMP_MID = 2
+JUMP_N = 2 * JUMP_HALF + 1
+#: per sensor: the last three readings, the mean square, the valid samples in a row, then the
+#: last JUMP_N third differences and the mean square before each (oldest first); then one count
+#: of the samples since the first valid one, for the warm-up
+N_ST = 5 + 2 * JUMP_N
 #: which model field holds each sensor's reference noise level
 REFERENCE_FIELD = {'tau_j': 'tau_j_noise_std_nm', 'u_dc': 'bus_voltage_noise_std_v'}
 INPUT_OF = np.array([INPUT_NAMES.index(s) for s, _g in NOISE_SENSORS], dtype=np.int64)
@@ -91,6 +114,30 @@ def references(params: FdiParams) -> NDArray[np.float64]:
     """The reference noise level of each watched reading (its unit), from the FDI model."""
     return np.array([getattr(params.model, REFERENCE_FIELD[s]) for s, _g in NOISE_SENSORS],
                     dtype=np.float64)
+
+
+@numba.njit(cache=True, error_model='numpy')
+def _jump(st: NDArray[np.float64], d: int, lv: int) -> float:
+    """The reading-jump statistic of the window ``st[d:d + JUMP_N]`` (oldest first).
+
+    Against the level ``st[lv]`` before its first third difference (NaN where not yet known).
+    """
+    big = 0.0
+    m0 = 0.0
+    m1 = 0.0
+    for i in range(JUMP_N):
+        v = st[d + i]
+        m0 += v
+        m1 += (i - JUMP_HALF) * v
+        if abs(i - JUMP_HALF) <= JUMP_MID:
+            big = max(big, abs(v))
+    num = max(0.0, big - abs(m1) - abs(m0))
+    level = st[lv]
+    if not math.isfinite(level) or not math.isfinite(num):
+        return np.nan
+    if level > 0.0:
+        return num / math.sqrt(level)
+    return 0.0 if num == 0.0 else CLIP
 
 
 @numba.njit(cache=True, error_model='numpy')
@@ -121,14 +168,19 @@ def noise_step(st: NDArray[np.float64], u: NDArray[np.float64], valid: NDArray[n
             d3 = x - 3.0 * st[o] + 3.0 * st[o + 1] - st[o + 2]
             m = k - 3.0
             e = d3 * d3
-            if m > n_w and not warm:
-                # the jump check: this third difference against the level before it
-                out[n_s + j] = math.sqrt(e / st[o + 3]) if st[o + 3] > 0.0 else \
-                    (0.0 if e == 0.0 else CLIP)
+            level = st[o + 3]
+            # the window of third differences moves on by one
+            for i in range(JUMP_N - 1):
+                st[o + 5 + i] = st[o + 6 + i]
+                st[o + 5 + JUMP_N + i] = st[o + 6 + JUMP_N + i]
+            st[o + 4 + JUMP_N] = d3
+            st[o + 4 + 2 * JUMP_N] = level if m > n_w else np.nan
+            if m > n_w and not warm and m >= n_w + JUMP_N:
+                out[n_s + j] = _jump(st, o + 5, o + 5 + JUMP_N)
             if m > n_w:
                 # robust (Huber): one sample adds at most HUBER^2 times the current level
-                e = min(e, HUBER * HUBER * st[o + 3])
-            st[o + 3] += (e - st[o + 3]) / min(m, float(n_w))
+                e = min(e, HUBER * HUBER * level)
+            st[o + 3] += (e - level) / min(m, float(n_w))
         st[o + 2] = st[o + 1]
         st[o + 1] = st[o]
         st[o] = x

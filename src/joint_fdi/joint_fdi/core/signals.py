@@ -152,7 +152,8 @@ RESIDUALS = RESIDUALS + tuple(
        g == 'line_currents')
     for s, g in NOISE_SENSORS) + tuple(
     _R(f'sig_jump_{s}', '-', _SIG, (g,), 'beyond: 2.2.1, 3.2.6 (jump)',
-       f'|third difference of {s}| / its noise level before it: a spike or an abrupt offset',
+       f'a jump of the {s} reading itself (spike, abrupt offset) / its noise level; a kink of '
+       'the motion is none',
        g == 'line_currents')
     for s, g in NOISE_SENSORS)
 #: the signal-based checks of the readings (noise levels, then jumps)

@@ -14,7 +14,7 @@ import pytest
 from joint_fdi.core.detector import FdiCore
 from joint_fdi.core.isolation import suspect
 from joint_fdi.core.noise_level import (
-    CLIP, HUBER, MIN_WINDOW, N_NOISE, NoiseDetector, references, window_samples,
+    CLIP, HUBER, JUMP_N, MIN_WINDOW, N_NOISE, NoiseDetector, references, window_samples,
 )
 from joint_fdi.core.params import (
     FdiParameterError, fdi_params_from_mapping, load_fdi_params, replace_model,
@@ -147,17 +147,50 @@ def test_a_jump_or_a_peak_barely_moves_the_level_but_extra_noise_does():
     assert np.nanmedian(r[2000:]) == pytest.approx(math.log(0.5 / 0.03), abs=0.1)
 
 
-def test_jump_check_flags_a_spike_for_its_third_differences_only():
+def test_jump_check_flags_a_spike_once_its_whole_pattern_is_in_the_window():
     _, u, v = _inputs(3000, seed=2)
     j_in = INPUT_NAMES.index('tau_j')
     clean = NoiseDetector(FP).run(u, v)[:, N_NOISE + J_TJ]
-    assert np.nanmax(clean) < 6.0                      # white noise: |d3| / its std
+    assert np.nanmax(clean) < 6.0                      # white noise: about 1
     u[2000, j_in] += 1.0                               # a spike of 33 sigma
     r = NoiseDetector(FP).run(u, v)[:, N_NOISE + J_TJ]
     big = np.flatnonzero(r > 6.0)
-    assert big.min() == 2000 and big.max() <= 2003
-    # the largest third difference of a spike a is 3 a: against sqrt(20) sigma
+    # its third differences (a, -3a, 3a, -a) at 2000..2003 are all in the window from 2003
+    # on, and their largest in its middle five until 2008
+    assert big.min() == 2003 and big.max() <= 2000 + JUMP_N - 1
+    # the largest third difference of a spike a is 3 a; sum and moment vanish: against the
+    # level sqrt(20) sigma
     assert np.nanmax(r) == pytest.approx(3.0 / (math.sqrt(20.0) * 0.03), rel=0.25)
+
+
+def test_jump_check_flags_an_offset_step_by_twice_its_size():
+    _, u, v = _inputs(3000, seed=3)
+    j_in = INPUT_NAMES.index('tau_j')
+    u[2000:, j_in] += 1.0                              # an offset of 33 sigma
+    r = NoiseDetector(FP).run(u, v)[:, N_NOISE + J_TJ]
+    big = np.flatnonzero(r > 6.0)
+    # (a, -2a, a) at 2000..2002: whole in the window from 2002 on (its middle holds a), with
+    # -2a in the middle from 2003
+    assert big.min() >= 2002 and big.max() <= 2000 + JUMP_N - 1
+    assert r[2002] == pytest.approx(1.0 / (math.sqrt(20.0) * 0.03), rel=0.4)
+    assert np.nanmax(r) == pytest.approx(2.0 / (math.sqrt(20.0) * 0.03), rel=0.25)
+
+
+@pytest.mark.parametrize('phi', [0.0, 0.3, 0.77])
+@pytest.mark.parametrize('order', [1, 2])
+def test_a_kink_of_the_motion_is_no_jump_of_the_reading(order, phi):
+    """The joint's torque changes its slope (link friction that sticks: the deflection ramps)
+    or its curvature (a load that starts) within a sample: third differences as large as a
+    step's, which the bare check flagged; sum and moment take them back to the noise."""
+    _, u, v = _inputs(3000, seed=4)
+    j_in = INPUT_NAMES.index('tau_j')
+    t = np.arange(3000) - 2000.0 - phi
+    # 1.7 N m per sample (57 sigma), or 6 N m per sample squared
+    u[:, j_in] += 1.7 * np.maximum(t, 0.0) if order == 1 else 3.0 * np.maximum(t, 0.0) ** 2
+    d3 = np.abs(np.diff(u[:, j_in], 3))
+    assert d3[1990:2010].max() / (math.sqrt(20.0) * 0.03) > 6.0     # the bare check flags
+    r = NoiseDetector(FP).run(u, v)[:, N_NOISE + J_TJ]
+    assert np.nanmax(r[1000:]) < 6.0
 
 
 def test_isolation_names_a_noisy_reading_only_while_the_model_residuals_are_quiet():
