@@ -40,7 +40,7 @@ from joint_fdi.core.params import FdiParams
 from joint_fdi.core.recording import Recording
 from joint_fdi.core.noise_level import N_NOISE
 from joint_fdi.core.signals import (
-    CHANGE_SLICE, N_KERNEL, N_RES, R_NOISE0, RESIDUAL_INDEX, RESIDUAL_NAMES,
+    CHANGE_SLICE, N_KERNEL, N_RES, NOISE_SENSORS, R_NOISE0, RESIDUAL_INDEX, RESIDUAL_NAMES,
 )
 from joint_fdi.core.thresholds import Thresholds, calibrate_dynamic, change_floor
 from joint_fdi.core.tolerances import ModelTolerances
@@ -300,6 +300,32 @@ def _off(thr: Thresholds, disabled: dict) -> Thresholds:
                       dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
 
 
+#: the jump checks: a dimensionless statistic, normalized by the reading's own noise level
+JUMP_CHECKS = tuple(f'sig_jump_{s}' for s, _g in NOISE_SENSORS)
+
+
+def _with_jump_floor(thr: Thresholds, shipped: Thresholds) -> Thresholds:
+    """The jump checks' thresholds no lower than the shipped calibration's.
+
+    Their statistic is normalized by the reading's own noise level, so its tail is the
+    statistic's, not the joint's: seconds of commissioning data do not show it (a noise
+    outlier of 4.7 sigma in one of 456 fault-free spread runs crossed 1.5 times the maximum of
+    8 s), the shipped calibration's 480 s do.  A commissioning whose data show larger jumps
+    keeps its own.
+    """
+    vals, nt = thr.values.copy(), thr.values_no_trace.copy()
+    base = None if thr.dyn_base is None else thr.dyn_base.copy()
+    for name in JUMP_CHECKS:
+        i = RESIDUAL_INDEX[name]
+        vals[i] = max(vals[i], shipped.values[i])
+        nt[i] = max(nt[i], shipped.values_no_trace[i])
+        if base is not None and math.isfinite(base[i]):
+            base[i] = max(base[i], shipped.values[i])
+    return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
+                      sources=thr.sources, values_no_trace=nt, dyn_base=base,
+                      dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
+
+
 def _spectra_unexcited(recs: Sequence[Recording], spectral) -> dict:
     """The order spectra, when the data do not turn the motor through one spectral window."""
     from joint_fdi.core.signals import IN_THETA_M
@@ -361,6 +387,7 @@ def commission(recs: Sequence[Recording], base: FdiParams, link_side: bool, *,
     lost = max(lost_motion_rad, _offset_spread(model))
     final = _with_lost_motion(final, model.estimates['K'].value, lost)
     final = _off(_with_link_rest_band(final, model.params.model.link_coulomb_friction_nm), dis)
+    final = _with_jump_floor(final, Thresholds.load())
     runs = [_run(model.params, final, r, dis, spectral, tol) for r in recs]
     return Commissioning(model, final, dis, {RESIDUAL_NAMES[i]: float(margins[i])
                                              for i in range(N_RES)},

@@ -128,3 +128,24 @@ def test_link_balance_is_widened_at_rest_by_the_link_friction():
         assert wide.applied(True, moving)[i] == pytest.approx(1.0)
     other = RESIDUAL_INDEX['obs_q']
     assert wide.applied(True, rest)[other] == thr.applied(True, rest)[other] == 1.0
+
+
+def test_jump_checks_keep_at_least_the_shipped_threshold():
+    """The jump statistic is normalized by the reading's own noise: a commissioning's seconds
+    of data do not show its tail, so its threshold never drops below the shipped one -- and a
+    larger one from the data stays; nothing else changes."""
+    from joint_fdi.core import residual_kernel as kn
+    from joint_fdi.core.signals import N_RES, RESIDUAL_INDEX
+    from joint_fdi.core.thresholds import Thresholds
+    from joint_fdi.offline.commissioning import JUMP_CHECKS, _with_jump_floor
+    shipped = Thresholds.load()
+    op = np.zeros(kn.N_OP)
+    for own in (0.5, 100.0):
+        thr = Thresholds(values=np.full(N_RES, own))
+        got = _with_jump_floor(thr, shipped)
+        for name in JUMP_CHECKS:
+            i = RESIDUAL_INDEX[name]
+            assert got.applied(True, op)[i] == max(own, shipped.values[i])
+            assert got.applied(False, op)[i] == max(own, shipped.values_no_trace[i])
+        other = RESIDUAL_INDEX['sig_noise_tau_j']
+        assert got.applied(True, op)[other] == own
