@@ -49,10 +49,9 @@ difference lies in the middle five lies wholly in the window, so a step gives ``
 ``3 a`` (as the bare third difference did) and a kink of the slope or the curvature, of any
 size, nothing beyond the noise.  Over the calibration runs the fault-free maximum is 4.2 for
 tau_J (the bare check's: 4.8) and 4.7 for U_dc (4.3): the check is as sensitive to the
-reading's own jumps as before.  A jump flags for the samples
-whose window holds its whole pattern, from 2 samples after the reading jumped: a peak, never a
-lasting flag -- a lasting offset is the model residuals' to hold, and a jump of the motion
-theirs alone.
+reading's own jumps as before.  A jump flags for the samples whose window holds its whole
+pattern, from 2 samples after the reading jumped: a peak, never a lasting flag -- a lasting
+offset is the model residuals' to hold, and a jump of the motion theirs alone.
 
 The level's threshold is calibrated like every other one (margin x the fault-free maximum of
 |r|), so it flags a noise level that rose *or* fell beyond what fault-free runs show:

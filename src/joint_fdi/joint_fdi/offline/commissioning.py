@@ -29,7 +29,7 @@ then run on it.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 
 import numpy as np
@@ -167,9 +167,7 @@ def _calibrate(params, outs, keeps, sources=(), tol=None) -> Thresholds:
     base = thr.dyn_base.copy()
     for name in NO_ENVELOPE:
         base[RESIDUAL_INDEX[name]] = np.inf
-    return Thresholds(values=thr.values, margin=thr.margin, fault_free_max=thr.fault_free_max,
-                      sources=thr.sources, values_no_trace=thr.values_no_trace, dyn_base=base,
-                      dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
+    return replace(thr, dyn_base=base)
 
 
 def _beyond_tolerance(o, held: np.ndarray) -> np.ndarray:
@@ -239,9 +237,7 @@ def _with_lost_motion(thr: Thresholds, k_nm_per_rad: float, lost_motion: float) 
         nt[i] += amount
         if base is not None and math.isfinite(base[i]):
             base[i] += amount
-    return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
-                      sources=thr.sources, values_no_trace=nt, dyn_base=base,
-                      dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
+    return replace(thr, values=vals, values_no_trace=nt, dyn_base=base)
 
 
 #: the link-side balance: at rest the link bearing holds whatever torque lies within its friction
@@ -269,9 +265,7 @@ def _with_link_rest_band(thr: Thresholds, f_cl_nm: float) -> Thresholds:
         nt[i] += f_cl_nm
         if slopes is not None:
             slopes[i, rest] += f_cl_nm
-    return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
-                      sources=thr.sources, values_no_trace=nt, dyn_base=thr.dyn_base,
-                      dyn_slopes=slopes, tolerances=thr.tolerances)
+    return replace(thr, values=vals, values_no_trace=nt, dyn_slopes=slopes)
 
 
 def disabled_with_change_tests(disabled: dict) -> dict:
@@ -295,9 +289,7 @@ def _off(thr: Thresholds, disabled: dict) -> Thresholds:
         vals[i] = nt[i] = np.inf
         if base is not None:
             base[i] = np.inf
-    return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
-                      sources=thr.sources, values_no_trace=nt, dyn_base=base,
-                      dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
+    return replace(thr, values=vals, values_no_trace=nt, dyn_base=base)
 
 
 #: the jump checks: a dimensionless statistic, normalized by the reading's own noise level
@@ -321,9 +313,7 @@ def _with_jump_floor(thr: Thresholds, shipped: Thresholds) -> Thresholds:
         nt[i] = max(nt[i], shipped.values_no_trace[i])
         if base is not None and math.isfinite(base[i]):
             base[i] = max(base[i], shipped.values[i])
-    return Thresholds(values=vals, margin=thr.margin, fault_free_max=thr.fault_free_max,
-                      sources=thr.sources, values_no_trace=nt, dyn_base=base,
-                      dyn_slopes=thr.dyn_slopes, tolerances=thr.tolerances)
+    return replace(thr, values=vals, values_no_trace=nt, dyn_base=base)
 
 
 def _spectra_unexcited(recs: Sequence[Recording], spectral) -> dict:
@@ -441,7 +431,4 @@ def _change_from(scaled: Thresholds, params, runs, margins) -> Thresholds:
     vals[change] = np.where(seen[change], np.maximum(margins[change] * np.maximum(
         peak[change], 0.0), change_floor(params, CUSUM_MIN_S)[change]), np.inf)
     nt[change] = vals[change]
-    return Thresholds(values=vals, margin=scaled.margin, fault_free_max=scaled.fault_free_max,
-                      sources=scaled.sources, values_no_trace=nt, dyn_base=scaled.dyn_base,
-                      dyn_slopes=scaled.dyn_slopes,
-                      tolerances=scaled.tolerances)
+    return replace(scaled, values=vals, values_no_trace=nt)
