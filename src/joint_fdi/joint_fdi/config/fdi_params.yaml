@@ -27,6 +27,8 @@
       link_viscous_friction_nms_per_rad: 0.0
       tau_j_noise_std_nm: 0.03           # sensor noise levels (references of sig_noise_*)
       bus_voltage_noise_std_v: 0.02
+      control_reads_joint_torque: false  # the reference joint's controller reads theta_m only
+      control_reads_link_position: false
     processing:
       sample_period_s: 0.001
       velocity_filter_hz: 100.0

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from joint_fdi.core import residual_kernel as kn
 from joint_fdi.core.change_detection import ChangeDetector
-from joint_fdi.core.isolation import Isolator
+from joint_fdi.core.isolation import Isolator, unfed_readings
 from joint_fdi.core.noise_level import N_NOISE, NoiseDetector
 from joint_fdi.core.params import FdiParams
 from joint_fdi.core.signals import (
@@ -123,7 +123,8 @@ class FdiCore:
         self.avail = np.array([1 if g in av.groups else 0 for g in GROUP_NAMES], dtype=np.uint8)
         self.state = kn.new_state()
         kn.fdi_init(self.state, self.avail)
-        self.isolator = Isolator(av, spectral_window_s=(spectral or SpectralParams()).max_window_s)
+        self.isolator = Isolator(av, spectral_window_s=(spectral or SpectralParams()).max_window_s,
+                                 unfed=unfed_readings(params), fixed=thresholds.fixed_mask())
         self.change = ChangeDetector(
             params, thresholds.values[R_CUSUM0:R_CUSUM0 + N_CHANGE])
         #: the order-spectrum detector (signal models), when its signals are there

@@ -86,6 +86,14 @@ class ModelParams(Validated):
     bus_voltage_noise_std_v: float = _f(
         'V', 0.0, lo_open=True, default=0.02,
         doc='noise standard deviation of the U_dc reading (sig_noise_u_dc)')
+    control_reads_joint_torque: bool = field(default=True, metadata={
+        'doc': "whether the joint's control loops use the tau_J reading (joint-torque feedback, "
+               "a torque-based friction or gravity compensation); false: a fault of that "
+               "reading changes neither the motion nor the currents, so a current or motor-"
+               "speed limit check flagging exonerates the torque sensor (the isolation)"})
+    control_reads_link_position: bool = field(default=True, metadata={
+        'doc': "whether the joint's control loops use the q reading (link-position feedback); "
+               "false: a residual that does not read q flagging exonerates the link encoder"})
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -163,6 +163,12 @@ class Thresholds:
         """Whether operating-point thresholds apply."""
         return self.dyn_base is not None
 
+    def fixed_mask(self) -> NDArray[np.bool_]:
+        """Per residual: whether its threshold has no operating-point term."""
+        if self.dyn_slopes is None:
+            return np.ones(N_RES, dtype=bool)
+        return ~(np.asarray(self.dyn_slopes) > 0.0).any(axis=1)
+
     def fixed(self) -> Thresholds:
         """The fixed thresholds alone (the thesis's rule; the change tests never flag)."""
         v = np.asarray(self.values, np.float64).copy()

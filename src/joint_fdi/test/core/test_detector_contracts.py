@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from joint_fdi.core.detector import FdiCore, FdiError
-from joint_fdi.core.isolation import Isolator, suspect
+from joint_fdi.core.isolation import Isolator, members, suspect
 from joint_fdi.core.params import FdiParameterError, dump_fdi_params, load_fdi_params
 from joint_fdi.core.signals import (
     GROUP_NAMES, N_RES, PROTOTYPE_RESIDUALS, RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUALS,
@@ -134,6 +134,11 @@ def _flags(*names):
     # q^ with the motor speed out of range but not the link's: the motor encoder jumped
     (('obs_q', 'lim_dtheta_m'), 'motor_encoder'),
     (('lim_dtheta_m',), 'mechanics'),
+    # only the estimators of K and N: they fit the spring relation with all three readings
+    (('est_n_rls',), 'position_torque_sensors|mechanics'),
+    (('glr_est_n_rls',), 'position_torque_sensors|mechanics'),
+    (('est_k_rls',), 'position_torque_sensors|mechanics'),
+    (('est_n_rls', 'obs_tau_d'), 'mechanics'),
     # a missed command with theta_m's parity equation failing is still the command path
     (('obs_tau_cmd', 'par_iso_theta_m'), 'command'),
     (('obs_tau_cmd', 'obs_q'), 'position_torque_sensors|mechanics'),
@@ -378,3 +383,87 @@ def test_a_torque_reading_that_shakes_alone_keeps_the_joint_where_no_motor_balan
     assert Isolator(off, hold_s=0.5).step(1.0, np.array(_flags('sig_noise_tau_j', 'obs_q'))) \
         == Isolator(availability(GROUP_NAMES), hold_s=0.5).step(
             1.0, np.array(_flags('sig_noise_tau_j', 'obs_q')))
+
+
+def _episode(iso, flags, t0=1.0, dt=1e-3, n=1):
+    """Step ``iso`` with ``flags`` for ``n`` samples from ``t0``; the last verdict."""
+    v = ''
+    for k in range(n):
+        v = iso.step(t0 + k * dt, np.array(flags))
+    return v
+
+
+def test_two_line_currents_off_for_long_and_the_third_never_is_not_a_balanced_error():
+    """A rotor-angle (theta_m) or bus-reading error turns with the electrical angle and reaches
+    all three lines; two lines off for UNBALANCED_S with the third quiet since the flags began
+    drop the motor encoder (and the bus reading) from a drive-side set -- not before, and not
+    when the third line flagged once."""
+    from joint_fdi.core.isolation import UNBALANCED_S
+    one = _flags('obs_i2')          # one line: the line's sensor, the bus reading, theta_m
+    two = _flags('obs_i1', 'obs_i2')
+    n = int(round(UNBALANCED_S / 1e-3))
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert 'motor_encoder' in _episode(iso, one)
+    assert 'motor_encoder' not in (v := _episode(iso, two, 1.001, n=n + 2))
+    assert set(members(v)) <= {'current_sensor_1', 'current_sensor_2', 'current_sensor_3',
+                               'inverter_motor'} and 'inverter_motor' in members(v)
+    # the one-line pattern after it stays without the motor encoder
+    assert 'motor_encoder' not in _episode(iso, one, 1.2)
+    # shorter than UNBALANCED_S: the motor encoder stays a suspect
+    short = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    _episode(short, one)
+    assert 'motor_encoder' in _episode(short, two, 1.001, n=n // 2)
+    # the third line flagged once: balanced, nothing is dropped
+    bal = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    _episode(bal, one)
+    _episode(bal, _flags('obs_i3'), 1.001)
+    assert 'motor_encoder' in _episode(bal, two, 1.002, n=n + 2) + _episode(bal, one, 1.2)
+
+
+def test_a_reading_no_control_loop_uses_is_exonerated_by_a_residual_it_cannot_move():
+    """With model.control_reads_joint_torque / _link_position false, a current-limit flag
+    (fixed threshold) exonerates the torque sensor and a residual that does not read q the link
+    encoder, for the rest of the flags' run; with them true (the default), nothing changes."""
+    from joint_fdi.core.isolation import LINK_SIDE
+    link = _flags('obs_momentum')
+    assert suspect(np.array(link)) == LINK_SIDE
+    av = availability(GROUP_NAMES)
+    fixed = Thresholds.load().fixed_mask()
+    iso = Isolator(av, hold_s=0.5, unfed=('torque_sensor', 'link_encoder'), fixed=fixed)
+    assert 'torque_sensor' in _episode(iso, link)
+    v = _episode(iso, _flags('obs_momentum', 'lim_i_q'), 1.001)
+    assert 'torque_sensor' not in members(v) and 'link_encoder' not in members(v)
+    assert 'mechanics' in members(v)
+    assert 'torque_sensor' not in members(_episode(iso, link, 1.002))   # still this run
+    # a new run of flags after the hold: the torque sensor is a suspect again
+    assert 'torque_sensor' in members(_episode(iso, link, 3.0))
+    # the readings fed back (the default), or a limit check whose threshold is not fixed
+    for other in (Isolator(av, hold_s=0.5, fixed=fixed),
+                  Isolator(av, hold_s=0.5, unfed=('torque_sensor',),
+                           fixed=np.zeros(N_RES, dtype=bool))):
+        _episode(other, link)
+        assert 'torque_sensor' in members(_episode(other, _flags('obs_momentum', 'lim_i_q'),
+                                                   1.001))
+    # a residual that reads the reading (the link-side balance reads tau_J) exonerates nothing
+    quiet = Isolator(av, hold_s=0.5, unfed=('torque_sensor',), fixed=fixed)
+    assert 'torque_sensor' in members(_episode(quiet, link, n=50))
+    with pytest.raises(ValueError, match='not a reading'):
+        Isolator(av, unfed=('motor_encoder',))
+
+
+def test_the_link_side_balance_alone_for_long_is_neither_encoder():
+    """A position error that moves the link-side balance takes q^ - q past its threshold
+    within tens of ms: the link-side balance alone for LINK_SIDE_S, with q^, the parity
+    equations and the speed limits quiet since the flags began, drops both encoders -- not
+    when a position test flagged first."""
+    from joint_fdi.core.isolation import LINK_SIDE_S
+    link = _flags('chg_obs_momentum')
+    n = int(round(LINK_SIDE_S / 1e-3))
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert 'motor_encoder' in _episode(iso, link, n=n // 2)
+    v = _episode(iso, link, 1.0 + (n // 2) * 1e-3, n=n)
+    assert 'motor_encoder' not in members(v) and 'link_encoder' not in members(v)
+    assert {'mechanics', 'torque_sensor'} <= set(members(v))
+    pos = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    _episode(pos, _flags('obs_q'))
+    assert 'motor_encoder' in members(_episode(pos, link, 1.001, n=2 * n))

@@ -343,6 +343,15 @@ def test_reisolating_the_records_gives_the_campaigns_verdicts(tiny, tmp_path, ca
     meta = json.loads((dst / CAMPAIGN_JSON).read_text())
     assert meta['reisolated_from'] == str(out.resolve())
     assert len(read_summaries(dst)[0]) == len(grid)
+    # a failed run's line before the same scenario's later success (the campaign runs a failed
+    # scenario again): the failed line is kept as it is, the later one isolated anew
+    lines = (out / SUMMARIES).read_text()
+    failed = {'id': grid[0].id, 'status': 'error', 'scenario': grid[0].to_dict(),
+              'error': 'ParameterError: an earlier attempt'}
+    (out / SUMMARIES).write_text(json.dumps(failed) + '\n' + lines)
+    summaries, counts = ri.reisolate(out)
+    assert counts['skipped'] == 1 and counts['changed'] == 0 and summaries[0] == failed
+    (out / SUMMARIES).write_text(lines)
     # bad input: a clear message, nothing written
     assert ri.main([str(out)]) == 2
     assert ri.main([str(out), '--out', str(out)]) == 2

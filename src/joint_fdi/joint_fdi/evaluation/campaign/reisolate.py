@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
+from functools import lru_cache
 import json
 import os
 from pathlib import Path
@@ -29,6 +30,15 @@ from joint_fdi.evaluation.campaign.scenarios import SUMMARIES, CampaignError, Sc
 
 #: the summary fields the verdicts determine
 VERDICT_FIELDS = ('verdict', 'verdict_changes', 'verdict_changes_dropped')
+
+
+@lru_cache(maxsize=1)
+def _shipped() -> tuple[tuple[str, ...], np.ndarray]:
+    """The shipped FDI model's unfed readings and fixed thresholds (the campaign's FDI)."""
+    from joint_fdi.core.isolation import unfed_readings
+    from joint_fdi.core.params import load_fdi_params
+    from joint_fdi.core.thresholds import Thresholds
+    return unfed_readings(load_fdi_params()), Thresholds.load(None).fixed_mask()
 
 
 def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
@@ -55,7 +65,10 @@ def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
     flags = _by_name(flags, names, path)
     # the motor current as the campaign's FDI takes it (current_source auto)
     current = 'line' if 'line_currents' in groups else 'iq' if 'i_q' in groups else ''
-    iso = Isolator(Availability(groups=groups, current=current, enabled=enabled, missing={}))
+    # the campaign's FDI model (nominal or commissioned from it): the shipped parameters'
+    # control structure and the shipped thresholds' fixed ones
+    iso = Isolator(Availability(groups=groups, current=current, enabled=enabled, missing={}),
+                   unfed=_shipped()[0], fixed=_shipped()[1])
     verdict = iso.run(np.asarray(t, np.float64), flags, FdiCore._comm_ok(valid, code))
     s = summarize(sc, t, flags, verdict, code, groups, enabled)
     return verdict, {k: s[k] for k in VERDICT_FIELDS}
@@ -116,7 +129,9 @@ def reisolate(src: str | os.PathLike, jobs: int = 1) -> tuple[list[dict], dict]:
               if unreadable else []}
     out = []
     for s in summaries:
-        new = got.get(s.get('id'))
+        # a failed run's line keeps its place (its scenario may have run again, later, with a
+        # record of its own: that line gets the new verdicts)
+        new = got.get(s.get('id')) if s.get('status') == 'ok' and s.get('record') else None
         if new is None:
             counts['skipped'] += 1
             out.append(s)
