@@ -356,7 +356,12 @@ def test_the_spring_relation_alone_without_a_jolt_names_the_link_encoder():
     assert proto.step(1.0, spring) == 'link_encoder|motor_encoder'
     jolt = Isolator(availability(GROUP_NAMES), hold_s=0.5)
     jolt.step(1.0, np.array(_flags('sig_jump_tau_j')))
-    assert jolt.step(1.01, spring).startswith('link_encoder|motor_encoder|mechanics')
+    # the torque reading jumped: the spring's torque cannot, an encoder's fault cannot make
+    # it -- the gear (a break, a slip over a tooth) is what is left of the spring's set
+    assert members(jolt.step(1.01, spring)) == ('mechanics', 'inverter_motor')
+    shake = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    shake.step(1.0, np.array(_flags('sig_noise_tau_j')))
+    assert shake.step(1.01, spring).startswith('link_encoder|motor_encoder|mechanics')
     load = Isolator(availability(GROUP_NAMES), hold_s=0.5)
     load.step(1.0, np.array(_flags('chg_obs_momentum')))
     assert 'mechanics' in load.step(1.01, spring)
