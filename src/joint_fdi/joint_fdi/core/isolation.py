@@ -90,8 +90,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from joint_fdi.core.signals import (
-    CHANGE_BASE_INDEX, GROUP_NAMES, NOISE_RESIDUALS, R_CUSUM0, R_GLR0, RESIDUAL_INDEX,
-    Availability,
+    CHANGE_BASE_INDEX, GROUP_NAMES, NOISE_RESIDUALS, R_CUSUM0, R_GLR0, RESIDUAL_INDEX, RESIDUALS,
+    Availability, residual_groups,
 )
 
 COMPONENTS = ('link_encoder', 'motor_encoder', 'torque_sensor', 'current_sensor_1',
@@ -147,11 +147,11 @@ UNBALANCED_S = 0.25
 #: faults at most 0.045 s of that pattern but one theta_m drift on one spread plant, 0.13 s;
 #: link friction, a blocked link and torque-reading faults for seconds
 LINK_SIDE_S = 0.3
-_LINK_BALANCE = tuple(RESIDUAL_INDEX[n] for n in ('obs_momentum', 'chg_obs_momentum',
-                                                   'obs_tau_ext'))
-_POSITION_TESTS = tuple(RESIDUAL_INDEX[n] for n in (
+_LINK_BALANCE = np.array([RESIDUAL_INDEX[n] for n in ('obs_momentum', 'chg_obs_momentum',
+                                                       'obs_tau_ext')])
+_POSITION_TESTS = np.array([RESIDUAL_INDEX[n] for n in (
     'obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m', 'par_iso_tau_j', 'lim_dq',
-    'lim_dtheta_m'))
+    'lim_dtheta_m')])
 #: the torque reading's jump check (a step or spike of the reading itself, not a kink of the
 #: motion: core.noise_level)
 _TORQUE_JUMP = RESIDUAL_INDEX['sig_jump_tau_j']
@@ -629,7 +629,6 @@ class Isolator:
     def _unfed_exonerators(av: Availability, unfed: Sequence[str],
                            fixed: Sequence[bool] | None) -> dict[str, np.ndarray]:
         """Per unfed component: the residuals whose flag exonerates it (indices)."""
-        from joint_fdi.core.signals import RESIDUALS, residual_groups
         out = {}
         for comp in unfed:
             if comp not in UNFED_GROUPS:
@@ -807,8 +806,9 @@ class Isolator:
         raw = self._drop_balanced(self._raw)
         if raw != self._raw:
             self._raw, s = raw, self._widen(raw)
-        if held and t <= self._until and self._drop_balanced(held) != held:
-            held = self._verdict = self._widen(self._drop_balanced(held))
+        kept = self._drop_balanced(held)
+        if held and t <= self._until and kept != held:
+            held = self._verdict = self._widen(kept)
             self._held_raw = self._drop_balanced(self._held_raw)
         return held, s
 
@@ -832,8 +832,8 @@ class Isolator:
             return
         fa = np.asarray(f)
         self._exonerated |= {c for c, idx in self._exonerators.items() if fa[idx].any()}
-        self._position_seen = self._position_seen or bool(fa[list(_POSITION_TESTS)].any())
-        if not self._position_seen and fa[list(_LINK_BALANCE)].any():
+        self._position_seen = self._position_seen or bool(fa[_POSITION_TESTS].any())
+        if not self._position_seen and fa[_LINK_BALANCE].any():
             self._link_only_s += dt
             if self._link_only_s >= LINK_SIDE_S:
                 self._exonerated |= {'link_encoder', 'motor_encoder'}
