@@ -662,8 +662,10 @@ class Isolator:
         self._lines_now = (False, False, False)
         #: whether each line's observer residual or one of its change tests flagged since then
         self._lines_seen = np.zeros(3, dtype=bool)
-        #: readings the flags have exonerated since they began, and this sample's flags
+        #: readings the flags have exonerated since they began, of them the unused readings
+        #: (:data:`UNFED_GROUPS`: proven, not only likely), and this sample's flags
         self._exonerated: set[str] = set()
+        self._unused: set[str] = set()
         self._f_now: tuple = ()
         #: time (s) the link-side balance alone flagged since the flags began, and whether a
         #: position test (q^, a parity equation, a speed limit) flagged since then
@@ -770,7 +772,13 @@ class Isolator:
             # a residual that reads neither an unfed reading nor anything computed from it
             # flagged since the flags began: the joint's motion or drive changed, which that
             # reading's fault cannot do (no control loop uses it) -- one fault explains both
-            self._verdict = _without(self._verdict, self._exonerated)
+            v = _without(self._verdict, self._exonerated)
+            if set(members(v)) <= self._unused:
+                # the rule named readings alone that no control loop uses, and a flag each
+                # of them cannot cause exonerates every one: what is left to explain the flags
+                # is the joint itself (the motion changed)
+                v = self._widen('mechanics')
+            self._verdict = v
             self._held_raw = _without(self._held_raw, self._exonerated)
         if self._model and not self._spectral_only and self._verdict \
                 and members(self._verdict)[0] in SPECTRAL_SOURCES \
@@ -785,6 +793,7 @@ class Isolator:
             self._lines[:] = 0.0
             self._lines_seen[:] = False
             self._exonerated = set()
+            self._unused = set()
             self._link_only_s = 0.0
             self._position_seen = False
             self._t_last = None
@@ -831,7 +840,8 @@ class Isolator:
         if not f:
             return
         fa = np.asarray(f)
-        self._exonerated |= {c for c, idx in self._exonerators.items() if fa[idx].any()}
+        self._unused |= {c for c, idx in self._exonerators.items() if fa[idx].any()}
+        self._exonerated |= self._unused
         self._position_seen = self._position_seen or bool(fa[_POSITION_TESTS].any())
         if not self._position_seen and fa[_LINK_BALANCE].any():
             self._link_only_s += dt

@@ -472,3 +472,23 @@ def test_the_link_side_balance_alone_for_long_is_neither_encoder():
     pos = Isolator(availability(GROUP_NAMES), hold_s=0.5)
     _episode(pos, _flags('obs_q'))
     assert 'motor_encoder' in members(_episode(pos, link, 1.001, n=2 * n))
+
+
+def test_a_reading_named_alone_and_proven_innocent_leaves_the_joint():
+    """The motor-side balances' torque-sensor pattern (5.54) after a current limit flagged, with
+    the torque reading unused by the control: the reading cannot have moved the currents, so the
+    verdict is the joint itself; with the reading fed back (the default) it stays the sensor."""
+    pattern = _flags('par_none', 'par_iso_q', 'par_iso_theta_m')
+    assert suspect(np.array(pattern)) == 'torque_sensor'
+    av, fixed = availability(GROUP_NAMES), Thresholds.load().fixed_mask()
+    iso = Isolator(av, hold_s=0.5, unfed=('torque_sensor', 'link_encoder'), fixed=fixed)
+    _episode(iso, _flags('lim_i_q'))
+    assert members(_episode(iso, pattern, 1.001)) == ('mechanics', 'inverter_motor')
+    fed = Isolator(av, hold_s=0.5, fixed=fixed)
+    _episode(fed, _flags('lim_i_q'))
+    assert _episode(fed, pattern, 1.001) == 'torque_sensor'
+    # exonerated only by likelihood (a torque jump for the encoders): a sensor named alone stays
+    jump = Isolator(av, hold_s=0.5, unfed=('torque_sensor', 'link_encoder'), fixed=fixed)
+    _episode(jump, _flags('sig_jump_tau_j'))
+    assert _episode(jump, _flags('obs_q', 'par_none', 'par_iso_q', 'par_iso_tau_j'),
+                    1.001) == 'motor_encoder'
