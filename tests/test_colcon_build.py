@@ -24,7 +24,7 @@ EXECUTABLES = {
     'joint_fdi': {'fdi', 'play', 'replay', 'identify', 'fdi_commission', 'compare',
                   'fdi_calibrate', 'fdi_table', 'fdi_benchmark', 'campaign', 'campaign_report',
                   'supervisor', 'fdi_reaction_benchmark', 'fdi_isolability',
-                  'campaign_reisolate'},
+                  'campaign_reisolate', 'campaign_twins'},
     'joint_bringup': {'run_graph', 'graph_benchmark', 'fdi_node_benchmark'},
 }
 BUILD_TIMEOUT_S = 240.0

@@ -41,6 +41,7 @@ setup(
             'campaign = joint_fdi.evaluation.campaign.cli:main',
             'campaign_report = joint_fdi.evaluation.report.document:main',
             'campaign_reisolate = joint_fdi.evaluation.campaign.reisolate:main',
+            'campaign_twins = joint_fdi.evaluation.twins:main',
             'supervisor = joint_fdi.nodes.supervisor_node:main',
             'fdi_reaction_benchmark = joint_fdi.evaluation.closed_loop:main',
         ],

@@ -170,7 +170,7 @@ def _md_matrix(rows: dict, method: str) -> list[str]:
     return lines
 
 
-def render_markdown(a: dict, reactions: dict | None = None) -> str:
+def render_markdown(a: dict, reactions: dict | None = None, twins: dict | None = None) -> str:
     """The report as Markdown."""
     hours = a['fault_free_hours']
     rate = a['fault_free_alarm_runs'] / hours if hours else math.nan
@@ -221,6 +221,7 @@ def render_markdown(a: dict, reactions: dict | None = None) -> str:
                                             for v in verdicts) + ' |')
     out.append('')
     out += _isolability_section(a)
+    out += sec.twins_section(twins)
     out += sec.identification_section(a['runs'])
     out += sec.reactions_section(reactions)
     out += sec.wall_section(wall_projection(a['runs'], a['meta']))
@@ -269,16 +270,31 @@ def load_reactions(path: str | Path) -> dict:
     return doc if isinstance(doc, dict) else {'results': doc}
 
 
+def load_twins(path: str | Path) -> dict:
+    """The JSON written by ``campaign_twins SRC --out PATH``."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except OSError as err:
+        raise ReportError(f'{path}: cannot read the twins: {err}') from err
+    except json.JSONDecodeError as err:
+        raise ReportError(f'{path}: not JSON: {err}') from err
+    if not isinstance(doc, dict) or not isinstance(doc.get('by_plant_axis'), dict) \
+            or not isinstance(doc.get('pairs'), dict):
+        raise ReportError(f'{path}: not the JSON of campaign_twins (no by_plant_axis / pairs)')
+    return doc
+
+
 def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None,
-                 reactions: str | Path | None = None) -> Path:
+                 reactions: str | Path | None = None, twins: str | Path | None = None) -> Path:
     """Read a campaign folder, write report.md, report.html and the figures; returns report.md."""
     summaries = load_summaries(campaign_dir)
     meta = load_campaign_meta(campaign_dir)
     react = load_reactions(reactions) if reactions is not None else None
+    tw = load_twins(twins) if twins is not None else None
     a = analyse(summaries, meta)
     out = Path(out_dir) if out_dir is not None else Path(campaign_dir)
     out.mkdir(parents=True, exist_ok=True)
-    md = render_markdown(a, react)
+    md = render_markdown(a, react, tw)
     figs = {'delays.png': figure_delays(a), 'observability.png': figure_observability(a)}
     for name, data in figs.items():
         (out / name).write_bytes(data)
@@ -300,9 +316,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--out', help='where to write the report (default: the campaign folder)')
     ap.add_argument('--reactions', help='JSON of fdi_reaction_benchmark --json PATH (fault '
                                         'management) to render in the report')
+    ap.add_argument('--twins', help='JSON of campaign_twins (isolation at the fault\'s size) '
+                                    'to render in the report')
     args = ap.parse_args(argv)
     try:
-        path = write_report(args.campaign, args.out, args.reactions)
+        path = write_report(args.campaign, args.out, args.reactions, args.twins)
     except (ReportError, ExplanationsError) as err:
         return fail('campaign_report', err)
     print(f'wrote {path} and {path.with_suffix(".html")}')

@@ -493,3 +493,46 @@ def wall_section(w: dict) -> list[str]:
                 f"worker wall time of the {w['n_worker']} 3 s runs here) / 2 workers = "
                 f"{w['projected_s']:.0f} s (target < 180 s).", '']
     return out
+
+
+def twins_section(doc: dict | None) -> list[str]:
+    """Isolation at the fault's size: the counterfactual twins of ``campaign_twins``.
+
+    Per plant axis the class figure beside the class figure at the fault's size, and per pair
+    (faulty component / extra member) how many extra members had a twin and how many of those
+    the FDI's residuals could not tell from the fault (:mod:`joint_fdi.evaluation.twins`).
+    """
+    if doc is None:
+        return []
+    out = ['## Isolation at the fault\'s size (counterfactual twins)', '',
+           'From `campaign_twins`: for each too-wide verdict of the nominal FDI and each member '
+           'beside the faulty component that the structure tells it from, the same run with a '
+           'fault of that member reproducing what the fault did to the signal the two share '
+           '(the twin, closed loop, same noise). A twin is *indistinguishable* when no residual '
+           'differs from the fault\'s by a threshold (each run in its own thresholds) for more '
+           f"than half the window after the onset (limit {_num(doc.get('limit', ''))}). "
+           'Members without a twin construction never count so: the figure at the fault\'s '
+           'size is what an isolator could at most reach with these residuals, not a target.',
+           'A run with *any* extra member an indistinguishable twin stays too wide for every '
+           'isolator that is never wrong on the twin: the ceiling is the class figure with every '
+           'other too-wide and every wrong verdict fixed (an upper bound).',
+           '', '| plant axis | detected | to the class | too wide | every extra member an '
+           'indistinguishable twin | to the class at the fault\'s size | one extra member an '
+           'indistinguishable twin | ceiling to the class |',
+           '|---|---|---|---|---|---|---|---|']
+    for axis, g in doc['by_plant_axis'].items():
+        out.append(f"| {axis} | {g.get('detected', '')} | {_num(g.get('to_class_pct', ''))} % "
+                   f"| {g.get('too_wide', '')} | {g.get('all_extra_indistinguishable', '')} | "
+                   f"{_num(g.get('to_class_at_size_pct', ''))} % | "
+                   f"{g.get('any_extra_indistinguishable', '')} | "
+                   f"{_num(g.get('class_ceiling_pct', ''))} % |")
+    out += ['', '| faulty component / extra member | members | twins | indistinguishable |',
+            '|---|---|---|---|']
+    for key, c in doc['pairs'].items():
+        if c.get('twins'):
+            out.append(f"| {key} | {c.get('members', 0)} | {c['twins']} | "
+                       f"{c.get('indistinguishable', 0)} |")
+    none = sorted(k for k, c in doc['pairs'].items() if not c.get('twins'))
+    if none:
+        out += ['', 'Without a twin construction: ' + ', '.join(f'`{k}`' for k in none) + '.']
+    return out + ['']
