@@ -79,6 +79,14 @@ def _faulty(params, fault: dict):
     return simulate(params, DURATION_S, faults=Injector(params, sched))
 
 
+def _pair(params, fault: dict, pair: tuple[str, str]):
+    """The faulty run, the fault-free run and the twin's inputs of ``pair`` for ``fault``."""
+    sc = Scenario.from_dict({'fault': dict(fault, start_s=ONSET_S), 'onset_s': ONSET_S,
+                             'duration_s': DURATION_S})
+    faulty, free = _faulty(params, fault), simulate(params, DURATION_S)
+    return faulty, free, T.TWINS[pair](sc, faulty, free)
+
+
 def test_twin_hooks_without_inputs_are_the_fault_free_loop(params):
     free = simulate(params, 0.3)
     n = free.t.size
@@ -89,11 +97,9 @@ def test_twin_hooks_without_inputs_are_the_fault_free_loop(params):
 
 
 def test_bus_reading_error_as_supply_reproduces_the_reading(params):
-    fault = {'kind': 'sensor_offset', 'target': 'u_dc', 'magnitude': 6.0}
-    sc = Scenario.from_dict({'fault': dict(fault, start_s=ONSET_S), 'onset_s': ONSET_S,
-                             'duration_s': DURATION_S})
-    faulty, free = _faulty(params, fault), simulate(params, DURATION_S)
-    inputs = T.TWINS[('bus_voltage_sensor', 'power_source')](sc, faulty, free)
+    faulty, free, inputs = _pair(params, {'kind': 'sensor_offset', 'target': 'u_dc',
+                                          'magnitude': 6.0},
+                                 ('bus_voltage_sensor', 'power_source'))
     after = free.t >= ONSET_S
     np.testing.assert_allclose(inputs.supply_delta_v[after], 6.0, atol=0.05)
     assert np.all(inputs.supply_delta_v[~after] == 0.0)
@@ -105,11 +111,9 @@ def test_bus_reading_error_as_supply_reproduces_the_reading(params):
 
 
 def test_torque_reading_error_as_link_load_moves_the_link_balance_alike(params):
-    fault = {'kind': 'sensor_offset', 'target': 'tau_j', 'magnitude': 12.0}
-    sc = Scenario.from_dict({'fault': dict(fault, start_s=ONSET_S), 'onset_s': ONSET_S,
-                             'duration_s': DURATION_S})
-    faulty, free = _faulty(params, fault), simulate(params, DURATION_S)
-    inputs = T.TWINS[('torque_sensor', 'mechanics')](sc, faulty, free)
+    faulty, free, inputs = _pair(params, {'kind': 'sensor_offset', 'target': 'tau_j',
+                                          'magnitude': 12.0},
+                                 ('torque_sensor', 'mechanics'))
     twin = simulate(params, DURATION_S, tau_ext_nm=inputs.tau_ext_nm,
                     faults=T.TwinHooks(params, inputs))
     out_a, thr_a, _ = T._fdi_run(faulty, 'full')

@@ -257,14 +257,19 @@ def _isolability_section(a: dict) -> list[str]:
     return out
 
 
-def load_reactions(path: str | Path) -> dict:
-    """The JSON written by ``fdi_reaction_benchmark --json PATH``."""
+def _load_json(path: str | Path, what: str):
+    """The JSON document at ``path`` (ReportError naming ``what`` if unreadable)."""
     try:
-        doc = json.loads(Path(path).read_text())
+        return json.loads(Path(path).read_text())
     except OSError as err:
-        raise ReportError(f'{path}: cannot read the reactions: {err}') from err
+        raise ReportError(f'{path}: cannot read the {what}: {err}') from err
     except json.JSONDecodeError as err:
         raise ReportError(f'{path}: not JSON: {err}') from err
+
+
+def load_reactions(path: str | Path) -> dict:
+    """The JSON written by ``fdi_reaction_benchmark --json PATH``."""
+    doc = _load_json(path, 'reactions')
     if not isinstance(doc, (dict, list)):
         raise ReportError(f'{path}: expected a JSON object or list, got {type(doc).__name__}')
     return doc if isinstance(doc, dict) else {'results': doc}
@@ -272,12 +277,7 @@ def load_reactions(path: str | Path) -> dict:
 
 def load_twins(path: str | Path) -> dict:
     """The JSON written by ``campaign_twins SRC --out PATH``."""
-    try:
-        doc = json.loads(Path(path).read_text())
-    except OSError as err:
-        raise ReportError(f'{path}: cannot read the twins: {err}') from err
-    except json.JSONDecodeError as err:
-        raise ReportError(f'{path}: not JSON: {err}') from err
+    doc = _load_json(path, 'twins')
     if not isinstance(doc, dict) or not isinstance(doc.get('by_plant_axis'), dict) \
             or not isinstance(doc.get('pairs'), dict):
         raise ReportError(f'{path}: not the JSON of campaign_twins (no by_plant_axis / pairs)')
