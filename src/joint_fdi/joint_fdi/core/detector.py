@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from joint_fdi.core import residual_kernel as kn
+from joint_fdi.core.angle_bound import AngleBound
 from joint_fdi.core.change_detection import ChangeDetector
 from joint_fdi.core.isolation import Isolator, unfed_readings
 from joint_fdi.core.noise_level import N_NOISE, NoiseDetector
@@ -125,6 +126,8 @@ class FdiCore:
         kn.fdi_init(self.state, self.avail)
         self.isolator = Isolator(av, spectral_window_s=(spectral or SpectralParams()).max_window_s,
                                  unfed=unfed_readings(params), fixed=thresholds.fixed_mask())
+        #: the largest observer residual a rotor-angle error could make (the isolator's)
+        self.angle_bound = AngleBound(params, self.table, av.groups, 'obs_i1' in av.enabled)
         self.change = ChangeDetector(
             params, thresholds.values[R_CUSUM0:R_CUSUM0 + N_CHANGE])
         #: the order-spectrum detector (signal models), when its signals are there
@@ -200,6 +203,7 @@ class FdiCore:
         """Start over (new recording)."""
         kn.fdi_init(self.state, self.avail)
         self.isolator.reset()
+        self.angle_bound.reset()
         self.change.reset()
         if self.spectral is not None:
             self.spectral.reset()
@@ -265,7 +269,10 @@ class FdiCore:
         r = self._r.copy()
         with np.errstate(invalid='ignore'):
             f = np.abs(r) > thr
-        return r, f, self.isolator.step(t, f, self._comm_ok(valid, code))
+        # the isolator reads residual values as the campaign records keep them (float32), so
+        # that campaign_reisolate gives the verdicts of the run itself
+        return r, f, self.isolator.step(t, f, self._comm_ok(valid, code), r.astype(np.float32),
+                                        self.angle_bound.step(t, u, valid))
 
     def run_recording(self, rec) -> FdiOutput:
         """A whole :class:`joint_fdi.core.recording.Recording` (with its duty trace, if any)."""
@@ -316,8 +323,9 @@ class FdiCore:
         r[:, self._off] = np.nan
         with np.errstate(invalid='ignore'):
             flags = np.abs(r) > thr
-        verdict = self.isolator.run(np.asarray(t, np.float64), flags,
-                                    self._comm_ok(valid, code))
+        t = np.asarray(t, np.float64)
+        verdict = self.isolator.run(t, flags, self._comm_ok(valid, code), r.astype(np.float32),
+                                    self.angle_bound.run(t, u, valid))
         return FdiOutput(t=np.asarray(t, np.float64), residuals=r, flags=flags,
                          verdict=verdict, availability=self.availability,
                          used_trace=used.astype(bool), op=op, applied=thr, tolerance=tol)

@@ -41,8 +41,10 @@ A signal stream that is missing (dropped, late, silent, NaN) comes first: the ve
 ``comm:<group>`` -- the residuals that need it are not evaluated, and what the others flag may
 be the controller reacting to the missing signal (e.g. a silent motor encoder makes the link
 move).  The verdict is held for ``hold_s`` after the last flag or gap (a fault that flags
-intermittently stays isolated).  The rules use the flags and the validity only, so live and
-offline verdicts are identical.
+intermittently stays isolated).  The rules use the flags and the validity, and one of them the
+line-current observer's residual values (which line carries the current sum,
+:data:`SUM_LINE_SHARE`; a residual no rotor-angle error could make at the motor's speed,
+:mod:`joint_fdi.core.angle_bound`); live and offline verdicts are identical.
 
 **Verdicts are sets** (issue 14): a verdict names the smallest set of components consistent
 with the flags, most suspected first, joined by ``|`` (``'power_source|bus_voltage_sensor'``);
@@ -85,10 +87,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
+import math
 
 import numpy as np
 from numpy.typing import NDArray
 
+from joint_fdi.core.angle_bound import FLOOR_A as ANGLE_FLOOR_A
 from joint_fdi.core.signals import (
     CHANGE_BASE_INDEX, GROUP_NAMES, NOISE_RESIDUALS, R_CUSUM0, R_GLR0, RESIDUAL_INDEX, RESIDUALS,
     Availability, residual_groups,
@@ -157,6 +161,22 @@ _POSITION_TESTS = np.array([RESIDUAL_INDEX[n] for n in (
 _TORQUE_JUMP = RESIDUAL_INDEX['sig_jump_tau_j']
 #: the largest gap between two samples that counts as time of a pattern (s)
 _MAX_STEP_S = 0.01
+#: the current sum's four members: a sum flag with no line named by the flags
+_SUM_ALONE = 'current_sensor_1|current_sensor_2|current_sensor_3|inverter_motor'
+#: the sum's line: the delta's line currents sum to zero, so do the line-current observer's
+#: predictions, and the three observer residuals sum to (minus) the measured sum exactly.  A
+#: reading error of one line lives in that line's residual alone; a side current leaves by one
+#: terminal, i.e. in one line.  The line whose residual carries at least SUM_LINE_SHARE of the
+#: sum's mean, the others at most SUM_LINE_OTHER each, over SUM_LINE_S of the sum's flags,
+#: names that line (its current sensor, or a current leaving by its terminal).  In the campaign
+#: (every run whose sum flagged): offsets, drifts, holds, stuck bits and calibration errors of
+#: line 1 and side currents of terminal a named line 1, never another line; zero-mean errors
+#: (noise, peaks) and winding shorts mostly name none
+SUM_LINE_SHARE = 0.6
+SUM_LINE_OTHER = 0.3
+SUM_LINE_S = 0.02
+_SUM = RESIDUAL_INDEX['lim_i_sum']
+_OBS_LINES = np.array([RESIDUAL_INDEX[n] for n in ('obs_i1', 'obs_i2', 'obs_i3')])
 #: what an unbalanced line-current pattern exonerates, and the sets it may take them from
 _BALANCED_SOURCES = ('motor_encoder', 'bus_voltage_sensor')
 _DRIVE_SIDE = {'current_sensor_1', 'current_sensor_2', 'current_sensor_3', 'inverter_motor',
@@ -456,8 +476,9 @@ def _current_sum_suspect(f: tuple) -> str:
         return 'inverter_motor'
     if any(obs_i):
         return 'current_sensor_' + '123'[int(np.argmax(obs_i))]
-    # the sum alone: one of its three readings, or a current that leaves the delta
-    return 'current_sensor_1|current_sensor_2|current_sensor_3|inverter_motor'
+    # the sum alone: one of its three readings, or a current that leaves the delta (the
+    # Isolator names the line from the observer residuals' values: SUM_LINE_SHARE)
+    return _SUM_ALONE
 
 
 def _position_suspect(f: tuple) -> str:
@@ -672,6 +693,16 @@ class Isolator:
         self._link_only_s = 0.0
         self._position_seen = False
         self._t_last: float | None = None
+        #: the line-current observer residuals summed over the current sum's flags since the
+        #: flags began (times dt), how long, and this sample's residuals (None: not given)
+        self._sum_lines = np.zeros(3)
+        self._sum_s = 0.0
+        self._r_now: NDArray[np.float64] | None = None
+        #: this sample's bound on a rotor-angle error's observer residual (A,
+        #: :mod:`joint_fdi.core.angle_bound`), and whether a residual passed it since the flags
+        #: began (the motor encoder is then exonerated)
+        self._bound_now = np.inf
+        self._angle_out = False
 
     def _instant(self, flags, valid) -> str:
         if valid is not None:
@@ -718,6 +749,7 @@ class Isolator:
         self._track(t, not held or t > self._until)
         if self._unbalanced():
             held, s = self._balanced_out(t, held, s)
+        held, s = self._sum_line(t, held, s)
         if self._raw == SPRING_ONLY and not self._jolt and (
                 not held or t > self._until or 'link_encoder' in members(held)):
             # only the spring relation fails, and neither has the joint torque jolted nor
@@ -778,6 +810,10 @@ class Isolator:
                 # of them cannot cause exonerates every one: what is left to explain the flags
                 # is the joint itself (the motion changed)
                 v = self._widen('mechanics')
+            elif self._angle_out and members(v) == ('motor_encoder',):
+                # the rule named theta_m alone, but an observer residual passed what its angle
+                # error could make: the line currents' other sources, the drive first
+                v = self._widen('inverter_motor')
             self._verdict = v
             self._held_raw = _without(self._held_raw, self._exonerated)
         if self._model and not self._spectral_only and self._verdict \
@@ -797,13 +833,46 @@ class Isolator:
             self._link_only_s = 0.0
             self._position_seen = False
             self._t_last = None
+            self._sum_lines[:] = 0.0
+            self._sum_s = 0.0
+            self._angle_out = False
         dt = 0.0 if self._t_last is None else min(max(t - self._t_last, 0.0), _MAX_STEP_S)
         self._t_last = t
         self._jolt = self._jolt or self._jolt_now
         self._lines += dt * np.asarray(self._lines_now)
         if self._f_now:
             self._lines_seen |= np.asarray(_obs_i(self._f_now), dtype=bool)
+            if self._f_now[_SUM] and self._r_now is not None and self._line_observer:
+                lines = self._r_now[_OBS_LINES]
+                if np.all(np.isfinite(lines)):
+                    self._sum_lines += dt * lines
+                    self._sum_s += dt
         self._exonerate(dt)
+
+    def _sum_line(self, t: float, held: str, s: str) -> tuple[str, str]:
+        """The held and the instant verdict, the current sum alone narrowed to its line.
+
+        See :data:`SUM_LINE_SHARE`: the line whose observer residual carries the sum -- its
+        current sensor, or a current that leaves the delta by its terminal (the drive), most
+        suspected first.  The sum's four members held from the flags' first samples narrow
+        with it (the same evidence, resolved).
+        """
+        if self._raw != _SUM_ALONE or self._sum_s < SUM_LINE_S:
+            return held, s
+        total = float(self._sum_lines.sum())
+        if total == 0.0:
+            return held, s
+        share = self._sum_lines / total
+        k = int(np.argmax(share))
+        if share[k] < SUM_LINE_SHARE or np.delete(np.abs(share), k).max() > SUM_LINE_OTHER:
+            return held, s
+        # (the structure adds the current that leaves by that line's terminal: the drive)
+        self._raw = f'current_sensor_{k + 1}'
+        s = self._widen(self._raw)
+        if held and t <= self._until and self._held_raw == _SUM_ALONE:
+            held = self._verdict = s
+            self._held_raw = self._raw
+        return held, s
 
     def _balanced_out(self, t: float, held: str, s: str) -> tuple[str, str]:
         """The held and the instant verdict without the balanced error sources.
@@ -847,6 +916,13 @@ class Isolator:
             self._link_only_s += dt
             if self._link_only_s >= LINK_SIDE_S:
                 self._exonerated |= {'link_encoder', 'motor_encoder'}
+        if any(self._lines_now) and self._r_now is not None and math.isfinite(self._bound_now):
+            # a line-current observer residual larger than any rotor-angle error could make at
+            # the motor's speed (the speed bounded through the spring, without theta_m)
+            lines = np.abs(self._r_now[_OBS_LINES])
+            if np.nanmax(lines) > max(self._bound_now, ANGLE_FLOOR_A):
+                self._exonerated.add('motor_encoder')
+                self._angle_out = True
         if fa[_TORQUE_JUMP]:
             # the joint torque is a spring's and cannot jump: a jump of its reading is the
             # reading's own or the transmission's (a break, a slip over a tooth), not an
@@ -867,8 +943,17 @@ class Isolator:
             return verdict
         return SEP.join(keep)
 
-    def step(self, t: float, flags: NDArray[np.bool_], valid=None) -> str:
-        """Verdict at time ``t`` for one flag vector (``valid``: one flag per signal group)."""
+    def step(self, t: float, flags: NDArray[np.bool_], valid=None, residuals=None,
+             angle_bound: float = np.inf) -> str:
+        """Verdict at time ``t`` for one flag vector (``valid``: one flag per signal group).
+
+        ``residuals``: this sample's residual values (the current sum's line and the angle
+        bound need the line-current observer's; None: the rules on the flags alone);
+        ``angle_bound``: the largest observer residual a rotor-angle error could make now
+        (A, :class:`joint_fdi.core.angle_bound.AngleBound`; inf: none excluded).
+        """
+        self._r_now = None if residuals is None else np.asarray(residuals)
+        self._bound_now = float(angle_bound)
         s = self._instant(flags, valid)
         if s:
             self._update(t, s)
@@ -876,8 +961,12 @@ class Isolator:
             self._verdict = ''
         return self._verdict
 
-    def run(self, t: NDArray[np.float64], flags: NDArray[np.bool_], valid=None) -> list:
-        """Verdicts of every row (rows without flags or gaps are skipped quickly)."""
+    def run(self, t: NDArray[np.float64], flags: NDArray[np.bool_], valid=None,
+            residuals=None, angle_bound=None) -> list:
+        """Verdicts of every row (rows without flags or gaps are skipped quickly).
+
+        ``residuals``: (n, N_RES) residual values, ``angle_bound`` (n,), as for :meth:`step`.
+        """
         out = [''] * len(t)
         active = flags.any(axis=1)
         if valid is not None:
@@ -885,6 +974,8 @@ class Isolator:
         last = 0
         for j in np.flatnonzero(active):
             self._fill(out, t, last, j)
+            self._r_now = None if residuals is None else np.asarray(residuals[j])
+            self._bound_now = np.inf if angle_bound is None else float(angle_bound[j])
             s = self._instant(flags[j], None if valid is None else valid[j])
             if s:
                 self._update(t[j], s)

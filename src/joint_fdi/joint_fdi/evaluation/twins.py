@@ -26,16 +26,23 @@ by residual after the onset, each residual in its own run's thresholds (the FDI'
 calibrated on fault-free runs, widened by the model's tolerances where the motion does not
 resolve them): the **distance** at a sample is the largest ``|r_fault / thr_fault -
 r_twin / thr_twin|`` over the enabled residuals.  While it stays below 1 no residual differs
-between the two runs by a threshold, so no decision on these residuals names ``T`` alone
-without naming ``M`` alone for the twin.  The pair is **indistinguishable at this size** when
-that lasts for more than half of the window after the onset (:func:`separation`): the
-campaign scores the verdict held longest, so an isolator that is never wrong on the twin names
-both in its scored verdict, whatever the structure allows for larger faults or richer motion.
+between the two runs by a threshold, so no test of the FDI (a residual against its threshold)
+tells them apart.  The pair is **indistinguishable at this size** when that lasts for more than
+half of the window after the onset (:func:`separation`): the campaign scores the verdict held
+longest, so an isolation on the tests' flags that is never wrong on the twin names both in its
+scored verdict, whatever the structure allows for larger faults or richer motion.
+
+That is the resolution of the FDI's tests, not a bound on every isolator: once a fault is
+detected, differences below the thresholds can still decide between the members where the
+model errors are common to both.  The current sum's line is one
+(:data:`joint_fdi.core.isolation.SUM_LINE_SHARE`: the three observer residuals sum to minus
+the measured sum exactly, so the line that carries it is named from sub-threshold values):
+before that rule, 4 of the 18 line twins were indistinguishable here, and the rule named the
+right line in them.
 
 A verdict counts *to the class at the fault's size* when every member outside the structural
 class is such an indistinguishable twin.  Members without a twin construction (e.g. the drive
-beside a torque reading) are never counted so.  This is an upper bound of what an isolator
-could still gain, not a replacement for the structural figure.
+beside a torque reading) are never counted so.
 """
 from __future__ import annotations
 
@@ -223,9 +230,9 @@ def separation(t: np.ndarray, onset_s: float, d: np.ndarray, idx: np.ndarray,
     ``together_s``: from the onset to that sample (the whole window when never);
     ``window_s``: from the onset to the end; ``indistinguishable``: together for more than
     half the window.  The campaign scores the verdict held longest after the onset
-    (:func:`joint_fdi.evaluation.campaign.records.summarize`), so for such a pair every
-    isolator that is never wrong on the twin holds a set with both for most of the window,
-    and its scored verdict names both.
+    (:func:`joint_fdi.evaluation.campaign.records.summarize`), so for such a pair an
+    isolation on the tests' flags that is never wrong on the twin holds a set with both for
+    most of the window, and its scored verdict names both.
     """
     tt = t[t >= onset_s - 1e-12]
     if tt.size == 0:
@@ -338,10 +345,11 @@ def tally(rows: Sequence[dict], counts: Mapping[str, Counter]) -> dict:
 
     Too-wide runs whose every extra member is an indistinguishable twin count to the class at
     the fault's size.  A run with *any* extra member an indistinguishable twin stays too wide
-    for every isolator that is never wrong on the twin: ``class_ceiling_pct`` is the class
-    figure with every other too-wide and no wrong verdict fixed (an upper bound: members
-    without a twin construction may be indistinguishable too).  Per (truth, member) pair: the
-    members, twins tried and indistinguishable.
+    for an isolation on the tests' flags that is never wrong on the twin:
+    ``class_ceiling_pct`` is the class figure with every other too-wide and no wrong verdict
+    fixed -- the ceiling of such an isolation (members without a twin construction may
+    be indistinguishable too), which rules on sub-threshold values may pass.  Per (truth,
+    member) pair: the members, twins tried and indistinguishable.
     """
     from joint_fdi.evaluation.report.plant_axes import plant_axis
     per: dict[str, dict] = {}

@@ -492,3 +492,63 @@ def test_a_reading_named_alone_and_proven_innocent_leaves_the_joint():
     _episode(jump, _flags('sig_jump_tau_j'))
     assert _episode(jump, _flags('obs_q', 'par_none', 'par_iso_q', 'par_iso_tau_j'),
                     1.001) == 'motor_encoder'
+
+
+def _sum_episode(lines, n, t0=1.0, dt=1e-3):
+    """Flags and residual rows of the current sum alone, the observer residuals ``lines``."""
+    t = t0 + dt * np.arange(n)
+    flags = np.tile(np.array(_flags('lim_i_sum')), (n, 1))
+    r = np.zeros((n, N_RES))
+    r[:, [RESIDUAL_INDEX[k] for k in ('obs_i1', 'obs_i2', 'obs_i3')]] = lines
+    r[:, RESIDUAL_INDEX['lim_i_sum']] = abs(sum(lines))
+    return t, flags, r
+
+
+@pytest.mark.parametrize('lines, expected', [
+    # the three observer residuals sum to minus the measured sum: one line carries it
+    ((-0.2, 0.01, -0.01), 'current_sensor_1|inverter_motor'),
+    ((0.003, 0.25, -0.02), 'current_sensor_2|inverter_motor'),
+    ((0.0, 0.05, 0.12), 'current_sensor_3|inverter_motor'),
+    # spread over two lines, or a share against the sum beside it: no line named
+    ((0.1, 0.1, 0.0), 'current_sensor_1|current_sensor_2|current_sensor_3|inverter_motor'),
+    ((0.2, -0.08, 0.0), 'current_sensor_1|current_sensor_2|current_sensor_3|inverter_motor'),
+])
+def test_the_line_that_carries_the_current_sum_is_named(lines, expected):
+    from joint_fdi.core.isolation import SUM_LINE_S
+    n = int(round(SUM_LINE_S / 1e-3)) + 5
+    t, flags, r = _sum_episode(lines, n)
+    av = availability(GROUP_NAMES)
+    iso = Isolator(av, hold_s=0.5)
+    got = [iso.step(ti, f, None, ri) for ti, f, ri in zip(t, flags, r)]
+    assert got[-1] == expected
+    # before SUM_LINE_S of the sum's flags: the sum's four members
+    assert got[0] == 'current_sensor_1|current_sensor_2|current_sensor_3|inverter_motor'
+    # run() gives step()'s verdicts; without the residual values the flags alone decide
+    assert Isolator(av, hold_s=0.5).run(t, flags, None, r) == got
+    assert Isolator(av, hold_s=0.5).run(t, flags)[-1] == \
+        'current_sensor_1|current_sensor_2|current_sensor_3|inverter_motor'
+    # a sum that stops and starts again begins a new count (the history resets)
+    iso.step(t[-1] + 1.0, np.array(_flags()))
+    assert iso.step(t[-1] + 1.0 + 1e-3, flags[0], None, r[0]) == \
+        'current_sensor_1|current_sensor_2|current_sensor_3|inverter_motor'
+
+
+def test_the_current_sum_of_a_simulated_line_offset_names_its_line():
+    """End to end: a 0.25 A offset of line 2's reading (the sum flags, no observer residual)
+    is named line 2 and its terminal's current; the FDI's verdicts equal a re-isolation from
+    the residuals as a campaign record keeps them."""
+    from joint_faults.schedule import Schedule
+    from joint_fdi.evaluation.simulated_runs import recording_from_sim, simulate_plant
+    from joint_sim.params import load_params
+    p = load_params(overrides={'trajectory.kind': 'prototype', 'sim.seed': 2})
+    sched = Schedule.from_dict({'faults': [{'id': 'x', 'kind': 'sensor_offset', 'target': 'i2',
+                                            'magnitude': 0.25, 'start_s': 0.5}]})
+    res, _ = simulate_plant(p, 'nominal', 1.2, sched)
+    rec = recording_from_sim(res)
+    core = FdiCore(load_fdi_params(), Thresholds.load(), rec.groups)
+    out = core.run_recording(rec)
+    after = [v for t, v in zip(out.t, out.verdict) if t > 0.5 and v]
+    assert after and max(set(after), key=after.count) == 'current_sensor_2|inverter_motor'
+    iso = Isolator(core.availability, spectral_window_s=core.isolator.spectral_window_s)
+    assert iso.run(out.t, out.flags, FdiCore._comm_ok(rec.valid, rec.comm_code),
+                   out.residuals.astype(np.float32)) == list(out.verdict)

@@ -1,12 +1,15 @@
 """Isolate a finished campaign again from its records: ``campaign_reisolate SRC --out DST``.
 
 The isolation (:class:`joint_fdi.core.isolation.Isolator`) uses only a run's flags, its
-per-group validity and communication codes, its signal groups and the residuals that ran --
-all stored in the run's record (``<id>.npz``).  So a change of the isolation rules or of the
-structural ambiguity table is scored on the same flags without simulating again: each summary
-of ``SRC/summaries.jsonl`` gets the verdict fields that :func:`records.summarize` derives from
-the new verdicts (``verdict``, ``verdict_changes``, ``verdict_changes_dropped``); everything
-else (detection, delays, observability, identification) is the flags', unchanged.
+per-group validity and communication codes, its signal groups, the residuals that ran and
+the line-current observer's residual values and the readings of theta_m, q and tau_J (the
+angle bound, :mod:`joint_fdi.core.angle_bound`) -- all stored in the run's record
+(``<id>.npz``; the FDI hands the isolator these values as the record keeps them, float32).
+So a change of the isolation rules or of the structural ambiguity table is scored on the same
+flags without simulating again: each summary of ``SRC/summaries.jsonl`` gets the verdict
+fields that :func:`records.summarize` derives from the new verdicts (``verdict``,
+``verdict_changes``, ``verdict_changes_dropped``); everything else (detection, delays,
+observability, identification) is the flags', unchanged.
 
 ``DST`` gets ``summaries.jsonl`` (each ``record`` the absolute path of ``SRC``'s record) and
 ``campaign.json`` (``SRC``'s, with ``reisolated_from``), so ``campaign_report DST`` reports it.
@@ -41,8 +44,16 @@ def _shipped() -> tuple[tuple[str, ...], np.ndarray]:
     return unfed_readings(load_fdi_params()), Thresholds.load(None).fixed_mask()
 
 
+@lru_cache(maxsize=1)
+def _shipped_params():
+    """The shipped FDI parameters (the campaign's nominal FDI model)."""
+    from joint_fdi.core.params import load_fdi_params
+    return load_fdi_params()
+
+
 def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
     """``(per-sample verdicts, verdict fields of the summary)`` of one record, isolated anew."""
+    from joint_fdi.core.angle_bound import AngleBound
     from joint_fdi.core.detector import FdiCore
     from joint_fdi.core.isolation import Isolator
     from joint_fdi.core.signals import Availability
@@ -52,6 +63,8 @@ def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
             n_res = int(z['n_residuals'])
             t = z['t']
             flags = np.unpackbits(z['flags'], axis=1, count=n_res).astype(bool)
+            residuals = z['residuals'] if 'residuals' in z.files else None
+            u = z['u'] if 'u' in z.files else None
             names = tuple(str(n) for n in z['residual_names']) \
                 if 'residual_names' in z.files else None
             valid, code = z['valid'], z['comm_code']
@@ -63,23 +76,32 @@ def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
     except KeyError as err:
         raise CampaignError(f'{path} is not a campaign record (no {err.args[0]!r})') from None
     flags = _by_name(flags, names, path)
+    if residuals is not None:
+        residuals = _by_name(residuals, names, path, fill=np.nan)
     # the motor current as the campaign's FDI takes it (current_source auto)
     current = 'line' if 'line_currents' in groups else 'iq' if 'i_q' in groups else ''
     # the campaign's FDI model (nominal or commissioned from it): the shipped parameters'
     # control structure and the shipped thresholds' fixed ones
     iso = Isolator(Availability(groups=groups, current=current, enabled=enabled, missing={}),
                    unfed=_shipped()[0], fixed=_shipped()[1])
-    verdict = iso.run(np.asarray(t, np.float64), flags, FdiCore._comm_ok(valid, code))
+    bound = None
+    if u is not None:
+        params = _shipped_params()
+        bound = AngleBound(params, params.bemf_table(), groups,
+                           'obs_i1' in enabled).run(t, u, valid)
+    verdict = iso.run(np.asarray(t, np.float64), flags, FdiCore._comm_ok(valid, code),
+                      residuals, bound)
     s = summarize(sc, t, flags, verdict, code, groups, enabled)
     return verdict, {k: s[k] for k in VERDICT_FIELDS}
 
 
-def _by_name(flags: np.ndarray, names: tuple[str, ...] | None, path) -> np.ndarray:
-    """A record's flags in the current residual order.
+def _by_name(flags: np.ndarray, names: tuple[str, ...] | None, path,
+             fill: float | bool = False) -> np.ndarray:
+    """A record's flags (or residual values) in the current residual order.
 
     A record of an older residual set (a residual added since) is mapped by name: a residual it
-    lacks did not run (it is not among the record's enabled ones) and never flags.  One this
-    FDI no longer has cannot be placed: an error.
+    lacks did not run (it is not among the record's enabled ones): it never flags, its value is
+    ``fill``.  One this FDI no longer has cannot be placed: an error.
     """
     from joint_fdi.core.signals import N_RES, RESIDUAL_INDEX, RESIDUAL_NAMES
     if names is None or names == RESIDUAL_NAMES:
@@ -91,7 +113,7 @@ def _by_name(flags: np.ndarray, names: tuple[str, ...] | None, path) -> np.ndarr
         raise CampaignError(f'{path}: residual {gone[0]!r} is not one of this FDI\'s')
     if len(names) != flags.shape[1]:
         raise CampaignError(f'{path}: {len(names)} residual names for {flags.shape[1]} flags')
-    out = np.zeros((flags.shape[0], N_RES), dtype=bool)
+    out = np.full((flags.shape[0], N_RES), fill, dtype=flags.dtype)
     out[:, [RESIDUAL_INDEX[n] for n in names]] = flags
     return out
 

@@ -511,11 +511,12 @@ def twins_section(doc: dict | None) -> list[str]:
            '(the twin, closed loop, same noise). A twin is *indistinguishable* when no residual '
            'differs from the fault\'s by a threshold (each run in its own thresholds) for more '
            f"than half the window after the onset (limit {_num(doc.get('limit', ''))}). "
-           'Members without a twin construction never count so: the figure at the fault\'s '
-           'size is what an isolator could at most reach with these residuals, not a target.',
-           'A run with *any* extra member an indistinguishable twin stays too wide for every '
-           'isolator that is never wrong on the twin: the ceiling is the class figure with every '
-           'other too-wide and every wrong verdict fixed (an upper bound).',
+           'Members without a twin construction never count so. A run with *any* extra member '
+           'an indistinguishable twin stays too wide for an isolation on the tests\' flags that '
+           'is never wrong on the twin: the ceiling is the class figure with every other too-'
+           'wide and every wrong verdict fixed. It is the resolution of the tests, not a bound '
+           'on every isolator: rules on values below the thresholds (the current sum\'s line) '
+           'may pass it.',
            '', '| plant axis | detected | to the class | too wide | every extra member an '
            'indistinguishable twin | to the class at the fault\'s size | one extra member an '
            'indistinguishable twin | ceiling to the class |',
