@@ -58,39 +58,41 @@ def new_state() -> NDArray[np.float64]:
 
 
 @numba.njit(cache=True)
+def bound_one(st, t, th, q, tj, ok, coef, n_gear, k_inv, window_s) -> float:
+    """The bound (A) at one sample; ``ok``: theta_m, q and tau_J valid there."""
+    if ok == 0 or not (math.isfinite(th) and math.isfinite(q) and math.isfinite(tj)):
+        st[_S_T] = st[_S_TH] = st[_S_QS] = np.nan
+        st[_S_COUNT] = 0.0
+        return np.inf
+    qs = q + tj * k_inv
+    dt = t - st[_S_T]
+    if not (dt > 0.0):               # the first sample (NaN) or a time that went back
+        w = np.inf
+    else:
+        w = max(abs(th - st[_S_TH]), n_gear * abs(qs - st[_S_QS])) / dt
+    st[_S_T], st[_S_TH], st[_S_QS] = t, th, qs
+    head = int(st[_S_HEAD])
+    st[_S_BUF + 2 * head] = t
+    st[_S_BUF + 2 * head + 1] = w
+    st[_S_HEAD] = (head + 1) % CAPACITY
+    count = min(int(st[_S_COUNT]) + 1, CAPACITY)
+    st[_S_COUNT] = count
+    wmax = 0.0
+    for j in range(count):
+        i = (head - j) % CAPACITY
+        if st[_S_BUF + 2 * i] < t - window_s:
+            return coef * wmax
+        wmax = max(wmax, st[_S_BUF + 2 * i + 1])
+    if count == CAPACITY:
+        return np.inf                # the window holds more samples than the buffer
+    return coef * wmax
+
+
+@numba.njit(cache=True)
 def bound_run(st, t, th, q, tj, ok, coef, n_gear, k_inv, window_s, out) -> None:
-    """The bound (A) for each sample of ``t``; ``ok[k]``: theta_m, q and tau_J valid there."""
+    """:func:`bound_one` for each sample of ``t``, into ``out``."""
     for k in range(t.shape[0]):
-        if ok[k] == 0 or not (math.isfinite(th[k]) and math.isfinite(q[k])
-                              and math.isfinite(tj[k])):
-            st[_S_T] = st[_S_TH] = st[_S_QS] = np.nan
-            st[_S_COUNT] = 0.0
-            out[k] = np.inf
-            continue
-        qs = q[k] + tj[k] * k_inv
-        dt = t[k] - st[_S_T]
-        if not (dt > 0.0):           # the first sample (NaN) or a time that went back
-            w = np.inf
-        else:
-            w = max(abs(th[k] - st[_S_TH]), n_gear * abs(qs - st[_S_QS])) / dt
-        st[_S_T], st[_S_TH], st[_S_QS] = t[k], th[k], qs
-        head = int(st[_S_HEAD])
-        st[_S_BUF + 2 * head] = t[k]
-        st[_S_BUF + 2 * head + 1] = w
-        st[_S_HEAD] = (head + 1) % CAPACITY
-        count = min(int(st[_S_COUNT]) + 1, CAPACITY)
-        st[_S_COUNT] = count
-        wmax = 0.0
-        covered = False
-        for j in range(count):
-            i = (head - j) % CAPACITY
-            if st[_S_BUF + 2 * i] < t[k] - window_s:
-                covered = True
-                break
-            wmax = max(wmax, st[_S_BUF + 2 * i + 1])
-        if not covered and count == CAPACITY:
-            wmax = np.inf            # the window holds more samples than the buffer
-        out[k] = coef * wmax
+        out[k] = bound_one(st, t[k], th[k], q[k], tj[k], ok[k], coef, n_gear, k_inv, window_s)
 
 
 class AngleBound:
@@ -131,6 +133,10 @@ class AngleBound:
         return out
 
     def step(self, t: float, u, valid) -> float:
-        """The bound (A) of one sample."""
-        return float(self.run(np.array([t], np.float64), np.asarray(u)[None, :],
-                              np.asarray(valid)[None, :])[0])
+        """The bound (A) of one sample (the same arithmetic as :meth:`run`)."""
+        if not self.enabled:
+            return np.inf
+        ok = 1 if valid[G_THM] and valid[G_Q] and valid[G_TJ] else 0
+        return bound_one(self.state, float(t), float(np.float32(u[IN_THETA_M])),
+                         float(np.float32(u[IN_Q])), float(np.float32(u[IN_TAU_J])), ok,
+                         self.coef, self.n_gear, self.k_inv, self.window_s)
