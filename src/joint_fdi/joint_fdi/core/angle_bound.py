@@ -35,8 +35,11 @@ from numpy.typing import NDArray
 
 from joint_fdi.core.signals import G_THM, G_TJ, G_Q, IN_Q, IN_TAU_J, IN_THETA_M
 
-#: the bound a residual must pass, in units of the largest residual an angle error can make
-#: (covers the magnet constant's +2 % and a winding colder than the model's, -20 %)
+#: the bound a residual must pass, in units of the largest residual an angle error can make.
+#: The bound is tight: the campaign's theta_m drifts and shifts (angle errors of up to pi / p)
+#: reached 1.04 of it (the averaged winding model, the back-EMF table's harmonics), and the
+#: magnet constant may be 2 % above the model's; balanced shorts and closed switches lie at
+#: 0.9-2.9 of it, phase breaks mostly below 1.2, winding shorts below 0.2
 MARGIN = 1.5
 #: ... and in amperes (a residual that small is not evidence against anything)
 FLOOR_A = 1.0
