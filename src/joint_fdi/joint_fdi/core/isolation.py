@@ -41,10 +41,10 @@ A signal stream that is missing (dropped, late, silent, NaN) comes first: the ve
 ``comm:<group>`` -- the residuals that need it are not evaluated, and what the others flag may
 be the controller reacting to the missing signal (e.g. a silent motor encoder makes the link
 move).  The verdict is held for ``hold_s`` after the last flag or gap (a fault that flags
-intermittently stays isolated).  The rules use the flags and the validity, and one of them the
-line-current observer's residual values (which line carries the current sum,
+intermittently stays isolated).  The rules use the flags and the validity; two of them also
+read the line-current observer's residual values (which line carries the current sum,
 :data:`SUM_LINE_SHARE`; a residual no rotor-angle error could make at the motor's speed,
-:mod:`joint_fdi.core.angle_bound`); live and offline verdicts are identical.
+:mod:`joint_fdi.core.angle_bound`).  Live and offline verdicts are identical.
 
 **Verdicts are sets** (issue 14): a verdict names the smallest set of components consistent
 with the flags, most suspected first, joined by ``|`` (``'power_source|bus_voltage_sensor'``);
