@@ -70,8 +70,12 @@ ZETA = 1.0 / math.sqrt(2.0)      # Butterworth damping of the low-pass different
  P_VF_A00, P_VF_A01, P_VF_A10, P_VF_A11, P_VF_B0, P_VF_B1, P_VF_W,
  P_MF_A00, P_MF_A01, P_MF_A10, P_MF_A11, P_MF_B0, P_MF_B1, P_MF_W, P_KO, P_VREST,
  P_RLS_SPEED, P_FCL, P_FVL, P_CHG_AF, P_CHG_AS, P_RLS_CI,
- P_BUS_A, P_BUS_REF_A, P_BUS_SPREAD) = range(52)
-P_LEN = 52
+ P_BUS_A, P_BUS_REF_A, P_BUS_SPREAD, P_BUS_STILL) = range(53)
+P_LEN = 53
+#: the bus fit learns the model's own current error only while the reading lies within this
+#: many noise standard deviations of its reference (bus_voltage_noise_std_v): no deviation to
+#: attribute, so whatever error the currents show is the model's
+BUS_STILL_SIGMAS = 5.0
 TRACE_MAX = 256                  # PWM periods per sample the state can hold
 CURRENT_LINE = 1.0
 CURRENT_IQ = 2.0
@@ -115,7 +119,12 @@ S_IOBS_REF = S_RLS_E2 + 2        # line-current observer on the bus reference: i
 #: increments of d and r_ref, and d and r_ref per line of the previous sample
 S_BUS = S_IOBS_REF + 3
 S_BUS_INC = S_BUS + 5
-S_LEN = S_BUS_INC + 9
+#: the bus fit's model error (:func:`_bus_model_error`): the reference observer's
+#: sensitivities per branch to the magnet constant (3) and to the winding resistance (3), the
+#: response's sensitivity to the resistance (3), the windowed sums s.s, s.z, z.z, r.s, r.z
+#: over the samples where the reading stays at its reference (5), and how many they hold
+S_BUS_ERR = S_BUS_INC + 9
+S_LEN = S_BUS_ERR + 15
 #: operating point (dynamic thresholds): |dq^|, |ddq^|, |tau_J| (filtered), |dtheta_m / N| and
 #: the nearness to rest exp(-(dtheta_m / (N v_rest))^2), 1 at a velocity reversal, where the
 #: friction's presliding regime makes the model residuals largest
@@ -191,6 +200,7 @@ def parameter_vector(params: FdiParams, current_mode: float) -> NDArray[np.float
     pv[P_BUS_A] = -math.expm1(-t / pr.bus_fit_window_s)
     pv[P_BUS_REF_A] = -math.expm1(-t / pr.bus_reference_s)
     pv[P_BUS_SPREAD] = pr.bus_fit_spread
+    pv[P_BUS_STILL] = BUS_STILL_SIGMAS * m.bus_voltage_noise_std_v
     return pv
 
 
@@ -400,6 +410,8 @@ def _start(st, pv, x) -> None:
     st[S_BUS + 4] = st[S_PREV_UDC]
     for j in range(9):
         st[S_BUS_INC + j] = 0.0     # (the observers start on the measured currents: d = 0)
+    for j in range(15):
+        st[S_BUS_ERR + j] = 0.0
     _rls_init(st, S_RLS_K, k, 0.0, RLS_K_P0[0], RLS_K_P0[1])
     _rls_init(st, S_RLS_N, n, 0.0, RLS_N_P0[0], RLS_N_P0[1])
     st[S_PREV_HAS_TRACE] = 0.0
@@ -628,6 +640,7 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
     e_ab = ke * w_mean * table_lookup(table, th_mid)
     e_bc = ke * w_mean * table_lookup(table, th_mid - TWO_PI / 3.0)
     e_ca = ke * w_mean * table_lookup(table, th_mid + TWO_PI / 3.0)
+    em_ab, em_bc, em_ca = e_ab, e_bc, e_ca      # the period's mean back-EMF
     nsub = int(pv[P_NSUB])
     used_trace = 1 if nsub > 0 and st[S_PREV_HAS_TRACE] > 0.0 else 0
     # the same observer on the bus reference (a slow mean of the reading), for the bus fit
@@ -677,6 +690,20 @@ def fdi_step(  # noqa: C901,PLR0915 -- compiled per-sample kernel
     r[R_OBS_I1] = (x_ab - x_ca) - i1
     r[R_OBS_I1 + 1] = (x_bc - x_ab) - i2
     r[R_OBS_I1 + 2] = (x_ca - x_bc) - i3
+    # the reference observer's sensitivities (its own dynamics driven by the derivative of
+    # its input): to the magnet constant (-e, over the period at its mean speed and angle),
+    # to the winding resistance (-y); and the response's to the resistance (-d)
+    z = S_BUS_ERR
+    oa, ob = pv[P_OBS_A], pv[P_OBS_B]
+    st[z] = oa * st[z] - ob * em_ab
+    st[z + 1] = oa * st[z + 1] - ob * em_bc
+    st[z + 2] = oa * st[z + 2] - ob * em_ca
+    st[z + 3] = oa * st[z + 3] - ob * y_ab
+    st[z + 4] = oa * st[z + 4] - ob * y_bc
+    st[z + 5] = oa * st[z + 5] - ob * y_ca
+    st[z + 6] = oa * st[z + 6] - ob * (x_ab - y_ab)
+    st[z + 7] = oa * st[z + 7] - ob * (x_bc - y_bc)
+    st[z + 8] = oa * st[z + 8] - ob * (x_ca - y_ca)
     _bus_fit(st, pv, r, udc - uref, x_ab - y_ab, x_bc - y_bc, x_ca - y_ca,
              (y_ab - y_ca) - i1, (y_bc - y_ab) - i2, (y_ca - y_bc) - i3)
     st[S_PREV_THM] = thm
@@ -731,6 +758,43 @@ def _share(sdd: float, snd: float, snn: float, spread: float) -> tuple:
 
 
 @numba.njit(cache=True, error_model='numpy')
+def _bus_model_error(st, pv, dev, r1, r2, r3) -> tuple:
+    """The reference observer's own error as ``c s + k z``: the model's errors ``(c, k)``.
+
+    A winding of another resistance than the model's (by ``c`` ohm) moves the observer's
+    currents by ``c s`` (``s``: its sensitivity to the resistance, its own dynamics driven by
+    minus its currents), a magnet of another strength (by the share ``k``) by ``k z`` (``z``:
+    driven by minus the back-EMF).  At low speed the first has the very shape of a bus
+    response (currents duty x U / R): fitted as one, a warm winding turns a reading error into
+    a real change of the bus.  Both are learnt by least squares over the samples where the
+    reading stays within ``P_BUS_STILL`` of its reference (a running mean, then the fit's own
+    window: the sensitivities are first order, so the errors are learnt where the joint
+    is), and held while it deviates: a constant of the joint does not change with the
+    reading.  ``k`` only once the back-EMF's response is independent of the currents' (the
+    motor has moved); neither before any such sample.
+    """
+    e = S_BUS_ERR
+    z1, z2, z3 = st[e] - st[e + 2], st[e + 1] - st[e], st[e + 2] - st[e + 1]
+    s1, s2, s3 = st[e + 3] - st[e + 5], st[e + 4] - st[e + 3], st[e + 5] - st[e + 4]
+    n = e + 9
+    if abs(dev) <= pv[P_BUS_STILL]:
+        st[n + 5] += 1.0
+        b = max(1.0 / st[n + 5], pv[P_BUS_A])
+        st[n] += b * (s1 * s1 + s2 * s2 + s3 * s3 - st[n])
+        st[n + 1] += b * (s1 * z1 + s2 * z2 + s3 * z3 - st[n + 1])
+        st[n + 2] += b * (z1 * z1 + z2 * z2 + z3 * z3 - st[n + 2])
+        st[n + 3] += b * (r1 * s1 + r2 * s2 + r3 * s3 - st[n + 3])
+        st[n + 4] += b * (r1 * z1 + r2 * z2 + r3 * z3 - st[n + 4])
+    sss, ssz, szz, srs, srz = st[n], st[n + 1], st[n + 2], st[n + 3], st[n + 4]
+    if not sss > 0.0:
+        return 0.0, 0.0
+    det = sss * szz - ssz * ssz
+    if not det > 1e-6 * sss * szz:
+        return srs / sss, 0.0
+    return (srs * szz - srz * ssz) / det, (srz * sss - srs * ssz) / det
+
+
+@numba.njit(cache=True, error_model='numpy')
 def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     """est_u_dc, est_u_bus: which share of the bus reading's deviation the currents confirm.
 
@@ -740,7 +804,12 @@ def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     the measured currents are the reference observer's plus ``a`` times that response: the
     windowed least-squares fit of ``r_ref + a d = 0`` over the three line currents (``r1..r3``:
     reference observer minus measured) gives ``a^`` (1: the bus changed, as read -- the power
-    source; 0: the currents show none of it -- the reading is wrong).  Each share counts only
+    source; 0: the currents show none of it -- the reading is wrong).  The fit of the levels
+    takes the model's own error out of ``r_ref`` first, and the response as a winding of that
+    resistance gives it (:func:`_bus_model_error`, learnt while the reading stays at its
+    reference): at low speed a warm winding's error has the shape of a bus response, and a
+    copy of the model with another resistance (the adaptive thresholds' tolerance terms)
+    would otherwise read a reading error as a change of the bus.  Each share counts only
     beyond ``P_BUS_SPREAD`` times the fit's spread ``w`` = sqrt(unexplained / explained energy)
     (in units of the share), as a share of at most all of the deviation, and is scaled by the
     RMS deviation: est_u_dc = (min(|1 - a^|, 1) - w)+ dev_rms, est_u_bus = (min(a^, 1) - w)+
@@ -755,9 +824,19 @@ def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     """
     a = pv[P_BUS_A]
     l1, l2, l3 = d_ab - d_ca, d_bc - d_ab, d_ca - d_bc      # the response per line current
-    st[S_BUS] += a * (l1 * l1 + l2 * l2 + l3 * l3 - st[S_BUS])
-    st[S_BUS + 1] += a * (r1 * l1 + r2 * l2 + r3 * l3 - st[S_BUS + 1])
-    st[S_BUS + 2] += a * (r1 * r1 + r2 * r2 + r3 * r3 - st[S_BUS + 2])
+    # the model's own current error, learnt where the reading stays at its reference: the
+    # currents' error without it, and the response of a winding of the resistance learnt
+    e = S_BUS_ERR
+    c, kz = _bus_model_error(st, pv, dev, r1, r2, r3)
+    g1 = r1 - c * (st[e + 3] - st[e + 5]) - kz * (st[e] - st[e + 2])
+    g2 = r2 - c * (st[e + 4] - st[e + 3]) - kz * (st[e + 1] - st[e])
+    g3 = r3 - c * (st[e + 5] - st[e + 4]) - kz * (st[e + 2] - st[e + 1])
+    h1 = l1 - c * (st[e + 6] - st[e + 8])
+    h2 = l2 - c * (st[e + 7] - st[e + 6])
+    h3 = l3 - c * (st[e + 8] - st[e + 7])
+    st[S_BUS] += a * (h1 * h1 + h2 * h2 + h3 * h3 - st[S_BUS])
+    st[S_BUS + 1] += a * (g1 * h1 + g2 * h2 + g3 * h3 - st[S_BUS + 1])
+    st[S_BUS + 2] += a * (g1 * g1 + g2 * g2 + g3 * g3 - st[S_BUS + 2])
     st[S_BUS + 3] += a * (dev * dev - st[S_BUS + 3])
     # the same fit on the increments: a fast deviation (noise, a spike, the moment of a step)
     # against the currents' smooth model errors (a warm winding, a weaker magnet), which the

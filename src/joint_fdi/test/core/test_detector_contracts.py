@@ -148,6 +148,12 @@ def _flags(*names):
      'link_encoder|mechanics'),
     (('obs_q', 'par_none', 'par_iso_q', 'par_iso_theta_m', 'lim_tau_j'), 'torque_sensor'),
     (('obs_i2',), 'current_sensor_2|bus_voltage_sensor|motor_encoder'),
+    # a balance through the measured tau_J fails, the one with tau_J replaced holds, and the
+    # reading jumped or left its range: the torque sensor too, not the mechanics alone
+    (('par_iso_q', 'lim_tau_j', 'sig_jump_tau_j'), 'mechanics|torque_sensor'),
+    (('par_iso_q', 'lim_tau_j'), 'mechanics|torque_sensor'),
+    (('par_iso_q', 'par_iso_tau_j', 'lim_tau_j'), 'mechanics'),
+    (('par_iso_q',), 'mechanics'),
     # the bus fit: the currents show none of the reading's deviation, or all of it; the
     # reading's own checks need not flag (the fit resolves a tenth of a volt)
     (('lim_u_dc', 'est_u_dc'), 'bus_voltage_sensor'),
@@ -313,6 +319,30 @@ def test_two_evidence_sets_in_a_row_narrow_to_what_they_share():
         'current_sensor_2|inverter_motor'
     assert iso3.step(1.1, np.array(_flags('par_none', 'par_iso_q', 'par_iso_tau_j',
                                           'par_iso_theta_m'))) != 'inverter_motor'
+
+
+def test_one_line_then_another_is_the_drive_or_the_encoder_never_the_encoder_alone():
+    """A phase break: one observer current off, then the other line of that winding.  Each
+    line's pattern is also the drive's (the structure adds a current that leaves by its
+    terminal), so what they share holds it too (the rules' sets alone narrowed to the motor
+    encoder: a wrong verdict)."""
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    iso.step(1.0, np.array(_flags('obs_i2')))
+    v = iso.step(1.01, np.array(_flags('obs_i1')))
+    assert {'inverter_motor', 'motor_encoder'} <= set(members(v))
+
+
+def test_one_line_then_the_spring_relation_is_the_motor_encoder():
+    """A drifting theta_m: the observer takes its angle, so one line moves first; then q^ - q
+    fails without a parity pattern (the spring relation's readings, or the spring).  Of the
+    first set only the motor encoder breaks the spring relation: one fault explains both."""
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert 'inverter_motor' in members(iso.step(1.0, np.array(_flags('obs_i1'))))
+    assert iso.step(1.05, np.array(_flags('obs_q'))) == 'motor_encoder'
+    # the spring relation alone names what the tests cannot tell apart: no intersection
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    iso.step(1.0, np.array(_flags('obs_i1')))
+    assert iso.step(1.05, np.array(_flags('par_iso_tau_j'))) != 'motor_encoder'
 
 
 def test_the_spectra_after_a_motor_encoder_spike_stay_its_consequence():

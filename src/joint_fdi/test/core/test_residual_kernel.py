@@ -363,6 +363,30 @@ def test_bus_fit_tells_a_real_bus_drop_from_a_reading_error():
     np.testing.assert_allclose(r[after, RI['est_u_bus']], 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize('step_v', [-6.0, 6.0])
+def test_bus_fit_tells_a_reading_error_from_a_warm_winding(step_v):
+    """At rest the currents are duty x U / R: a winding 25 % warmer than the FDI's model makes
+    the observer's currents 25 % too large all the time, which is the very shape of a bus
+    response -- a reading error of -12 V would be one.  A constant resistance cannot change
+    with the reading, so the fit takes the currents' error before the deviation as the
+    model's: a reading that steps off a steady bus is the reading (est_u_dc the deviation,
+    est_u_bus 0) in either direction, and a real step of the bus is the bus."""
+    fp = _params(stiffness_a2_nm_per_rad3=0.0, stiffness_a3_nm_per_rad5=0.0)
+    u0 = fp.model.bus_voltage_v
+    n, k0 = 1500, 800
+    step = np.where(np.arange(n) >= k0, step_v, 0.0)
+    warm = 1.25 * fp.model.resistance_ohm
+    after = slice(k0 + 200, n)
+    r, pv = _bus_case(fp, np.full(n, u0), u0 + step, resistance_ohm=warm)
+    rms = _deviation_rms(pv, u0 + step)
+    np.testing.assert_allclose(r[after, RI['est_u_dc']], rms[after], rtol=0.02)
+    np.testing.assert_allclose(r[after, RI['est_u_bus']], 0.0, atol=1e-12)
+    # (the winding's time constant is not the model's either: a share of 1 % is left)
+    r, pv = _bus_case(fp, u0 + step, u0 + step, resistance_ohm=warm)
+    np.testing.assert_allclose(r[after, RI['est_u_bus']], rms[after], rtol=0.02)
+    assert np.all(r[after, RI['est_u_dc']] < 0.01 * rms[after])
+
+
 def test_bus_fit_resolves_a_noisy_bus_on_a_warm_winding():
     """The winding 25 % warmer than the FDI's model: the currents are 20 % off the observer's
     all the time, far more than their response to 2 V of bus noise, so the fit of the levels
