@@ -739,6 +739,12 @@ class Isolator:
             # motor-side balance that would see the joint itself jolt or shake does not run
             # (disabled, e.g. by a commissioning): the joint stays a suspect
             s = 'torque_sensor|mechanics'
+        elif s == 'inverter_motor' and not self._motor_balance and not any(_obs_i(f)):
+            # a current or motor-torque limit, the currents' own observer quiet or off -- but
+            # the motor-side balance that tells a drive fault from a motor that sticks, blocks
+            # or drags does not run (disabled, e.g. by a commissioning): both push the current
+            # up, so the mechanics stays a suspect
+            s = 'inverter_motor|mechanics'
         self._raw = s
         return self._widen(s)
 

@@ -332,6 +332,19 @@ def test_one_line_then_another_is_the_drive_or_the_encoder_never_the_encoder_alo
     assert {'inverter_motor', 'motor_encoder'} <= set(members(v))
 
 
+def test_a_current_limit_without_the_motor_balance_keeps_the_mechanics():
+    """A current limit alone is the drive where the motor-side balance runs (a motor that
+    sticks or drags would fail it first); where a commissioning disabled it, a blocked motor
+    pushes the current up as a drive fault does: both stay suspects."""
+    from joint_fdi.core.detector import _without
+    limit = np.array(_flags('lim_i1'))
+    iso = Isolator(availability(GROUP_NAMES), hold_s=0.5)
+    assert 'mechanics' not in members(iso.step(1.0, limit))
+    no_balance = _without(availability(GROUP_NAMES), {'par_none': 'x'})
+    iso = Isolator(no_balance, hold_s=0.5)
+    assert members(iso.step(1.0, limit))[:2] == ('inverter_motor', 'mechanics')
+
+
 def test_one_line_then_the_spring_relation_is_the_motor_encoder():
     """A drifting theta_m: the observer takes its angle, so one line moves first; then q^ - q
     fails without a parity pattern (the spring relation's readings, or the spring).  Of the
