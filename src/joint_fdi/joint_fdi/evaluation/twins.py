@@ -18,6 +18,9 @@ faulty component         member                the twin
 ``mechanics``            ``torque_sensor``     (link friction) the reading errs by the extra
                                                link friction torque
 ``current_sensor_k``     ``current_sensor_j``  line j's reading errs as line k's did
+``link_encoder``         ``motor_encoder``     theta_m errs by -N times q's error (the spring
+                                               relation theta_m/N - q moves alike)
+``motor_encoder``        ``link_encoder``      q errs by -1/N times theta_m's error
 =======================  ====================  =============================================
 
 The reading's error is the evaluation's (the plant's true signals of the faulty run and of the
@@ -167,6 +170,26 @@ def _line_as_line(member: str) -> Callable:
     return build
 
 
+def _encoder_as_encoder(member: str) -> Callable:
+    """The other encoder errs so that the spring relation theta_m/N - q moves alike.
+
+    A q error ``e`` moves theta_m/N - q by ``-e``; a theta_m error of ``-N e`` does the same
+    (and the speeds likewise).  The controller and the motor-side balances see the two
+    differently: what that changes is what the twin measures.
+    """
+    def build(sc, faulty, free) -> TwinInputs | None:
+        from joint_sim.sensors import M_DQ, M_DTHETA_M, M_Q, M_THETA_M
+        n = float(faulty.params.mechanics.gear_ratio)
+        if member == 'motor_encoder':
+            return TwinInputs('theta_m errs by -N times the q reading error', reading_error={
+                M_THETA_M: -n * reading_error(faulty, free, 'q'),
+                M_DTHETA_M: -n * reading_error(faulty, free, 'dq')})
+        return TwinInputs('q errs by -1/N times the theta_m reading error', reading_error={
+            M_Q: -reading_error(faulty, free, 'theta_m') / n,
+            M_DQ: -reading_error(faulty, free, 'dtheta_m') / n})
+    return build
+
+
 #: (faulty component, member) -> the twin's inputs from the faulty and fault-free runs
 TWINS: dict[tuple[str, str], Callable] = {
     ('bus_voltage_sensor', 'power_source'): _bus_as_supply,
@@ -174,6 +197,8 @@ TWINS: dict[tuple[str, str], Callable] = {
     ('torque_sensor', 'mechanics'): _torque_as_load,
     ('mechanics', 'torque_sensor'): _friction_as_torque,
     **{(a, b): _line_as_line(b) for a in _LINES for b in _LINES if a != b},
+    ('link_encoder', 'motor_encoder'): _encoder_as_encoder('motor_encoder'),
+    ('motor_encoder', 'link_encoder'): _encoder_as_encoder('link_encoder'),
 }
 
 

@@ -151,6 +151,31 @@ def test_a_line_twin_moves_the_other_line():
         faulty, free) is None
 
 
+def test_an_encoder_twin_moves_the_spring_relation_alike(params):
+    """A q offset, and theta_m erring by -N times it: theta_m/N - q moves alike in both
+    runs (the readings as the FDI gets them), while the other reading stays true."""
+    fault = {'kind': 'sensor_offset', 'target': 'q', 'magnitude': 0.002}
+    faulty, free, inputs = _pair(params, fault, ('link_encoder', 'motor_encoder'))
+    twin = simulate(params, DURATION_S, faults=T.TwinHooks(params, inputs))
+    n = params.mechanics.gear_ratio
+    after = free.t >= ONSET_S + 0.01
+    spring = {name: res.measured['theta_m'] / n - res.measured['q']
+              for name, res in (('faulty', faulty), ('twin', twin), ('free', free))}
+    moved = spring['faulty'][after] - spring['free'][after]
+    np.testing.assert_allclose(moved, -0.002, atol=2e-4)
+    np.testing.assert_allclose(spring['twin'][after] - spring['free'][after], moved, atol=4e-4)
+    # the twin's q is the plant's, its theta_m carries the error
+    np.testing.assert_allclose(twin.measured['q'][after] - twin.true['q'][after],
+                               free.measured['q'][after] - free.true['q'][after], atol=2e-4)
+    back = T.TWINS[('motor_encoder', 'link_encoder')]
+    fault_m = {'kind': 'sensor_offset', 'target': 'theta_m', 'magnitude': 0.32}
+    sc = Scenario.from_dict({'fault': dict(fault_m, start_s=ONSET_S), 'onset_s': ONSET_S})
+    faulty_m = _faulty(params, fault_m)
+    from joint_sim.sensors import M_Q
+    np.testing.assert_allclose(back(sc, faulty_m, free).reading_error[M_Q][after], -0.002,
+                               atol=2e-4)
+
+
 def test_compare_names_members_without_a_twin_and_simulates_nothing_for_them():
     sc = Scenario.from_dict({'fault': {'kind': 'sensor_offset', 'target': 'theta_m',
                                        'magnitude': 0.1, 'start_s': ONSET_S},
