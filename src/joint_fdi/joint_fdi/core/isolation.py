@@ -758,13 +758,15 @@ class Isolator:
         before the other.  One line, then the other, is the drive or the encoder, never the
         encoder alone.
         """
+        if not raw or raw in _NOT_EVIDENCE:
+            return raw
         e = self._evidenced.get(raw)
         if e is None:
             ms = list(members(raw))
             for m in tuple(ms):
                 if m.startswith('current_sensor_'):
                     ms += [c for c in sorted(self.ambiguity.get(m, ())) if c not in ms]
-            e = self._evidenced[raw] = raw if not raw or raw in _NOT_EVIDENCE else SEP.join(ms)
+            e = self._evidenced[raw] = SEP.join(ms)
         return e
 
     def _widen(self, s: str) -> str:

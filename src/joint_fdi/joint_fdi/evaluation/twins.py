@@ -318,8 +318,8 @@ def compare(sc: Scenario, truth: str, members: Sequence[str]) -> list[dict]:
 
 def _held(out, onset_s: float) -> str:
     """The verdict held longest after the onset (as the campaign scores it), '' for none."""
-    after = [v for v, ti in zip(out.verdict, out.t) if ti >= onset_s - 1e-12 and v]
-    return Counter(after).most_common(1)[0][0] if after else ''
+    from joint_fdi.evaluation.campaign.records import held_verdict
+    return held_verdict(out.verdict, np.asarray(out.t) >= onset_s - 1e-12) or ''
 
 
 def _one(job: tuple[dict, str, tuple[str, ...]]) -> dict:

@@ -25,6 +25,12 @@ def _us(x: float) -> float:
     return round(float(x), 6)
 
 
+def held_verdict(verdict: Sequence[str], after) -> str | None:
+    """The verdict held longest where ``after`` is true (how the campaign scores a run)."""
+    after_v = [v for v, a in zip(verdict, after) if a and v]
+    return Counter(after_v).most_common(1)[0][0] if after_v else None
+
+
 def summarize(sc: Scenario, t: NDArray[np.float64], flags: NDArray[np.bool_],
               verdict: Sequence[str], comm_code: NDArray[np.int8], groups: Sequence[str],
               enabled: Sequence[str], plant_factors: Mapping[str, float] | None = None) -> dict:
@@ -68,7 +74,6 @@ def summarize(sc: Scenario, t: NDArray[np.float64], flags: NDArray[np.bool_],
     before = ~after
     any_before = flags[before].any(axis=1)
     false_names = [n for n in enabled if flags[before, RESIDUAL_INDEX[n]].any()]
-    after_v = [v for v, a in zip(verdict, after) if a and v]
     changes: list[list] = []
     prev = ''
     for ti, v in zip(t, verdict):
@@ -88,7 +93,7 @@ def summarize(sc: Scenario, t: NDArray[np.float64], flags: NDArray[np.bool_],
                         'first_s': _us(t[before][np.argmax(any_before)])
                         if any_before.any() else None,
                         'residuals': false_names},
-        'verdict': Counter(after_v).most_common(1)[0][0] if after_v else None,
+        'verdict': held_verdict(verdict, after),
         'verdict_changes': changes[:MAX_CHANGES],
         'verdict_changes_dropped': max(0, len(changes) - MAX_CHANGES),
         'comm_after': comm,
