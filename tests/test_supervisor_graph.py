@@ -26,7 +26,9 @@ from joint_sim.faults import Injector
 from joint_sim.params import load_params
 from joint_sim.simulate import simulate
 
-DURATION = 2.0
+# long enough for the link to come back from the latest switch test_motor_encoder_... allows
+# (ONSET_S + 0.5 s): offline, a switch 0.5 s late brings the link back within 1 deg in 0.59 s
+DURATION = 3.0
 ONSET_S = 1.0
 # Fast DDS derives its ports from the domain id: ids above 232 do not work with its defaults
 DOMAIN_GRAPH = 230
@@ -110,7 +112,7 @@ def test_link_stays_on_its_reference_where_the_open_loop_loses_it(graph_run):
     m = re.search(r'^controller: modes normal@0 tolerant@(\d+)$', log, re.M)
     assert m, log[-2000:]
     ks = int(m.group(1)) // 1_000_000           # the first sample of the tolerant mode
-    assert k0 < ks < len(dev) - 300
+    assert k0 < ks < k0 + 500
     np.testing.assert_array_equal(res.true['q'][:ks], plain.true['q'][:ks])
     assert np.max(dev[ks:]) < 0.5 * np.max(dev_plain[ks:])
     assert np.max(dev[-300:]) < math.radians(1.0)
