@@ -72,7 +72,11 @@ with the flags, most suspected first, joined by ``|`` (``'power_source|bus_volta
   what the run of flags so far exonerates leaves every set of the run (one fault explains
   them all): a reading no control loop of the joint uses (``model.control_reads_*``) once a
   residual that cannot depend on it flagged, both encoders once the link-side balance alone
-  flagged for :data:`LINK_SIDE_S` or the torque reading jumped, and the balanced error
+  flagged for :data:`LINK_SIDE_S` or the torque reading jumped, everything but the three
+  readings once the link-side balance and then the spring relation's estimators failed with
+  every position test and the drive's quiet (a load or link friction leaves the spring
+  relation, a spring or gear fault the link-side balance: the component-level structure lumps
+  both into the mechanics, one fault variable cannot break both), and the balanced error
   sources (theta_m's angle, the bus reading) once two line currents were off for
   :data:`UNBALANCED_S` with the third never (:meth:`Isolator._exonerate`,
   :meth:`Isolator._unbalanced`); two evidence sets of the rules in a row narrow to what they
@@ -181,6 +185,12 @@ SUM_LINE_OTHER = 0.3
 SUM_LINE_S = 0.02
 _SUM = RESIDUAL_INDEX['lim_i_sum']
 _OBS_LINES = np.array([RESIDUAL_INDEX[n] for n in ('obs_i1', 'obs_i2', 'obs_i3')])
+#: the drive's own tests: the currents' limits and sum, the line-current observer, the motor's
+#: torque and command observers
+_DRIVE_TESTS = np.array([i for n, i in RESIDUAL_INDEX.items() if n.removeprefix('cusum_')
+                         .removeprefix('glr_') in ('lim_i1', 'lim_i2', 'lim_i3', 'lim_i_q',
+                                                   'lim_i_sum', 'obs_i1', 'obs_i2', 'obs_i3',
+                                                   'obs_tau_m', 'obs_tau_cmd')])
 #: what an unbalanced line-current pattern exonerates, and the sets it may take them from
 _BALANCED_SOURCES = ('motor_encoder', 'bus_voltage_sensor')
 _DRIVE_SIDE = {'current_sensor_1', 'current_sensor_2', 'current_sensor_3', 'inverter_motor',
@@ -355,6 +365,11 @@ _BASES = np.array(CHANGE_BASE_INDEX)
 #: the RLS estimators of K and N (5.13/5.14 recursively), with their change tests
 _ESTIMATORS = {RESIDUAL_INDEX[n] for n in RESIDUAL_INDEX
                if n.removeprefix('cusum_').removeprefix('glr_') in ('est_k_rls', 'est_n_rls')}
+_ESTIMATOR_INDEX = np.array(sorted(_ESTIMATORS))
+#: what breaks neither the link-side balance nor the spring relation (but the readings both
+#: are computed from): exonerated where both fail (:meth:`Isolator._exonerate`)
+_OFF_THE_SPRING = frozenset(c for c in COMPONENTS if not c.startswith('comm:')) - {
+    'torque_sensor', 'link_encoder', 'motor_encoder', 'unknown', *_CLASS_MEMBERS}
 _NB = len(CHANGE_BASE_INDEX)
 
 
@@ -651,6 +666,9 @@ class Isolator:
         #: the motor-side balance with every measured signal runs (it exonerates the joint
         #: when only the torque reading's own checks flag)
         self._motor_balance = 'par_none' in availability.enabled
+        #: q^ = theta_m/N - tau_J/K against q runs: its silence (with the parity equations')
+        #: exonerates the encoders where the link side fails (:meth:`_exonerate`)
+        self._position_tests = 'obs_q' in availability.enabled
         #: the motor current is the line currents' Park transform at theta_m's angle
         self._park = availability.current == 'line'
         self._exonerators = self._unfed_exonerators(availability, unfed, fixed)
@@ -707,6 +725,7 @@ class Isolator:
         #: position test (q^, a parity equation, a speed limit) flagged since then
         self._link_only_s = 0.0
         self._position_seen = False
+        self._drive_seen = False
         self._t_last: float | None = None
         #: the line-current observer residuals summed over the current sum's flags since the
         #: flags began (times dt), how long, and this sample's residuals (None: not given)
@@ -875,6 +894,7 @@ class Isolator:
             self._unused = set()
             self._link_only_s = 0.0
             self._position_seen = False
+            self._drive_seen = False
             self._t_last = None
             self._sum_lines[:] = 0.0
             self._sum_s = 0.0
@@ -955,10 +975,23 @@ class Isolator:
         self._unused |= {c for c, idx in self._exonerators.items() if fa[idx].any()}
         self._exonerated |= self._unused
         self._position_seen = self._position_seen or bool(fa[_POSITION_TESTS].any())
-        if not self._position_seen and fa[_LINK_BALANCE].any():
+        if self._position_tests and not self._position_seen and fa[_LINK_BALANCE].any():
             self._link_only_s += dt
             if self._link_only_s >= LINK_SIDE_S:
                 self._exonerated |= {'link_encoder', 'motor_encoder'}
+        self._drive_seen = self._drive_seen or bool(fa[_DRIVE_TESTS].any())
+        if self._link_only_s > 0.0 and not (self._position_seen or self._drive_seen) \
+                and fa[_ESTIMATOR_INDEX].any() and 'torque_sensor' not in self._exonerated:
+            # the link-side balance and the spring relation (its estimators of K and N) both
+            # failed while every position test and the drive's stayed quiet: a load or link
+            # friction leaves the spring relation (the spring carries the torque its sensor
+            # reads), a spring or gear fault leaves the link-side balance (the link gets the
+            # torque the sensor reads), and neither relation reads a current or the drive: one
+            # fault that breaks both is a reading's -- the torque reading's, where the encoders
+            # are exonerated (the drive's tests: a reading error the control follows into a
+            # current limit keeps the joint a suspect; a torque sensor already exonerated
+            # leaves nothing for this to name)
+            self._exonerated |= _OFF_THE_SPRING
         if any(self._lines_now) and self._r_now is not None and math.isfinite(self._bound_now):
             # a line-current observer residual larger than any rotor-angle error could make at
             # the motor's speed (the speed bounded through the spring, without theta_m)

@@ -46,6 +46,15 @@ right line in them.
 A verdict counts *to the class at the fault's size* when every member outside the structural
 class is such an indistinguishable twin.  Members without a twin construction (e.g. the drive
 beside a torque reading) are never counted so.
+
+``--narrowed`` asks the opposite question of the verdicts that left a twin out: for each
+verdict to the class that does not hold a member the truth has a twin with, the twin run is
+isolated too.  Its truth is that member, so where its verdict does not hold it, the isolation
+that narrowed the fault's verdict would be **wrong on the twin**: it narrowed on a pattern the
+twin shares.  The campaign only holds the catalogue's faults; this puts every narrowing rule
+against a second fault of another component that moves the shared signal alike, closed loop,
+on the same plant (``narrowed`` in the JSON: per plant axis the verdicts checked, the twins
+run, their verdicts wrong and the twins the FDI did not detect).
 """
 from __future__ import annotations
 
@@ -334,6 +343,22 @@ def _one(job: tuple[dict, str, tuple[str, ...]]) -> dict:
         return {'id': s.get('id'), 'truth': truth, 'error': f'{type(err).__name__}: {err}'}
 
 
+def _scored(summaries: Sequence[dict]):
+    """``(summary, truth, isolation class)`` per detected observable fault of the nominal FDI."""
+    from joint_fdi.evaluation.report.plant_axes import fdi_model, variant
+    from joint_fdi.evaluation.report.scenario_summary import (
+        detected_as_asked, expected_component, fault_key, observable,
+    )
+    from joint_fdi.evaluation.report.target_figures import isolation_class
+    for s in summaries:
+        if s.get('status') != 'ok' or fault_key(s) is None or fdi_model(s) != 'nominal':
+            continue
+        if not (observable(s) and detected_as_asked(s)):
+            continue
+        truth = expected_component(*fault_key(s))
+        yield s, truth, isolation_class(truth, s.get('verdict') or '', variant(s))
+
+
 def wide_runs(summaries: Sequence[dict]) -> tuple[list[tuple[dict, str, tuple[str, ...]]],
                                                   dict[str, Counter]]:
     """The too-wide verdicts of the nominal FDI, and per plant axis how the detected were isolated.
@@ -341,28 +366,81 @@ def wide_runs(summaries: Sequence[dict]) -> tuple[list[tuple[dict, str, tuple[st
     Returns ``[(summary, truth, members outside its class)]`` and ``{axis: Counter}`` of the
     detected observable faults by isolation class (``class``, ``too wide``, ``wrong``, ...).
     """
-    from joint_fdi.evaluation.report.plant_axes import fdi_model, plant_axis, variant
-    from joint_fdi.evaluation.report.scenario_summary import (
-        detected_as_asked, expected_component, fault_key, observable,
-    )
-    from joint_fdi.evaluation.report.target_figures import (
-        _ambiguity, isolation_class, verdict_set,
-    )
+    from joint_fdi.evaluation.report.plant_axes import plant_axis, variant
+    from joint_fdi.evaluation.report.target_figures import _ambiguity, verdict_set
     jobs = []
     counts: dict[str, Counter] = defaultdict(Counter)
-    for s in summaries:
-        if s.get('status') != 'ok' or fault_key(s) is None or fdi_model(s) != 'nominal':
-            continue
-        if not (observable(s) and detected_as_asked(s)):
-            continue
-        truth = expected_component(*fault_key(s))
-        c = isolation_class(truth, s.get('verdict') or '', variant(s))
+    for s, truth, c in _scored(summaries):
         counts[plant_axis(s)][c] += 1
         if c != 'too wide':
             continue
         extra = verdict_set(s.get('verdict') or '') - _ambiguity(truth, variant(s))
         jobs.append((s, truth, tuple(sorted(extra))))
     return jobs, counts
+
+
+def narrowed_runs(summaries: Sequence[dict]) -> list[tuple[dict, str, tuple[str, ...]]]:
+    """The verdicts of the nominal FDI to the class that leave out a member with a twin.
+
+    Returns ``[(summary, truth, members with a twin construction not in the verdict)]``.
+    """
+    from joint_fdi.evaluation.report.target_figures import verdict_set
+    jobs = []
+    for s, truth, c in _scored(summaries):
+        if c != 'class':
+            continue
+        left = verdict_set(s.get('verdict') or '')
+        out = tuple(sorted(m for t, m in TWINS if t == truth and m not in left))
+        if out and _twin_possible(s['scenario'].get('fault') or {}, truth):
+            jobs.append((s, truth, out))
+    return jobs
+
+
+def _twin_possible(fault: Mapping, truth: str) -> bool:
+    """Whether the twin constructions of ``truth`` take this fault (their own conditions)."""
+    if truth == 'mechanics':
+        return fault.get('kind') == 'friction_gain' and fault.get('target') == 'link'
+    if truth in _LINES:
+        return fault.get('target') in _LINES.values()
+    return True
+
+
+def tally_narrowed(rows: Sequence[dict]) -> dict:
+    """Per plant axis and per (truth, member) pair: the twins of narrowed verdicts.
+
+    A twin run whose verdict does not hold its own truth (the member) is *wrong*: the
+    narrowing that left the member out would name the faulty run's component for the twin
+    too.  ``wrong_runs`` lists them (the run's id, the member, the twin's verdict).
+    """
+    from joint_fdi.evaluation.report.plant_axes import plant_axis
+    from joint_fdi.evaluation.report.target_figures import verdict_set
+    empty = {'checked': 0, 'twins': 0, 'twin_wrong': 0, 'twin_undetected': 0, 'errors': 0}
+    per: dict[str, dict] = {}
+    pairs: dict[str, Counter] = defaultdict(Counter)
+    wrong = []
+    for r in rows:
+        g = per.setdefault(plant_axis({'scenario': {'plant': r.get('plant')}}), dict(empty))
+        g['checked'] += 1
+        if 'error' in r:
+            g['errors'] += 1
+            continue
+        for m in r['members']:
+            if m['twin'] is None:
+                continue
+            key = f"{r['truth']} / {m['member']}"
+            g['twins'] += 1
+            pairs[key]['twins'] += 1
+            v = m.get('twin_verdict') or ''
+            if not v:
+                g['twin_undetected'] += 1
+                pairs[key]['twin_undetected'] += 1
+            elif m['member'] not in verdict_set(v):
+                g['twin_wrong'] += 1
+                pairs[key]['twin_wrong'] += 1
+                wrong.append({'id': r['id'], 'verdict': r.get('verdict'),
+                              'member': m['member'], 'twin_verdict': v})
+    return {'by_plant_axis': per, 'pairs': {k: dict(v) for k, v in sorted(pairs.items())},
+            'wrong_runs': wrong}
 
 
 def tally(rows: Sequence[dict], counts: Mapping[str, Counter]) -> dict:
@@ -415,6 +493,15 @@ def tally(rows: Sequence[dict], counts: Mapping[str, Counter]) -> dict:
             'pairs': {k: dict(v) for k, v in sorted(pairs.items())}}
 
 
+def _compare_all(jobs: list, limit: int | None, workers: int) -> list[dict]:
+    """:func:`_one` of the first ``limit`` jobs (all: None), in ``workers`` processes."""
+    jobs = jobs if limit is None else jobs[:limit]
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(workers) as ex:
+            return list(ex.map(_one, jobs, chunksize=2))
+    return list(map(_one, jobs))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     doc = __doc__.split('\n')[0]
     ap = argparse.ArgumentParser(prog='campaign_twins', description=doc)
@@ -423,6 +510,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--jobs', type=int, default=1, help='worker processes (default 1)')
     ap.add_argument('--limit', type=int, default=None,
                     help='compare only the first N too-wide runs (a quick look)')
+    ap.add_argument('--narrowed', action='store_true',
+                    help='also isolate the twins of the verdicts to the class that leave a '
+                         'twin member out (does the narrowing name the twin wrongly?)')
     a = ap.parse_args(argv)
     if a.jobs < 1 or (a.limit is not None and a.limit < 1):
         print('campaign_twins: --jobs and --limit must be >= 1', file=sys.stderr)
@@ -438,14 +528,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CampaignError as err:
         print(f'campaign_twins: {err}', file=sys.stderr)
         return 2
-    if a.limit is not None:
-        jobs = jobs[:a.limit]
-    if a.jobs > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(a.jobs) as ex:
-            rows = list(ex.map(_one, jobs, chunksize=2))
-    else:
-        rows = list(map(_one, jobs))
+    rows = _compare_all(jobs, a.limit, a.jobs)
     result = {'source': str(Path(a.src).resolve()), **tally(rows, counts), 'runs': rows}
+    if a.narrowed:
+        rows_n = _compare_all(narrowed_runs(summaries), a.limit, a.jobs)
+        result['narrowed'] = {**tally_narrowed(rows_n), 'runs': rows_n}
     try:
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(str(a.out) + '.tmp')
@@ -463,8 +550,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     for key, c in result['pairs'].items():
         print(f"  {key}: {c.get('members', 0)} members, {c.get('twins', 0)} twins, "
               f"{c.get('indistinguishable', 0)} indistinguishable")
+    narrowed = result.get('narrowed', {}).get('by_plant_axis', {})
+    for axis, g in narrowed.items():
+        print(f"{axis}: {g['checked']} verdicts to the class without a twin member, "
+              f"{g['twins']} twins: {g['twin_wrong']} named wrongly, {g['twin_undetected']} "
+              f"undetected; {g['errors']} failed")
+    for w in result.get('narrowed', {}).get('wrong_runs', []):
+        print(f"  wrong on the twin: {w['id']} ({w['verdict']}): the {w['member']} twin "
+              f"isolated as {w['twin_verdict']}")
     print(f'wrote {a.out}')
-    return 1 if any(g['errors'] for g in result['by_plant_axis'].values()) else 0
+    failed = [*result['by_plant_axis'].values(), *narrowed.values()]
+    return 1 if any(g['errors'] for g in failed) else 0
 
 
 if __name__ == '__main__':

@@ -517,6 +517,40 @@ def test_the_link_side_balance_alone_for_long_is_neither_encoder():
     assert 'motor_encoder' in members(_episode(pos, link, 1.001, n=2 * n))
 
 
+def test_the_link_side_balance_and_the_spring_relation_failing_alone_is_the_torque_reading():
+    """A load or link friction leaves the spring relation, a spring or gear fault the link-side
+    balance, and neither relation reads the drive: the link-side balance, then the estimator of
+    N (theta_m = N (q + tau_J/K)), with every position test and the drive's quiet since the flags
+    began, is the torque reading once the encoders are out -- not where a drive test flagged
+    first, nor where q^ does not run (a commissioning that disabled it)."""
+    from joint_fdi.core.isolation import LINK_SIDE_S
+    link = _flags('chg_obs_momentum')
+    both = _flags('chg_obs_momentum', 'est_n_rls')
+    n = int(round(LINK_SIDE_S / 1e-3))
+    av = availability(GROUP_NAMES)
+    iso = Isolator(av, hold_s=0.5)
+    v = _episode(iso, link, n=n + 2)
+    assert {'mechanics', 'torque_sensor'} <= set(members(v))
+    assert _episode(iso, both, 1.0 + (n + 2) * 1e-3, n=5) == 'torque_sensor'
+    # the estimator before the encoders are out: the torque reading and the encoders
+    early = Isolator(av, hold_s=0.5)
+    _episode(early, link, n=5)
+    v = _episode(early, both, 1.005, n=5)
+    assert set(members(v)) == {'torque_sensor', 'link_encoder', 'motor_encoder'}
+    # a drive test flagged since the flags began: the joint and the drive stay suspects
+    drive = Isolator(av, hold_s=0.5)
+    _episode(drive, _flags('chg_obs_momentum', 'lim_i_q'), n=2)
+    _episode(drive, link, 1.002, n=n + 2)
+    assert 'mechanics' in members(_episode(drive, both, 1.0 + (n + 4) * 1e-3, n=5))
+    # q^ does not run: its silence exonerates nothing
+    from joint_fdi.core.detector import _without
+    blind = Isolator(_without(av, {n: 'commissioning' for n in ('obs_q', 'cusum_obs_q',
+                                                                'glr_obs_q')}), hold_s=0.5)
+    _episode(blind, link, n=n + 2)
+    v = _episode(blind, both, 1.0 + (n + 2) * 1e-3, n=5)
+    assert {'mechanics', 'motor_encoder'} <= set(members(v))
+
+
 def test_a_reading_named_alone_and_proven_innocent_leaves_the_joint():
     """The motor-side balances' torque-sensor pattern (5.54) after a current limit flagged, with
     the torque reading unused by the control: the reading cannot have moved the currents, so the

@@ -208,6 +208,63 @@ def test_tally_counts_runs_whose_every_extra_member_is_a_twin():
                                                          'indistinguishable': 1}
 
 
+def test_narrowed_runs_take_the_class_verdicts_that_leave_a_twin_member_out(monkeypatch):
+    from joint_fdi.evaluation.report import scenario_summary
+    # detection and observability have their own tests: every run here counts as both
+    monkeypatch.setattr(scenario_summary, 'observable', lambda s: True)
+    monkeypatch.setattr(scenario_summary, 'detected_as_asked', lambda s: True)
+
+    def run(kind, target, verdict, plant='nominal', fdi='nominal'):
+        return {'id': f'{kind}-{target}-{plant}-{fdi}', 'status': 'ok', 'verdict': verdict,
+                'scenario': {'fault': {'kind': kind, 'target': target, 'magnitude': 1.0},
+                             'variant': 'full', 'plant': plant, 'fdi_model': fdi}}
+    summaries = [run('sensor_drift', 'tau_j', 'torque_sensor'),
+                 # too wide: the twins of campaign_twins without --narrowed
+                 run('sensor_drift', 'tau_j', 'mechanics|torque_sensor|inverter_motor',
+                     'spread:3'),
+                 # the member is in the set: nothing left out
+                 run('sensor_offset', 'u_dc', 'power_source|bus_voltage_sensor'),
+                 run('sensor_offset', 'u_dc', 'bus_voltage_sensor', 'spread:2'),
+                 # link friction has a twin, a blocked link has none
+                 run('friction_gain', 'link', 'mechanics|inverter_motor'),
+                 run('link_blocked', 'link', 'mechanics|inverter_motor'),
+                 # the commissioned FDI is not the twins'
+                 run('sensor_drift', 'tau_j', 'torque_sensor', 'spread:1', 'commissioned')]
+    got = {s['id']: (truth, members) for s, truth, members in T.narrowed_runs(summaries)}
+    assert got == {
+        'sensor_drift-tau_j-nominal-nominal': ('torque_sensor', ('mechanics',)),
+        'sensor_offset-u_dc-spread:2-nominal': ('bus_voltage_sensor', ('power_source',)),
+        'friction_gain-link-nominal-nominal': ('mechanics', ('torque_sensor',))}
+
+
+def test_tally_narrowed_counts_twins_whose_verdict_misses_their_own_truth():
+    rows = [
+        {'id': 'a', 'truth': 'torque_sensor', 'verdict': 'torque_sensor', 'plant': 'nominal',
+         'members': [{'member': 'mechanics', 'twin': 'x',
+                      'twin_verdict': 'mechanics|torque_sensor|inverter_motor'}]},
+        {'id': 'b', 'truth': 'torque_sensor', 'verdict': 'torque_sensor', 'plant': 'spread:2',
+         'members': [{'member': 'mechanics', 'twin': 'x', 'twin_verdict': 'torque_sensor'}]},
+        {'id': 'c', 'truth': 'current_sensor_1', 'verdict': 'current_sensor_1',
+         'plant': 'spread:4',
+         'members': [{'member': 'current_sensor_2', 'twin': 'x', 'twin_verdict': ''},
+                     {'member': 'current_sensor_3', 'twin': None}]},
+        {'id': 'd', 'truth': 'link_encoder', 'plant': 'nominal', 'error': 'boom'},
+    ]
+    got = T.tally_narrowed(rows)
+    assert got['by_plant_axis']['nominal'] == {'checked': 2, 'twins': 1, 'twin_wrong': 0,
+                                               'twin_undetected': 0, 'errors': 1}
+    assert got['by_plant_axis']['spread'] == {'checked': 2, 'twins': 2, 'twin_wrong': 1,
+                                              'twin_undetected': 1, 'errors': 0}
+    assert got['pairs']['torque_sensor / mechanics'] == {'twins': 2, 'twin_wrong': 1}
+    assert got['wrong_runs'] == [{'id': 'b', 'verdict': 'torque_sensor', 'member': 'mechanics',
+                                  'twin_verdict': 'torque_sensor'}]
+    from joint_fdi.evaluation.report.sections import twins_section
+    md = '\n'.join(twins_section({'limit': 1.0, 'by_plant_axis': {}, 'pairs': {},
+                                   'narrowed': got}))
+    assert '| spread | 2 | 2 | 1 | 1 |' in md
+    assert "`b` (`torque_sensor`): its mechanics twin isolated as `torque_sensor`" in md
+
+
 def test_cli_refuses_bad_input(tmp_path, capsys):
     assert T.main([str(tmp_path / 'none'), '--out', str(tmp_path / 'o.json')]) == 2
     assert 'cannot read' in capsys.readouterr().err
@@ -220,6 +277,10 @@ def test_cli_on_a_folder_without_too_wide_runs_writes_an_empty_tally(tmp_path):
     assert T.main([str(tmp_path), '--out', str(tmp_path / 'o.json')]) == 0
     got = json.loads((tmp_path / 'o.json').read_text())
     assert got['runs'] == [] and got['by_plant_axis'] == {}
+    assert 'narrowed' not in got
+    assert T.main([str(tmp_path), '--out', str(tmp_path / 'o.json'), '--narrowed']) == 0
+    got = json.loads((tmp_path / 'o.json').read_text())
+    assert got['narrowed'] == {'by_plant_axis': {}, 'pairs': {}, 'wrong_runs': [], 'runs': []}
 
 
 def test_report_renders_the_twins_and_refuses_other_json(tmp_path):

@@ -536,4 +536,32 @@ def twins_section(doc: dict | None) -> list[str]:
     none = sorted(k for k, c in doc['pairs'].items() if not c.get('twins'))
     if none:
         out += ['', 'Without a twin construction: ' + ', '.join(f'`{k}`' for k in none) + '.']
-    return out + ['']
+    return out + _narrowed_rows(doc.get('narrowed')) + ['']
+
+
+def _narrowed_rows(nar: dict | None) -> list[str]:
+    """The twins of the verdicts that left a twin member out (``campaign_twins --narrowed``)."""
+    if not nar:
+        return []
+    out = ['', '### The narrowed verdicts against their twins', '',
+           'From `campaign_twins --narrowed`: for each verdict to the class that leaves out a '
+           'member the truth has a twin with, the twin run (a fault of that member that moves '
+           'the shared signal alike) isolated by the same FDI. Where the twin\'s verdict does '
+           'not hold the member, the narrowing would be *wrong on the twin*: it narrowed on a '
+           'pattern a fault of the left-out member produces too.', '',
+           '| plant axis | verdicts checked | twins | twin verdicts wrong | twins undetected |',
+           '|---|---|---|---|---|']
+    for axis, g in nar['by_plant_axis'].items():
+        out.append(f"| {axis} | {g.get('checked', 0)} | {g.get('twins', 0)} | "
+                   f"{g.get('twin_wrong', 0)} | {g.get('twin_undetected', 0)} |")
+    out += ['', '| faulty component / left-out member | twins | twin verdicts wrong | twins '
+            'undetected |', '|---|---|---|---|']
+    for key, c in nar['pairs'].items():
+        out.append(f"| {key} | {c.get('twins', 0)} | {c.get('twin_wrong', 0)} | "
+                   f"{c.get('twin_undetected', 0)} |")
+    wrong = nar.get('wrong_runs', [])
+    if wrong:
+        out += ['', 'Wrong on the twin:', '']
+        out += [f"- `{w['id']}` (`{w['verdict']}`): its {w['member']} twin isolated as "
+                f"`{w['twin_verdict']}`" for w in wrong]
+    return out
