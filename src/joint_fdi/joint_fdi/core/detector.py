@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from joint_fdi.core import residual_kernel as kn
 from joint_fdi.core.angle_bound import AngleBound
 from joint_fdi.core.change_detection import ChangeDetector
-from joint_fdi.core.isolation import Isolator, unfed_readings
+from joint_fdi.core.isolation import STIFFNESS, Isolator, unfed_readings
 from joint_fdi.core.noise_level import N_NOISE, NoiseDetector
 from joint_fdi.core.params import FdiParams
 from joint_fdi.core.signals import (
@@ -124,8 +124,12 @@ class FdiCore:
         self.avail = np.array([1 if g in av.groups else 0 for g in GROUP_NAMES], dtype=np.uint8)
         self.state = kn.new_state()
         kn.fdi_init(self.state, self.avail)
+        #: the model tolerances whose terms widen the thresholds (None: none)
+        self.tolerances = thresholds.tolerances if tolerances is None else tolerances
+        tol = self.tolerances
         self.isolator = Isolator(av, spectral_window_s=(spectral or SpectralParams()).max_window_s,
-                                 unfed=unfed_readings(params), fixed=thresholds.fixed_mask())
+                                 unfed=unfed_readings(params), fixed=thresholds.fixed_mask(),
+                                 spring_tolerance=tol is not None and tol.covers(STIFFNESS))
         #: the largest observer residual a rotor-angle error could make (the isolator's)
         self.angle_bound = AngleBound(params, self.table, av.groups, 'obs_i1' in av.enabled)
         self.change = ChangeDetector(
@@ -141,8 +145,6 @@ class FdiCore:
         self._noise_off = ~noise_on
         #: residuals disabled by name that the kernel or the tests still compute: set to NaN
         self._off = np.array([n in self.disabled for n in RESIDUAL_NAMES])
-        #: the model tolerances whose terms widen the thresholds (None: none)
-        self.tolerances = thresholds.tolerances if tolerances is None else tolerances
         self.propagation = self._propagation(mode)
         #: the order spectra's share of a friction within its tolerance (0: none)
         self.spectral_tolerance = friction_relative_gain(self.tolerances) \

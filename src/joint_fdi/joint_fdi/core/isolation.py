@@ -159,6 +159,8 @@ UNBALANCED_S = 0.25
 #: faults at most 0.045 s of that pattern but one theta_m drift on one spread plant, 0.13 s;
 #: link friction, a blocked link and torque-reading faults for seconds
 LINK_SIDE_S = 0.3
+#: the model field whose tolerance makes the estimators' flags a broken spring relation
+STIFFNESS = 'stiffness_nm_per_rad'
 _LINK_BALANCE = np.array([RESIDUAL_INDEX[n] for n in ('obs_momentum', 'chg_obs_momentum',
                                                        'obs_tau_ext')])
 _POSITION_TESTS = np.array([RESIDUAL_INDEX[n] for n in (
@@ -647,7 +649,8 @@ class Isolator:
     def __init__(self, availability: Availability, hold_s: float = HOLD_S,
                  ambiguity: AmbiguityTable | None = None,
                  spectral_window_s: float = SPECTRAL_WINDOW_S,
-                 unfed: Sequence[str] = (), fixed: Sequence[bool] | None = None) -> None:
+                 unfed: Sequence[str] = (), fixed: Sequence[bool] | None = None,
+                 spring_tolerance: bool = False) -> None:
         """Isolate for a recording with ``availability``'s signals.
 
         ``ambiguity``: the structural table (None: the shipped one, for the recording's
@@ -655,7 +658,10 @@ class Isolator:
         holds (``SpectralParams.max_window_s``); ``unfed``: components of
         :data:`UNFED_GROUPS` whose reading the joint's control loops do not use
         (``model.control_reads_*`` false); ``fixed``: per residual, whether its threshold is
-        fixed (no operating-point term; None: none is taken as fixed).
+        fixed (no operating-point term; None: none is taken as fixed); ``spring_tolerance``:
+        whether the thresholds carry a tolerance of the stiffness (then a flag of the
+        estimators of K and N is a broken spring relation, not a load on a spring that differs
+        from the model: :meth:`_exonerate`).
         """
         self.availability = availability
         self.hold_s = hold_s
@@ -669,6 +675,7 @@ class Isolator:
         #: q^ = theta_m/N - tau_J/K against q runs: its silence (with the parity equations')
         #: exonerates the encoders where the link side fails (:meth:`_exonerate`)
         self._position_tests = 'obs_q' in availability.enabled
+        self._spring_tolerance = bool(spring_tolerance)
         #: the motor current is the line currents' Park transform at theta_m's angle
         self._park = availability.current == 'line'
         self._exonerators = self._unfed_exonerators(availability, unfed, fixed)
@@ -980,7 +987,8 @@ class Isolator:
             if self._link_only_s >= LINK_SIDE_S:
                 self._exonerated |= {'link_encoder', 'motor_encoder'}
         self._drive_seen = self._drive_seen or bool(fa[_DRIVE_TESTS].any())
-        if self._link_only_s > 0.0 and not (self._position_seen or self._drive_seen) \
+        if self._spring_tolerance and self._link_only_s > 0.0 \
+                and not (self._position_seen or self._drive_seen) \
                 and fa[_ESTIMATOR_INDEX].any() and 'torque_sensor' not in self._exonerated:
             # the link-side balance and the spring relation (its estimators of K and N) both
             # failed while every position test and the drive's stayed quiet: a load or link
@@ -990,7 +998,11 @@ class Isolator:
             # fault that breaks both is a reading's -- the torque reading's, where the encoders
             # are exonerated (the drive's tests: a reading error the control follows into a
             # current limit keeps the joint a suspect; a torque sensor already exonerated
-            # leaves nothing for this to name)
+            # leaves nothing for this to name).  Only where the thresholds carry the
+            # stiffness's tolerance: a load on a spring stiffer or softer than the model moves
+            # N's estimate by about tau_J dK / K^2, which a commissioned FDI, trusting its
+            # identified K, does not cover (a link friction of a commissioned spread plant
+            # named the torque sensor so, late in its run)
             self._exonerated |= _OFF_THE_SPRING
         if any(self._lines_now) and self._r_now is not None and math.isfinite(self._bound_now):
             # a line-current observer residual larger than any rotor-angle error could make at

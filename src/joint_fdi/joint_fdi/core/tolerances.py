@@ -160,6 +160,10 @@ class ModelTolerances:
         """The entry names, in order."""
         return tuple(e.name for e in self.entries)
 
+    def covers(self, field_name: str) -> bool:
+        """Whether an entry widens the thresholds for an error of model field ``field_name``."""
+        return any(field_name in e.fields for e in self.entries)
+
     def __getitem__(self, name: str) -> Tolerance:
         """The entry ``name``."""
         for e in self.entries:

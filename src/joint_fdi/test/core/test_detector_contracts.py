@@ -522,33 +522,51 @@ def test_the_link_side_balance_and_the_spring_relation_failing_alone_is_the_torq
     balance, and neither relation reads the drive: the link-side balance, then the estimator of
     N (theta_m = N (q + tau_J/K)), with every position test and the drive's quiet since the flags
     began, is the torque reading once the encoders are out -- not where a drive test flagged
-    first, nor where q^ does not run (a commissioning that disabled it)."""
+    first, nor where q^ does not run (a commissioning that disabled it), nor where the
+    thresholds carry no tolerance of the stiffness (a load on a spring that differs from the
+    model moves N's estimate too)."""
     from joint_fdi.core.isolation import LINK_SIDE_S
     link = _flags('chg_obs_momentum')
     both = _flags('chg_obs_momentum', 'est_n_rls')
     n = int(round(LINK_SIDE_S / 1e-3))
     av = availability(GROUP_NAMES)
-    iso = Isolator(av, hold_s=0.5)
+    iso = Isolator(av, hold_s=0.5, spring_tolerance=True)
     v = _episode(iso, link, n=n + 2)
     assert {'mechanics', 'torque_sensor'} <= set(members(v))
     assert _episode(iso, both, 1.0 + (n + 2) * 1e-3, n=5) == 'torque_sensor'
     # the estimator before the encoders are out: the torque reading and the encoders
-    early = Isolator(av, hold_s=0.5)
+    early = Isolator(av, hold_s=0.5, spring_tolerance=True)
     _episode(early, link, n=5)
     v = _episode(early, both, 1.005, n=5)
     assert set(members(v)) == {'torque_sensor', 'link_encoder', 'motor_encoder'}
     # a drive test flagged since the flags began: the joint and the drive stay suspects
-    drive = Isolator(av, hold_s=0.5)
+    drive = Isolator(av, hold_s=0.5, spring_tolerance=True)
     _episode(drive, _flags('chg_obs_momentum', 'lim_i_q'), n=2)
     _episode(drive, link, 1.002, n=n + 2)
     assert 'mechanics' in members(_episode(drive, both, 1.0 + (n + 4) * 1e-3, n=5))
     # q^ does not run: its silence exonerates nothing
     from joint_fdi.core.detector import _without
     blind = Isolator(_without(av, {n: 'commissioning' for n in ('obs_q', 'cusum_obs_q',
-                                                                'glr_obs_q')}), hold_s=0.5)
+                                                                'glr_obs_q')}), hold_s=0.5,
+                     spring_tolerance=True)
     _episode(blind, link, n=n + 2)
     v = _episode(blind, both, 1.0 + (n + 2) * 1e-3, n=5)
     assert {'mechanics', 'motor_encoder'} <= set(members(v))
+    # no stiffness tolerance in the thresholds (a commissioned FDI): the joint stays
+    trusting = Isolator(av, hold_s=0.5)
+    _episode(trusting, link, n=n + 2)
+    assert 'mechanics' in members(_episode(trusting, both, 1.0 + (n + 2) * 1e-3, n=5))
+
+
+def test_the_fdi_tells_its_isolator_whether_its_thresholds_cover_the_stiffness():
+    """The shipped thresholds carry the declared stiffness tolerance; a commissioned FDI keeps
+    only the drifting tolerances (a warm winding, a battery bus, ...), not the stiffness."""
+    from joint_fdi.core.tolerances import ModelTolerances
+    params, thr = load_fdi_params(), Thresholds.load()
+    assert FdiCore(params, thr, GROUP_NAMES).isolator._spring_tolerance
+    kept, _ = ModelTolerances.load().after_commissioning(params)
+    assert not kept.covers('stiffness_nm_per_rad') and kept.entries
+    assert not FdiCore(params, thr, GROUP_NAMES, tolerances=kept).isolator._spring_tolerance
 
 
 def test_a_reading_named_alone_and_proven_innocent_leaves_the_joint():

@@ -44,6 +44,23 @@ def _shipped() -> tuple[tuple[str, ...], np.ndarray]:
     return unfed_readings(load_fdi_params()), Thresholds.load(None).fixed_mask()
 
 
+@lru_cache(maxsize=4)
+def _spring_tolerance(fdi_model: str) -> bool:
+    """Whether the campaign's FDI of ``fdi_model`` widens its thresholds for the stiffness.
+
+    The nominal FDI takes the shipped thresholds' tolerances; a commissioned one keeps only the
+    drifting declared entries around its own model (``ModelTolerances.after_commissioning``).
+    """
+    from joint_fdi.core.isolation import STIFFNESS
+    from joint_fdi.core.thresholds import Thresholds
+    from joint_fdi.core.tolerances import ModelTolerances
+    if fdi_model == 'commissioned':
+        tol = ModelTolerances.load().after_commissioning(_shipped_params())[0]
+    else:
+        tol = Thresholds.load(None).tolerances
+    return tol is not None and tol.covers(STIFFNESS)
+
+
 @lru_cache(maxsize=1)
 def _shipped_params():
     """The shipped FDI parameters (the campaign's nominal FDI model)."""
@@ -83,7 +100,8 @@ def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
     # the campaign's FDI model (nominal or commissioned from it): the shipped parameters'
     # control structure and the shipped thresholds' fixed ones
     iso = Isolator(Availability(groups=groups, current=current, enabled=enabled, missing={}),
-                   unfed=_shipped()[0], fixed=_shipped()[1])
+                   unfed=_shipped()[0], fixed=_shipped()[1],
+                   spring_tolerance=_spring_tolerance(sc.fdi_model))
     bound = None
     if u is not None:
         params = _shipped_params()
