@@ -291,6 +291,31 @@ def test_isolation_to_the_class_and_wrong_verdicts():
     assert isolation_class('mechanics', 'unknown', 'prototype') == 'too wide'
 
 
+def test_wrong_moments_sum_the_time_a_set_without_the_truth_stood_after_the_onset():
+    from joint_fdi.evaluation.report.target_figures import figures, wrong_moments
+    obs = _obs()
+    # onset 1.5 s, end 3.0 s: a wrong set 1.4-1.6 s counts from the onset (0.1 s), one
+    # 2.0-2.25 s (0.25 s); the truth's own sets, an empty verdict and a class member do not
+    s = _summary('sensor_offset', 'q', {'obs_q': '\u2713'}, 0.004, 'link_encoder', obs=obs,
+                 verdict_changes=[[1.4, 'mechanics'], [1.6, 'link_encoder|motor_encoder'],
+                                  [1.8, ''], [2.0, 'motor_encoder|mechanics'],
+                                  [2.25, 'link_encoder']])
+    assert wrong_moments(s) == pytest.approx(0.35)
+    # the last set stands to the run's end
+    late = _summary('sensor_offset', 'q', {'obs_q': '\u2713'}, 0.004, 'link_encoder', obs=obs,
+                    verdict_changes=[[1.5, 'link_encoder'], [2.9, 'torque_sensor']])
+    assert wrong_moments(late) == pytest.approx(0.1)
+    # the DSP's i_q: any line-current sensor holds the truth
+    iq = _summary('sensor_offset', 'i_q', {'obs_q': '\u2713'}, 0.004, 'current_sensor_2',
+                  obs=obs, verdict_changes=[[1.5, 'current_sensor_2|inverter_motor']])
+    assert wrong_moments(iq) == 0.0
+    right = _summary('sensor_offset', 'q', {'obs_q': '\u2713'}, 0.004, 'link_encoder', obs=obs,
+                     verdict_changes=[[1.5, 'link_encoder']])
+    f = figures([s, late, right])
+    assert f['wrong_at_a_moment_pct'] == pytest.approx(66.67)
+    assert (f['wrong_moment_median_ms'], f['wrong_moment_max_ms']) == (225.0, 350.0)
+
+
 def test_target_figures_closed_form(tmp_path):
     from joint_fdi.evaluation.report.target_figures import target_figures
     obs = _obs()
@@ -313,6 +338,8 @@ def test_target_figures_closed_form(tmp_path):
     assert (n['wrong_verdict_pct'], n['too_wide_verdict_pct'], n['no_verdict_pct']) == \
         (25.0, 25.0, 25.0)
     assert n['median_delay_ms'] == pytest.approx(6.0)
+    # no summary here has verdict changes: no wrong moment
+    assert (n['wrong_at_a_moment_pct'], n['wrong_moment_median_ms']) == (0.0, None)
     assert f['spread/nominal']['isolated_to_class_pct'] == 100.0
     # campaign_report writes them
     (tmp_path / 'summaries.jsonl').write_text('\n'.join(json.dumps(x) for x in runs) + '\n')

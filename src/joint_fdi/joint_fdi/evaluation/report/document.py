@@ -252,7 +252,11 @@ def _isolability_section(a: dict) -> list[str]:
                 f"To the component {f['isolated_to_component_pct']} %, to the class "
                 f"{f['isolated_to_class_pct']} %, wrong {f['wrong_verdict_pct']} %, too wide "
                 f"{f['too_wide_verdict_pct']} %, no verdict {f['no_verdict_pct']} % "
-                f"({f['detected']} detected observable faults).", '']
+                f"({f['detected']} detected observable faults). On the way to the verdict "
+                f"held longest: a wrong set at some moment after the onset in "
+                f"{f['wrong_at_a_moment_pct']} % of them, for a median "
+                f"{f['wrong_moment_median_ms']} ms (at most {f['wrong_moment_max_ms']} ms).",
+                '']
         out += matrix_markdown(var) + ['']
     return out
 

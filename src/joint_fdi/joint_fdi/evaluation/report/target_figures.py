@@ -14,7 +14,12 @@ observable faults detected, and how the detected ones were isolated:
 - *wrong*: the verdict's set does not hold the faulty component (no verdict is not wrong,
   only not isolated);
 
-and the median detection delay.  Percentages are of the detected observable faults.
+and the median detection delay.  Percentages are of the detected observable faults.  These
+score the verdict a run held longest after its onset (what a field engineer reads off the
+run); the verdict topic and the supervisor see every set on the way to it, so
+:func:`wrong_moments` also counts the runs with a wrong set *at some moment* after the onset
+and how long it stood (``wrong_at_a_moment_pct``, ``wrong_moment_median_ms``,
+``wrong_moment_max_ms``).
 """
 from __future__ import annotations
 
@@ -71,6 +76,25 @@ def _pct(k: int, n: int) -> float | None:
     return round(100.0 * k / n, 2) if n else None
 
 
+def wrong_moments(s: dict) -> float:
+    """Seconds after the onset that a run's verdict was a set without the faulty component.
+
+    From the summary's ``verdict_changes`` (time, verdict) up to the run's end; 0 for a run
+    whose every set held the truth (an empty verdict is not wrong).
+    """
+    truth = expected_component(*fault_key(s))
+    own = _TRUTH_CLASS.get(truth, {truth})
+    sc = s.get('scenario') or {}
+    onset, end = float(sc.get('onset_s', 0.0)), float(sc.get('duration_s', 0.0))
+    changes = s.get('verdict_changes') or []
+    wrong = 0.0
+    for i, (t, v) in enumerate(changes):
+        t1 = changes[i + 1][0] if i + 1 < len(changes) else end
+        if v and not verdict_set(v) & own:
+            wrong += max(0.0, min(t1, end) - max(t, onset))
+    return wrong
+
+
 def figures(runs: Sequence[dict]) -> dict:
     """The target figures of one group of summaries (fault-free and fault runs)."""
     free = [s for s in runs if fault_key(s) is None]
@@ -86,6 +110,7 @@ def figures(runs: Sequence[dict]) -> dict:
         cls[isolation_class(truth, verdict, variant(s))] += 1
     d = [min(delays(s)) for s in det if delays(s)]
     med = float(np.median(d)) if d else math.nan
+    moments = [w for w in (wrong_moments(s) for s in det) if w > 0.0]
     return {
         'fault_free_runs': len(free),
         'fault_free_minutes': round(sum(float(s['scenario']['duration_s']) for s in free)
@@ -100,6 +125,9 @@ def figures(runs: Sequence[dict]) -> dict:
         'too_wide_verdict_pct': _pct(cls['too wide'], len(det)),
         'no_verdict_pct': _pct(cls['none'], len(det)),
         'median_delay_ms': round(1e3 * med, 3) if d else None,
+        'wrong_at_a_moment_pct': _pct(len(moments), len(det)),
+        'wrong_moment_median_ms': round(1e3 * float(np.median(moments)), 1) if moments else None,
+        'wrong_moment_max_ms': round(1e3 * max(moments), 1) if moments else None,
     }
 
 
