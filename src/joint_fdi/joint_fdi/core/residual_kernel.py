@@ -122,9 +122,10 @@ S_BUS_INC = S_BUS + 5
 #: the bus fit's model error (:func:`_bus_model_error`): the reference observer's
 #: sensitivities per branch to the magnet constant (3) and to the winding resistance (3), the
 #: response's sensitivity to the resistance (3), the windowed sums s.s, s.z, z.z, r.s, r.z
-#: over the samples where the reading stays at its reference (5), and how many they hold
+#: over the samples where the reading stays at its reference (5), how many they hold, and the
+#: reference at the last of them
 S_BUS_ERR = S_BUS_INC + 9
-S_LEN = S_BUS_ERR + 15
+S_LEN = S_BUS_ERR + 16
 #: operating point (dynamic thresholds): |dq^|, |ddq^|, |tau_J| (filtered), |dtheta_m / N| and
 #: the nearness to rest exp(-(dtheta_m / (N v_rest))^2), 1 at a velocity reversal, where the
 #: friction's presliding regime makes the model residuals largest
@@ -758,6 +759,24 @@ def _share(sdd: float, snd: float, snn: float, spread: float) -> tuple:
 
 
 @numba.njit(cache=True, error_model='numpy')
+def _mixing(share: float, w: float, lo: float) -> tuple:
+    """A fit's share where the two hypotheses can give it, within its spread; else no fit.
+
+    A bus that changed as read gives 1; a reading error gives ``lo`` <= 0 (the reference, a
+    slow mean of the reading, has taken up part of the error since the reading last stood at
+    it, and the reference observer errs by that part: ``lo = -(U_ref - U_still) / dev``).  A
+    share below ``lo`` by more than its spread (the currents moving against the bus change)
+    is neither but a model error the fit did not learn -- e.g. the back-EMF's, where the motor
+    rested before the reading deviated and starts to move while it deviates (a supply sagging
+    at 2.5 V/s was read as a reading error so): spread inf.  A share above 1 stays (the
+    currents moved further than the change: all of it, and the estimates clip it there).
+    """
+    if share >= lo - w:
+        return share, w
+    return share, math.inf
+
+
+@numba.njit(cache=True, error_model='numpy')
 def _bus_model_error(st, pv, dev, r1, r2, r3) -> tuple:
     """The reference observer's own error as ``c s + k z``: the model's errors ``(c, k)``.
 
@@ -779,6 +798,7 @@ def _bus_model_error(st, pv, dev, r1, r2, r3) -> tuple:
     n = e + 9
     if abs(dev) <= pv[P_BUS_STILL]:
         st[n + 5] += 1.0
+        st[n + 6] = st[S_BUS + 4]
         b = max(1.0 / st[n + 5], pv[P_BUS_A])
         st[n] += b * (s1 * s1 + s2 * s2 + s3 * s3 - st[n])
         st[n + 1] += b * (s1 * z1 + s2 * z2 + s3 * z3 - st[n + 1])
@@ -813,10 +833,11 @@ def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     beyond ``P_BUS_SPREAD`` times the fit's spread ``w`` = sqrt(unexplained / explained energy)
     (in units of the share), as a share of at most all of the deviation, and is scaled by the
     RMS deviation: est_u_dc = (min(|1 - a^|, 1) - w)+ dev_rms, est_u_bus = (min(a^, 1) - w)+
-    dev_rms, in volts (a bus that moved against the reading confirms none of it).  A share
-    counts only where the response explains more of the currents than is left unexplained
-    (w < 1): no deviation, or one too small against the currents' own errors (the model's, the
-    noise's) for the fit to tell, gives 0.  The same fit runs on the sample-to-sample
+    dev_rms, in volts.  A share counts only where the response explains more of the currents
+    than is left unexplained (w < 1): no deviation, or one too small against the currents' own
+    errors (the model's, the noise's) for the fit to tell, gives 0; and only where it is a mix
+    of the two hypotheses, within [0, 1] by its spread (:func:`_mixing`).  The same fit runs on
+    the sample-to-sample
     increments of ``d`` and ``r_ref``, and the one with the smaller spread decides: a fast
     deviation (noise, a spike, a step's moment) is resolved there against the currents'
     smooth model errors (a warm winding, a weaker magnet: the adaptive thresholds' tolerance
@@ -849,9 +870,15 @@ def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     st[S_BUS_INC] += a * (k1 * k1 + k2 * k2 + k3 * k3 - st[S_BUS_INC])
     st[S_BUS_INC + 1] += a * (q1 * k1 + q2 * k2 + q3 * k3 - st[S_BUS_INC + 1])
     st[S_BUS_INC + 2] += a * (q1 * q1 + q2 * q2 + q3 * q3 - st[S_BUS_INC + 2])
+    n = e + 9
+    lo = 0.0
+    if st[n + 5] > 0.0 and dev != 0.0:
+        lo = min(0.0, -(st[S_BUS + 4] - st[n + 6]) / dev)
     share, w = _share(st[S_BUS], st[S_BUS + 1], st[S_BUS + 2], pv[P_BUS_SPREAD])
+    share, w = _mixing(share, w, lo)
     share_i, w_i = _share(st[S_BUS_INC], st[S_BUS_INC + 1], st[S_BUS_INC + 2],
                           pv[P_BUS_SPREAD])
+    share_i, w_i = _mixing(share_i, w_i, lo)
     if w_i < w:
         share, w = share_i, w_i         # the more certain of the two fits
     if not math.isfinite(w):

@@ -339,6 +339,24 @@ def _deviation_rms(pv, reading):
     return out
 
 
+@pytest.mark.parametrize('share, w, lo, kept', [
+    (1.0, 0.05, 0.0, True),       # the bus changed as read
+    (0.0, 0.05, 0.0, True),       # the reading is wrong
+    (1.12, 0.15, 0.0, True),      # beyond 1 within the spread
+    (-0.9, 0.11, 0.0, False),     # the currents moved against the change: a model error
+    (1.8, 0.2, 0.0, True),        # further than the change: all of it (clipped later)
+    (-0.3, 0.05, -0.33, True),    # a reading error the reference has taken a quarter of
+    (-0.3, 0.05, -0.1, False),
+])
+def test_a_bus_share_counts_only_as_a_mix_of_the_two_hypotheses(share, w, lo, kept):
+    """A bus that changed as read gives the share 1, a reading error lo <= 0 (the part of it
+    the slow reference has taken up since the reading last stood at it): a fit whose share
+    lies below lo by more than its spread decides nothing (spread inf)."""
+    got_share, got_w = kn._mixing(share, w, lo)
+    assert got_share == share
+    assert (got_w == w) if kept else math.isinf(got_w)
+
+
 def test_bus_fit_tells_a_real_bus_drop_from_a_reading_error():
     """The bus drops 6 V and the reading follows: the currents confirm all of it (est_u_bus is
     the deviation, est_u_dc 0).  The bus stays and the reading is 6 V off: the currents show
