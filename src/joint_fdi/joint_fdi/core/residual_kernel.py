@@ -125,6 +125,9 @@ S_BUS_INC = S_BUS + 5
 #: over the samples where the reading stays at its reference (5), how many they hold, and the
 #: reference at the last of them
 S_BUS_ERR = S_BUS_INC + 9
+#: of them: how many samples the reading stood at its reference, and the reference at the last
+S_BUS_STILL_N = S_BUS_ERR + 14
+S_BUS_STILL_REF = S_BUS_ERR + 15
 S_LEN = S_BUS_ERR + 16
 #: operating point (dynamic thresholds): |dq^|, |ddq^|, |tau_J| (filtered), |dtheta_m / N| and
 #: the nearness to rest exp(-(dtheta_m / (N v_rest))^2), 1 at a velocity reversal, where the
@@ -797,9 +800,9 @@ def _bus_model_error(st, pv, dev, r1, r2, r3) -> tuple:
     s1, s2, s3 = st[e + 3] - st[e + 5], st[e + 4] - st[e + 3], st[e + 5] - st[e + 4]
     n = e + 9
     if abs(dev) <= pv[P_BUS_STILL]:
-        st[n + 5] += 1.0
-        st[n + 6] = st[S_BUS + 4]
-        b = max(1.0 / st[n + 5], pv[P_BUS_A])
+        st[S_BUS_STILL_N] += 1.0
+        st[S_BUS_STILL_REF] = st[S_BUS + 4]
+        b = max(1.0 / st[S_BUS_STILL_N], pv[P_BUS_A])
         st[n] += b * (s1 * s1 + s2 * s2 + s3 * s3 - st[n])
         st[n + 1] += b * (s1 * z1 + s2 * z2 + s3 * z3 - st[n + 1])
         st[n + 2] += b * (z1 * z1 + z2 * z2 + z3 * z3 - st[n + 2])
@@ -835,10 +838,10 @@ def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     RMS deviation: est_u_dc = (min(|1 - a^|, 1) - w)+ dev_rms, est_u_bus = (min(a^, 1) - w)+
     dev_rms, in volts.  A share counts only where the response explains more of the currents
     than is left unexplained (w < 1): no deviation, or one too small against the currents' own
-    errors (the model's, the noise's) for the fit to tell, gives 0; and only where it is a mix
-    of the two hypotheses, within [0, 1] by its spread (:func:`_mixing`).  The same fit runs on
-    the sample-to-sample
-    increments of ``d`` and ``r_ref``, and the one with the smaller spread decides: a fast
+    errors (the model's, the noise's) for the fit to tell, gives 0; and only where one of the
+    two hypotheses can give it, not below a reading error's share by more than its spread
+    (:func:`_mixing`).  The same fit runs on the sample-to-sample increments of ``d`` and
+    ``r_ref``, and the one with the smaller spread decides: a fast
     deviation (noise, a spike, a step's moment) is resolved there against the currents'
     smooth model errors (a warm winding, a weaker magnet: the adaptive thresholds' tolerance
     terms), which leave the fit of the levels no share to tell.
@@ -870,10 +873,9 @@ def _bus_fit(st, pv, r, dev, d_ab, d_bc, d_ca, r1, r2, r3) -> None:
     st[S_BUS_INC] += a * (k1 * k1 + k2 * k2 + k3 * k3 - st[S_BUS_INC])
     st[S_BUS_INC + 1] += a * (q1 * k1 + q2 * k2 + q3 * k3 - st[S_BUS_INC + 1])
     st[S_BUS_INC + 2] += a * (q1 * q1 + q2 * q2 + q3 * q3 - st[S_BUS_INC + 2])
-    n = e + 9
     lo = 0.0
-    if st[n + 5] > 0.0 and dev != 0.0:
-        lo = min(0.0, -(st[S_BUS + 4] - st[n + 6]) / dev)
+    if st[S_BUS_STILL_N] > 0.0 and dev != 0.0:
+        lo = min(0.0, -(st[S_BUS + 4] - st[S_BUS_STILL_REF]) / dev)
     share, w = _share(st[S_BUS], st[S_BUS + 1], st[S_BUS + 2], pv[P_BUS_SPREAD])
     share, w = _mixing(share, w, lo)
     share_i, w_i = _share(st[S_BUS_INC], st[S_BUS_INC + 1], st[S_BUS_INC + 2],
