@@ -536,7 +536,15 @@ def _spring_only(f: tuple) -> bool:
 def _drive_or_mechanics_suspect(f: tuple, line_observer: bool) -> str:
     """Consistent sensors: the command path, the inverter / motor, or the mechanics."""
     if f[_I['obs_tau_cmd']]:
-        return 'command' if _command_path(f, line_observer) else 'inverter_motor'
+        if _command_path(f, line_observer):
+            return 'command'
+        if _any(f, 'lim_i1', 'lim_i2', 'lim_i3', 'lim_i_q') and not any(_obs_i(f)):
+            # at its current limit, with the currents as the switching states make them: a
+            # motor that sticks or a bearing that drags asks for more than the limit gives,
+            # as a weak drive would (mechanics faults of the campaign named the drive alone
+            # here for their first milliseconds)
+            return 'inverter_motor|mechanics'
+        return 'inverter_motor'
     obs_i = _obs_i(f)
     if sum(obs_i) >= 2:
         return 'inverter_motor'

@@ -558,6 +558,22 @@ def test_the_link_side_balance_and_the_spring_relation_failing_alone_is_the_torq
     assert 'mechanics' in members(_episode(trusting, both, 1.0 + (n + 2) * 1e-3, n=5))
 
 
+def test_a_missed_command_at_the_current_limit_keeps_the_mechanics():
+    """The drive misses its command (obs_tau_cmd) while a current is at its limit and the line
+    observer agrees with the currents: a motor that sticks or a bearing that drags asks for
+    more current than the limit gives, as a weak drive would -- both stay; with an observer
+    line off, or no limit reached, it is the drive's."""
+    from joint_fdi.core.isolation import _suspect, effective
+    def rule(*names):
+        f = np.array(_flags(*names))
+        return _suspect(effective(f), (False, False, False), True)
+    motor = ('par_none', 'par_iso_i1', 'par_iso_i2', 'par_iso_i3', 'par_iso_q')
+    assert rule('obs_tau_cmd', 'lim_i_q', *motor) == 'inverter_motor|mechanics'
+    assert rule('obs_tau_cmd', 'lim_i3', *motor) == 'inverter_motor|mechanics'
+    assert rule('obs_tau_cmd', *motor) == 'inverter_motor'
+    assert rule('obs_tau_cmd', 'lim_i_q', 'obs_i1', *motor) == 'inverter_motor'
+
+
 def test_the_fdi_tells_its_isolator_whether_its_thresholds_cover_the_stiffness():
     """The shipped thresholds carry the declared stiffness tolerance; a commissioned FDI keeps
     only the drifting tolerances (a warm winding, a battery bus, ...), not the stiffness."""
