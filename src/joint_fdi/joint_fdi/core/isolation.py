@@ -187,12 +187,17 @@ SUM_LINE_OTHER = 0.3
 SUM_LINE_S = 0.02
 _SUM = RESIDUAL_INDEX['lim_i_sum']
 _OBS_LINES = np.array([RESIDUAL_INDEX[n] for n in ('obs_i1', 'obs_i2', 'obs_i3')])
+def _with_change_tests(*names: str) -> set[int]:
+    """The indices of residuals ``names`` and of their change tests (cusum_*, glr_*)."""
+    return {RESIDUAL_INDEX[n] for n in RESIDUAL_INDEX
+            if n.removeprefix('cusum_').removeprefix('glr_') in names}
+
+
 #: the drive's own tests: the currents' limits and sum, the line-current observer, the motor's
 #: torque and command observers
-_DRIVE_TESTS = np.array([i for n, i in RESIDUAL_INDEX.items() if n.removeprefix('cusum_')
-                         .removeprefix('glr_') in ('lim_i1', 'lim_i2', 'lim_i3', 'lim_i_q',
-                                                   'lim_i_sum', 'obs_i1', 'obs_i2', 'obs_i3',
-                                                   'obs_tau_m', 'obs_tau_cmd')])
+_DRIVE_TESTS = np.array(sorted(_with_change_tests(
+    'lim_i1', 'lim_i2', 'lim_i3', 'lim_i_q', 'lim_i_sum', 'obs_i1', 'obs_i2', 'obs_i3',
+    'obs_tau_m', 'obs_tau_cmd')))
 #: what an unbalanced line-current pattern exonerates, and the sets it may take them from
 _BALANCED_SOURCES = ('motor_encoder', 'bus_voltage_sensor')
 _DRIVE_SIDE = {'current_sensor_1', 'current_sensor_2', 'current_sensor_3', 'inverter_motor',
@@ -365,8 +370,7 @@ _I = RESIDUAL_INDEX
 _MODEL = tuple(i for n, i in RESIDUAL_INDEX.items() if n not in NOISE_RESIDUALS)
 _BASES = np.array(CHANGE_BASE_INDEX)
 #: the RLS estimators of K and N (5.13/5.14 recursively), with their change tests
-_ESTIMATORS = {RESIDUAL_INDEX[n] for n in RESIDUAL_INDEX
-               if n.removeprefix('cusum_').removeprefix('glr_') in ('est_k_rls', 'est_n_rls')}
+_ESTIMATORS = _with_change_tests('est_k_rls', 'est_n_rls')
 _ESTIMATOR_INDEX = np.array(sorted(_ESTIMATORS))
 #: what breaks neither the link-side balance nor the spring relation (but the readings both
 #: are computed from): exonerated where both fail (:meth:`Isolator._exonerate`)
