@@ -129,7 +129,8 @@ class FdiCore:
         tol = self.tolerances
         self.isolator = Isolator(av, spectral_window_s=(spectral or SpectralParams()).max_window_s,
                                  unfed=unfed_readings(params), fixed=thresholds.fixed_mask(),
-                                 spring_tolerance=tol is not None and tol.covers(STIFFNESS))
+                                 spring_tolerance=tol is not None and tol.covers(STIFFNESS),
+                                 pole_pairs=params.model.pole_pairs)
         #: the largest observer residual a rotor-angle error could make (the isolator's)
         self.angle_bound = AngleBound(params, self.table, av.groups, 'obs_i1' in av.enabled)
         self.change = ChangeDetector(

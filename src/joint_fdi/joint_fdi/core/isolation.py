@@ -150,6 +150,18 @@ _ONE_LINE = {f'current_sensor_{k}|bus_voltage_sensor|motor_encoder' for k in (1,
 #: bus-reading gain on one spread plant 1.07 s (the only one above 0.07 s); winding shorts and
 #: phase breaks of one phase up to the whole run.  Only members beside the drive's are dropped
 UNBALANCED_S = 0.25
+#: the same from the residuals' values: the line-current observer residuals' RMS since the
+#: flags began, the smallest below this share of the largest, after the motor's electrical
+#: angle (p times theta_m's travel, from its measured speed) has turned BALANCE_TRAVEL_RAD and
+#: for UNBALANCED_S, while a line's observer residual (or its change test) flags and one has
+#: flagged for UNBALANCED_S (a balanced error's RMS is the same on the three lines over whole
+#: electrical turns; a theta_m or bus-reading spike's is not, but it does not keep a line's
+#: flag up).  In the campaign (full variant, nominal and spread plants): every motor-encoder
+#: fault (256 runs with such a window) and bus-reading fault (192) at least 0.42; phase breaks
+#: and winding shorts of one phase 0.013-0.06 but two of spread plants (0.20, 0.61); shorts
+#: of all three phases 0.98 (balanced themselves: the rule says nothing of them)
+BALANCE_RATIO = 0.25
+BALANCE_TRAVEL_RAD = 4.0 * math.pi
 #: how long (s) the link-side balance must have flagged while q^ - q, every parity equation and
 #: the speed limits stayed quiet since the flags began, for neither encoder to be the fault.
 #: A position error that moves the link-side balance by its change threshold (2.07 N m through
@@ -187,6 +199,7 @@ SUM_LINE_OTHER = 0.3
 SUM_LINE_S = 0.02
 _SUM = RESIDUAL_INDEX['lim_i_sum']
 _OBS_LINES = np.array([RESIDUAL_INDEX[n] for n in ('obs_i1', 'obs_i2', 'obs_i3')])
+_MOTOR_SPEED = RESIDUAL_INDEX['lim_dtheta_m']
 def _with_change_tests(*names: str) -> set[int]:
     """The indices of residuals ``names`` and of their change tests (cusum_*, glr_*)."""
     return {RESIDUAL_INDEX[n] for n in RESIDUAL_INDEX
@@ -662,7 +675,7 @@ class Isolator:
                  ambiguity: AmbiguityTable | None = None,
                  spectral_window_s: float = SPECTRAL_WINDOW_S,
                  unfed: Sequence[str] = (), fixed: Sequence[bool] | None = None,
-                 spring_tolerance: bool = False) -> None:
+                 spring_tolerance: bool = False, pole_pairs: float = 0.0) -> None:
         """Isolate for a recording with ``availability``'s signals.
 
         ``ambiguity``: the structural table (None: the shipped one, for the recording's
@@ -673,7 +686,9 @@ class Isolator:
         fixed (no operating-point term; None: none is taken as fixed); ``spring_tolerance``:
         whether the thresholds carry a tolerance of the stiffness (then a flag of the
         estimators of K and N is a broken spring relation, not a load on a spring that differs
-        from the model: :meth:`_exonerate`).
+        from the model: :meth:`_exonerate`); ``pole_pairs``: the motor's p, for the
+        electrical angle's travel the line residuals' balance needs (:data:`BALANCE_RATIO`; 0:
+        that test is off).
         """
         self.availability = availability
         self.hold_s = hold_s
@@ -688,6 +703,7 @@ class Isolator:
         #: exonerates the encoders where the link side fails (:meth:`_exonerate`)
         self._position_tests = 'obs_q' in availability.enabled
         self._spring_tolerance = bool(spring_tolerance)
+        self._pole_pairs = float(pole_pairs) if self._line_observer else 0.0
         #: the motor current is the line currents' Park transform at theta_m's angle
         self._park = availability.current == 'line'
         self._exonerators = self._unfed_exonerators(availability, unfed, fixed)
@@ -751,6 +767,13 @@ class Isolator:
         self._sum_lines = np.zeros(3)
         self._sum_s = 0.0
         self._r_now: NDArray[np.float64] | None = None
+        #: the line-current observer residuals' squares summed since the flags began (times
+        #: dt), how long, the electrical angle's travel (rad) and, per line, how long its
+        #: observer residual or its change tests flagged (:data:`BALANCE_RATIO`)
+        self._line_sq = np.zeros(3)
+        self._line_s = 0.0
+        self._travel = 0.0
+        self._line_flag_s = np.zeros(3)
         #: this sample's bound on a rotor-angle error's observer residual (A,
         #: :mod:`joint_fdi.core.angle_bound`), and whether a residual passed it since the flags
         #: began (the motor encoder is then exonerated)
@@ -918,12 +941,24 @@ class Isolator:
             self._sum_lines[:] = 0.0
             self._sum_s = 0.0
             self._angle_out = False
+            self._line_sq[:] = 0.0
+            self._line_s = 0.0
+            self._travel = 0.0
+            self._line_flag_s[:] = 0.0
         dt = 0.0 if self._t_last is None else min(max(t - self._t_last, 0.0), _MAX_STEP_S)
         self._t_last = t
         self._jolt = self._jolt or self._jolt_now
         self._lines += dt * np.asarray(self._lines_now)
         if self._f_now:
-            self._lines_seen |= np.asarray(_obs_i(self._f_now), dtype=bool)
+            seen = np.asarray(_obs_i(self._f_now), dtype=bool)
+            self._lines_seen |= seen
+            self._line_flag_s += dt * seen
+            if self._pole_pairs and self._r_now is not None:
+                lines, speed = self._r_now[_OBS_LINES], self._r_now[_MOTOR_SPEED]
+                if np.all(np.isfinite(lines)) and math.isfinite(speed):
+                    self._line_sq += dt * lines * lines
+                    self._line_s += dt
+                    self._travel += dt * self._pole_pairs * abs(speed)
             if self._f_now[_SUM] and self._r_now is not None and self._line_observer:
                 lines = self._r_now[_OBS_LINES]
                 if np.all(np.isfinite(lines)):
@@ -973,9 +1008,20 @@ class Isolator:
         return held, s
 
     def _unbalanced(self) -> bool:
-        """Two line-current observer residuals flagged long since the flags began, one never."""
+        """The line-current observer residuals are unbalanced since the flags began.
+
+        Two of them flagged long, one never (:data:`UNBALANCED_S`); or their RMS values differ
+        by more than a balanced error's can over whole electrical turns (:data:`BALANCE_RATIO`).
+        """
         c, seen = self._lines, self._lines_seen
-        return bool((~seen).sum() == 1 and (c[seen] >= UNBALANCED_S).all())
+        if (~seen).sum() == 1 and (c[seen] >= UNBALANCED_S).all():
+            return True
+        if not (self._travel >= BALANCE_TRAVEL_RAD and self._line_s >= UNBALANCED_S
+                and self._line_flag_s.max() >= UNBALANCED_S and self._f_now
+                and any(_obs_i(self._f_now))):
+            return False
+        sq = self._line_sq
+        return bool(sq.max() > 0.0 and math.sqrt(sq.min() / sq.max()) < BALANCE_RATIO)
 
     def _exonerate(self, dt: float) -> None:
         """Add what this sample's flags exonerate for the rest of the flags' run.

@@ -468,6 +468,52 @@ def test_two_line_currents_off_for_long_and_the_third_never_is_not_a_balanced_er
     assert 'motor_encoder' in _episode(bal, two, 1.002, n=n + 2) + _episode(bal, one, 1.2)
 
 
+def _line_episode(iso, lines, speed, flags, t0=1.0, dt=1e-3, n=400):
+    """Step ``iso`` with ``flags`` and the line residuals ``lines(t)`` (3 values, A) at the
+    motor speed ``speed`` (rad/s) for ``n`` samples; every verdict."""
+    r = np.zeros(N_RES)
+    out = []
+    for k in range(n):
+        t = t0 + k * dt
+        r[[RESIDUAL_INDEX[f'obs_i{j}'] for j in (1, 2, 3)]] = lines(t)
+        r[RESIDUAL_INDEX['lim_dtheta_m']] = speed
+        out.append(iso.step(t, np.array(flags), None, r))
+    return out
+
+
+def test_line_residuals_unequal_over_whole_electrical_turns_are_not_a_balanced_error():
+    """A rotor-angle or bus-reading error is a balanced three-phase error: over whole turns of
+    the electrical angle its RMS is the same on the three lines.  One line flagging, the three
+    residuals' RMS apart by more than BALANCE_RATIO after BALANCE_TRAVEL_RAD and UNBALANCED_S:
+    the motor encoder (and the bus reading) leave the drive-side set -- not at rest (no turn),
+    not for balanced values, and not without the pole pairs (the test is off)."""
+    from joint_fdi.core.isolation import BALANCE_RATIO, BALANCE_TRAVEL_RAD, UNBALANCED_S
+    p, w_m = 10, 30.0                   # pole pairs; motor speed (rad/s): 300 rad/s electrical
+    one = _flags('obs_i2')
+    av = availability(GROUP_NAMES)
+
+    def balanced(t):
+        th = p * w_m * t
+        return 2.0 * np.sin(th - 2.0 * np.pi / 3.0 * np.arange(3))
+
+    def one_winding(t):                 # a fault of winding ab: lines 1 and 2, line 3 quiet
+        a = 2.0 * np.sin(p * w_m * t)
+        return np.array([a, -a, 0.02 * np.cos(p * w_m * t)])
+
+    n = int(round(UNBALANCED_S / 1e-3)) + 60
+    assert UNBALANCED_S * p * w_m > BALANCE_TRAVEL_RAD and 0.02 / 2.0 < BALANCE_RATIO
+    v = _line_episode(Isolator(av, hold_s=0.5, pole_pairs=p), one_winding, w_m, one, n=n)
+    assert 'motor_encoder' in members(v[0]) and 'bus_voltage_sensor' not in members(v[0])
+    assert 'motor_encoder' not in members(v[-1]) and 'inverter_motor' in members(v[-1])
+    k = next(i for i, x in enumerate(v) if 'motor_encoder' not in members(x))
+    assert k >= UNBALANCED_S / 1e-3 - 1          # not before UNBALANCED_S
+    for iso, lines, speed in ((Isolator(av, hold_s=0.5, pole_pairs=p), balanced, w_m),
+                              (Isolator(av, hold_s=0.5, pole_pairs=p), one_winding, 0.0),
+                              (Isolator(av, hold_s=0.5), one_winding, w_m)):
+        assert all('motor_encoder' in members(x)
+                   for x in _line_episode(iso, lines, speed, one, n=n))
+
+
 def test_a_reading_no_control_loop_uses_is_exonerated_by_a_residual_it_cannot_move():
     """With model.control_reads_joint_torque / _link_position false, a current-limit flag
     (fixed threshold) exonerates the torque sensor and a residual that does not read q the link

@@ -101,7 +101,8 @@ def record_verdicts(path: str | os.PathLike) -> tuple[list[str], dict]:
     # control structure and the shipped thresholds' fixed ones
     iso = Isolator(Availability(groups=groups, current=current, enabled=enabled, missing={}),
                    unfed=_shipped()[0], fixed=_shipped()[1],
-                   spring_tolerance=_spring_tolerance(sc.fdi_model))
+                   spring_tolerance=_spring_tolerance(sc.fdi_model),
+                   pole_pairs=_shipped_params().model.pole_pairs)
     bound = None
     if u is not None:
         params = _shipped_params()
