@@ -71,8 +71,8 @@ def graph_run(tmp_path_factory):
 def test_graph_with_fdi_records_every_sample(graph_run):
     summary, _, msgs = graph_run
     n = int(round(DURATION * 1000))
-    assert summary.exit_codes == {'recorder': 0, 'fdi': 0, 'fault_manager': 0, 'sensors': 0,
-                                  'controller': 0, 'plant': 0}
+    assert summary.node_exit_codes == {'recorder': 0, 'fdi': 0, 'fault_manager': 0,
+                                       'sensors': 0, 'controller': 0, 'plant': 0}
     assert summary.killed == [] and summary.misses == 0 and summary.lost == {}
     assert summary.published[itf.TOPIC_FDI_RESIDUALS] == n
     assert summary.published[itf.TOPIC_FDI_FLAGS] == n

@@ -1,4 +1,8 @@
-"""The node graph as real processes: lock-step equals the offline core, counts, clean shutdown."""
+"""The node graph as real processes: lock-step equals the offline core, counts, clean shutdown.
+
+The lock-step run goes through every grouping of the nodes into processes (each node its own
+process, and the closed loop in one ``joint_container``): the bag equals the offline run in each.
+"""
 from __future__ import annotations
 
 import os
@@ -8,7 +12,7 @@ import numpy as np
 from numpy.testing import assert_array_equal
 import pytest
 
-from joint_bringup.launcher import run_graph
+from joint_bringup.launcher import GROUPINGS, LaunchError, run_graph
 from joint_msgs_py import interface as itf
 from joint_sim.bagdata import result_from_bag
 from joint_sim.params import load_params
@@ -21,19 +25,36 @@ def _domain(offset: int) -> int:
     return 150 + (os.getpid() + offset) % 80
 
 
-@pytest.fixture(scope='module')
-def lockstep_run(tmp_path_factory):
+@pytest.fixture(scope='module', params=sorted(GROUPINGS))
+def lockstep_run(tmp_path_factory, request):
     bag = tmp_path_factory.mktemp('graph') / 'run'
-    summary = run_graph(DURATION, 'lockstep', bag=bag, domain_id=_domain(0))
+    summary = run_graph(DURATION, 'lockstep', bag=bag, domain_id=_domain(5 + len(request.param)),
+                        grouping=request.param)
     return summary, bag
 
 
 def test_all_processes_end_cleanly(lockstep_run):
     summary, _ = lockstep_run
-    assert summary.exit_codes == {'recorder': 0, 'fault_manager': 0, 'sensors': 0,
-                                  'controller': 0, 'plant': 0, 'fdi': 0}
+    assert summary.node_exit_codes == {'recorder': 0, 'fault_manager': 0, 'sensors': 0,
+                                       'controller': 0, 'plant': 0, 'fdi': 0}
     assert summary.killed == []
     assert summary.misses == 0
+
+
+def test_the_grouping_decides_the_processes(lockstep_run):
+    """Each node runs once; the nodes of a group share one process, the others run alone."""
+    summary, _ = lockstep_run
+    procs = list(summary.exit_codes)
+    nodes = [n for p in procs for n in p.split('+')]
+    assert sorted(nodes) == sorted(set(nodes))
+    grouped = [p for p in procs if '+' in p]
+    assert all(set(p.split('+')) in [set(g) for gs in GROUPINGS.values() for g in gs]
+               for p in grouped)
+
+
+def test_an_unknown_grouping_is_refused(tmp_path):
+    with pytest.raises(LaunchError, match='grouping must be one of'):
+        run_graph(0.1, 'lockstep', bag=None, log_dir=tmp_path, grouping='bogus')
 
 
 def test_message_counts_and_lossless(lockstep_run):
@@ -122,14 +143,14 @@ def test_no_process_left_behind(lockstep_run, tmp_path):
     assert set(summary.exit_codes.values()) == {0}
     out = os.popen('ps -eo pid,args').read()
     for name in ('joint_sim.nodes', '/plant --ros-args', '/sensors --ros-args',
-                 '/controller --ros-args'):
+                 '/controller --ros-args', 'joint_container'):
         assert not [ln for ln in out.splitlines() if name in ln and str(_domain(1)) in ln]
 
 
 def test_realtime_mode_runs_and_counts_deadlines(tmp_path):
     bag = tmp_path / 'rt'
     summary = run_graph(2.0, 'realtime', bag=bag, domain_id=_domain(2))
-    assert summary.exit_codes['plant'] == 0 and summary.killed == []
+    assert summary.node_exit_codes['plant'] == 0 and summary.killed == []
     assert summary.published[itf.TOPIC_TRUE_SIGNALS] == 2000
     assert summary.lost == {}
     assert 0 <= summary.misses <= 2000

@@ -58,8 +58,9 @@ def graph_run(tmp_path_factory):
 
 def test_graph_with_supervisor_runs_lossless(graph_run):
     summary, bag, _ = graph_run
-    assert summary.exit_codes == {'recorder': 0, 'fdi': 0, 'supervisor': 0, 'fault_manager': 0,
-                                  'sensors': 0, 'controller': 0, 'plant': 0}
+    assert summary.node_exit_codes == {'recorder': 0, 'fdi': 0, 'supervisor': 0,
+                                       'fault_manager': 0, 'sensors': 0, 'controller': 0,
+                                       'plant': 0}
     assert summary.killed == [] and summary.lost == {} and summary.misses == 0
     assert summary.published[itf.TOPIC_FDI_ACTION] >= 2        # the initial none + tolerate
     assert summary.published[itf.TOPIC_COMMAND] == int(DURATION * 1000)
@@ -77,7 +78,7 @@ def test_motor_encoder_fault_switches_the_controller_to_the_estimate(graph_run):
     assert ONSET_S * 1e9 <= since_ns <= stamp_ns < (ONSET_S + 0.2) * 1e9
     assert set(stop) == {'brake_s', 'ramp_s', 'brake_torque_nm'}
     assert all(a[1] != 'safe_stop' for a in actions)
-    log = (Path(f'{bag}.logs') / 'controller.log').read_text()
+    log = summary.node_log('controller').read_text()
     m = re.search(r'^controller: modes normal@0 tolerant@(\d+)$', log, re.M)
     assert m, log[-2000:]
     switched_ns = int(m.group(1))
@@ -86,14 +87,14 @@ def test_motor_encoder_fault_switches_the_controller_to_the_estimate(graph_run):
     assert statuses['joint_controller/mode'].message == 'tolerant'
     sup = statuses['joint_fdi/supervisor']
     assert sup.level == 1 and sup.message.startswith('tolerate_motor_encoder')
-    log = (Path(f'{bag}.logs') / 'supervisor.log').read_text()
+    log = summary.node_log('supervisor').read_text()
     assert re.search(r'^supervisor: action=tolerate_motor_encoder verdict=motor_encoder ', log,
                      re.M)
 
 
 def test_link_stays_on_its_reference_where_the_open_loop_loses_it(graph_run):
     """Scored on the recorded true signals; the offline run without reaction for comparison."""
-    _, bag, scenario = graph_run
+    summary, bag, scenario = graph_run
     res = result_from_bag(bag)
     k0 = int(ONSET_S * 1000)
     dev = np.abs(res.true['q'] - res.command['q_d'])
@@ -108,7 +109,7 @@ def test_link_stays_on_its_reference_where_the_open_loop_loses_it(graph_run):
     # still moving off, is braked and brought back -- at most half as far off as the open loop
     # gets from the same state -- and ends on its reference (the tight, deterministic figures:
     # test_closed_loop_fdi.py)
-    log = (Path(f'{bag}.logs') / 'controller.log').read_text()
+    log = summary.node_log('controller').read_text()
     m = re.search(r'^controller: modes normal@0 tolerant@(\d+)$', log, re.M)
     assert m, log[-2000:]
     ks = int(m.group(1)) // 1_000_000           # the first sample of the tolerant mode

@@ -27,6 +27,7 @@ setup(
             'run_graph = joint_bringup.launcher:main',
             'graph_benchmark = joint_bringup.graph_benchmark:main',
             'fdi_node_benchmark = joint_bringup.node_benchmark:main',
+            'joint_container = joint_bringup.container:main',
         ],
     },
 )

@@ -1,8 +1,10 @@
 """Benchmark of the node graph: lock-step speed, real-time deadlines, CPU per node, recorder.
 
-Runs the real processes (as ``run_graph`` does): a recorded lock-step run, the same without the
-recorder, and a recorded real-time run, and prints the figures (CPU seconds include each
-process's start-up, about 1.5 s).  Asserts nothing (benchmarks are scripts, not tests).
+Runs the real processes (as ``run_graph`` does), per grouping of the nodes into processes
+(``--groupings``, default every one of ``run_graph``'s): a recorded lock-step run, the same
+without the recorder, and a recorded real-time run, and prints the figures (CPU seconds include
+each process's start-up, about 1.5 s) and a table of them per grouping.  Asserts nothing
+(benchmarks are scripts, not tests).
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import shutil
 import sys
 import tempfile
 
-from joint_bringup.launcher import LaunchError, run_graph
+from joint_bringup.launcher import GROUPINGS, LaunchError, run_graph
 
 
 def _report(name: str, s) -> None:
@@ -31,26 +33,38 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--lockstep-duration', type=float, default=10.0)
     ap.add_argument('--realtime-duration', type=float, default=60.0)
     ap.add_argument('--domain-id', type=int, default=None)
+    ap.add_argument('--groupings', nargs='+', choices=tuple(GROUPINGS), default=list(GROUPINGS),
+                    help='groupings of the nodes into processes to measure (default: all)')
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix='graph_bench_'))
+    rows = []
     try:
-        ls = run_graph(args.lockstep_duration, 'lockstep', bag=tmp / 'lockstep',
-                       domain_id=args.domain_id)
-        _report('lockstep', ls)
-        chain = run_graph(args.lockstep_duration, 'lockstep', bag=None, domain_id=args.domain_id)
-        print(f'[lockstep, no recorder] {chain.sim_s / chain.wall_s:.2f} sim s per wall s '
-              '(the plant -> sensors -> controller -> plant chain alone)')
-        rt = run_graph(args.realtime_duration, 'realtime', bag=tmp / 'realtime',
-                       domain_id=args.domain_id)
-        periods = int(round(rt.sim_s * 1000))
-        hit = 1.0 - rt.misses / periods if periods else float('nan')
-        print(f'[realtime] {periods} periods, {rt.misses} deadline misses: '
-              f'{100 * hit:.3f} % of 1 ms deadlines met (target >= 99.9 %); {rt.plant_line}')
-        _report('realtime', rt)
+        for g in args.groupings:
+            ls = run_graph(args.lockstep_duration, 'lockstep', bag=tmp / f'lockstep_{g}',
+                           domain_id=args.domain_id, grouping=g)
+            _report(f'lockstep, {g}', ls)
+            chain = run_graph(args.lockstep_duration, 'lockstep', bag=None,
+                              domain_id=args.domain_id, grouping=g)
+            print(f'[lockstep, {g}, no recorder] {chain.sim_s / chain.wall_s:.2f} sim s per '
+                  'wall s (with the FDI and the fault service)')
+            rt = run_graph(args.realtime_duration, 'realtime', bag=tmp / f'realtime_{g}',
+                           domain_id=args.domain_id, grouping=g)
+            periods = int(round(rt.sim_s * 1000))
+            hit = 1.0 - rt.misses / periods if periods else float('nan')
+            print(f'[realtime, {g}] {periods} periods, {rt.misses} deadline misses: '
+                  f'{100 * hit:.3f} % of 1 ms deadlines met (target >= 99.9 %); {rt.plant_line}')
+            _report(f'realtime, {g}', rt)
+            rows.append((g, ls.sim_s / ls.wall_s, chain.sim_s / chain.wall_s, 100 * hit,
+                         sum(ls.cpu_s.values()) / ls.sim_s))
     except LaunchError as err:
         print(f'graph_benchmark: {err} (kept {tmp})', file=sys.stderr)
         return 1
     shutil.rmtree(tmp, ignore_errors=True)
+    print('\n| grouping | lock-step, recorded (sim s / wall s) | lock-step, no recorder | '
+          'real-time deadlines met | CPU s per simulated s (recorded, all processes) |')
+    print('|---|---|---|---|---|')
+    for g, ls, chain, hit, cpu in rows:
+        print(f'| {g} | {ls:.2f} | {chain:.2f} | {hit:.3f} % | {cpu:.2f} |')
     return 0
 
 

@@ -27,6 +27,15 @@ from joint_msgs_py.names import (
 from joint_sim.params import ParameterError, default_params_path, load_params
 
 NODES = ('sensors', 'controller', 'plant')
+#: how the nodes share processes: per grouping, the sets of nodes that run in one process
+#: (``joint_container``, one executor); every other node has its own process.  The recorder
+#: (``use_sim_time``) and the FDI, supervisor and fault service (their own parameter files,
+#: not the joint's ``/**`` parameters) stay alone.
+GROUPINGS = {
+    'separate': (),
+    'loop': (('sensors', 'controller', 'plant'),),
+}
+DEFAULT_GROUPING = 'loop'
 _COUNT = re.compile(r'^(published|recorded) (\S+) (\d+)$')
 _PLANT = re.compile(r'^plant: (.*)$')
 
@@ -61,6 +70,16 @@ class RunSummary:
     exit_codes: dict = field(default_factory=dict)
     killed: list = field(default_factory=list)
     cpu_s: dict = field(default_factory=dict)
+    logs: dict = field(default_factory=dict)
+
+    def node_log(self, node: str) -> Path:
+        """The log file of the process that ran ``node`` (KeyError: no process ran it)."""
+        return next(log for proc, log in self.logs.items() if node in proc.split('+'))
+
+    @property
+    def node_exit_codes(self) -> dict:
+        """Per node, its process's exit code (a process of several nodes gives each its own)."""
+        return {n: c for proc, c in self.exit_codes.items() for n in proc.split('+')}
 
     @property
     def lost(self) -> dict:
@@ -131,8 +150,11 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
               clock_every: int = 1, faults: bool = True,
               scenario: str | Path | None = None, fdi: bool = True,
               reaction: bool = False, reactions_file: str | Path | None = None,
-              spread_seed: int = -1, commissioning: str | Path | None = None) -> RunSummary:
+              spread_seed: int = -1, commissioning: str | Path | None = None,
+              grouping: str = DEFAULT_GROUPING) -> RunSummary:
     """Run the graph once; ``bag=None`` runs without the recorder.
+
+    ``grouping`` (:data:`GROUPINGS`): which nodes share a process (``separate``: each its own).
 
     ``spread_seed`` >= 0 runs a plant drawn from the parameter envelope (the plant and sensor
     nodes' ``spread_seed``; the controller stays nominal); ``commissioning`` runs the FDI node
@@ -149,6 +171,8 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
     FDI.
     """
     _check_options(duration_s, mode, faults, scenario, fdi, reaction, reactions_file)
+    if grouping not in GROUPINGS:
+        raise LaunchError(f'grouping must be one of {", ".join(GROUPINGS)}, got {grouping!r}')
     pfile = str(params_file or default_params_path())
     load_params(pfile)                          # fail early with the field name
     bag_path = Path(bag) if bag is not None else None
@@ -168,7 +192,8 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
         raise LaunchError(f'spread_seed must be an integer >= -1, got {spread_seed!r}')
     graph = Graph(duration_s, mode, pfile, bag_path, clock_every, faults, scenario, fdi,
                   reaction, reactions_file, spread_seed,
-                  str(Path(commissioning).resolve()) if commissioning is not None else '')
+                  str(Path(commissioning).resolve()) if commissioning is not None else '',
+                  grouping)
     env = _environment(domain_id)
     limit = timeout_s if timeout_s is not None else \
         (60.0 + duration_s * (30.0 if mode == 'lockstep' else 1.5))
@@ -236,9 +261,28 @@ class Graph:
     reactions_file: str | Path | None
     spread_seed: int = -1
     commissioning: str = ''
+    grouping: str = 'separate'
 
     def commands(self) -> list[tuple[str, list[str]]]:
-        """``(name, argv)`` of every process in start order; the plant is the last one."""
+        """``(name, argv)`` of every process in start order; the plant's is the last one.
+
+        A process of several nodes (:data:`GROUPINGS`) is named after them (``a+b``) and runs
+        ``joint_container`` with the union of their ROS arguments.
+        """
+        out = self.node_commands()
+        for group in GROUPINGS[self.grouping]:
+            members = [(n, a) for n, a in out if n in group]
+            if len(members) < 2:
+                continue
+            at = max(i for i, (n, _) in enumerate(out) if n in group)
+            merged = (('+'.join(n for n, _ in members),
+                       _script('joint_container') + [n for n, _ in members] + ['--ros-args'] +
+                       _merged_ros_args([a for _, a in members])))
+            out = [c for c in out[:at] if c[0] not in group] + [merged] + out[at + 1:]
+        return out
+
+    def node_commands(self) -> list[tuple[str, list[str]]]:
+        """``(node, argv)`` of every node in its own process, in start order; plant last."""
         observers = ['-p', f'observers:={1 if self.bag is not None else 0}']
         common = ['--ros-args', '--params-file', self.params_file, *observers]
         out = []
@@ -275,6 +319,28 @@ class Graph:
         """The nodes the plant waits for (their announcements on /joint/ready)."""
         return [NODE_SENSORS, NODE_CONTROLLER] + ([NODE_FAULTS] if self.faults else []) + (
             [NODE_FDI] if self.fdi else []) + ([NODE_SUPERVISOR] if self.reaction else [])
+
+
+def _merged_ros_args(argvs: list[list[str]]) -> list[str]:
+    """The ROS arguments of several nodes' command lines for one process, each once.
+
+    ``-p name:=value`` twice with different values cannot be given to one process: LaunchError.
+    """
+    out: list[str] = []
+    seen: set[tuple[str, str]] = set()
+    params: dict[str, str] = {}
+    for argv in argvs:
+        args = argv[argv.index('--ros-args') + 1:]
+        for flag, value in zip(args[::2], args[1::2]):
+            if flag == '-p':
+                key, _, val = value.partition(':=')
+                if params.setdefault(key, val) != val:
+                    raise LaunchError(f'parameter {key} differs between the nodes of one process '
+                                      f'({params[key]} and {val})')
+            if (flag, value) not in seen:
+                seen.add((flag, value))
+                out += [flag, value]
+    return out
 
 
 def _ended_early(procs: list[Proc], plant: Proc) -> None:
@@ -329,11 +395,12 @@ def _summary(procs: list[Proc], graph: Graph, wall_s: float, cpu: dict) -> RunSu
             misses = int(kv.get('misses', 0))
             sim_s = int(kv.get('periods', 0)) / load_params(graph.params_file).controller.rate_hz
             wall_s = float(kv.get('wall_s', wall_s))
-    cpu['plant'] = _plant_cpu(plant.log)
+    cpu[plant.name] = _plant_cpu(plant.log)      # the plant's process (and its container's)
     return RunSummary(bag=graph.bag, mode=graph.mode, sim_s=sim_s, wall_s=wall_s,
                       misses=misses, plant_line=plant_line, published=published,
                       recorded=recorded, exit_codes={p.name: p.exit_code for p in procs},
-                      killed=[p.name for p in procs if p.killed], cpu_s=cpu)
+                      killed=[p.name for p in procs if p.killed], cpu_s=cpu,
+                      logs={p.name: p.log for p in procs})
 
 
 def _plant_cpu(log: Path) -> float:
@@ -384,6 +451,9 @@ def main(argv: list[str] | None = None) -> int:
                     help='plant drawn from the parameter envelope with this seed (-1: nominal)')
     ap.add_argument('--commissioning', help='commissioning folder for the FDI node '
                     '(fdi_commission --out)')
+    ap.add_argument('--grouping', choices=tuple(GROUPINGS), default=DEFAULT_GROUPING,
+                    help='which nodes share a process: separate (each its own), loop (plant, '
+                    'sensors and controller in one joint_container; default %(default)s)')
     args = ap.parse_args(argv)
     bag = None if args.no_record else (
         args.bag or f'bags/{time.strftime("%Y%m%d_%H%M%S")}_{args.mode}')
@@ -392,7 +462,8 @@ def main(argv: list[str] | None = None) -> int:
                             clock_every=args.clock_every, faults=not args.no_faults,
                             scenario=args.scenario, fdi=not args.no_fdi,
                             reaction=args.reaction == 'on', reactions_file=args.reactions,
-                            spread_seed=args.spread_seed, commissioning=args.commissioning)
+                            spread_seed=args.spread_seed, commissioning=args.commissioning,
+                            grouping=args.grouping)
     except (LaunchError, ParameterError) as err:
         print(f'run_graph: {err}', file=sys.stderr)
         return 1

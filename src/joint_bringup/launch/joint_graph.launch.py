@@ -5,7 +5,10 @@
 
 Starts the recorder (unless ``record:=false``), the FDI node (joint_fdi ``fdi``), the sensor
 publishers, the torque controller and the plant, all with the same parameter file; the plant
-ends the run after ``duration_s`` and the launch shuts the rest down (SIGINT). Without ``ros2
+ends the run after ``duration_s`` and the launch shuts the rest down (SIGINT).  With
+``grouping:=loop`` (default) the plant, the sensors and the controller share one process
+(joint_bringup's ``joint_container``, one executor: the closed loop costs about half the CPU);
+``grouping:=separate`` starts each node in its own process, as ``ros2 run`` does. Without ``ros2
 launch`` use the ``run_graph`` console script, which does the same and also checks the recording
 and writes the plots.  With ``reaction:=true`` the fault-management ``supervisor`` (joint_fdi)
 maps the FDI's verdict to an action that the controller carries out (the plant does not wait for
@@ -19,7 +22,7 @@ from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandle
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 from joint_msgs_py import names
@@ -32,14 +35,22 @@ def generate_launch_description():
     record = LaunchConfiguration('record')
     observers = LaunchConfiguration('observers')
     reaction = LaunchConfiguration('reaction')
+    grouping = LaunchConfiguration('grouping')
+    looped = IfCondition(PythonExpression(["'", grouping, "' == 'loop'"]))
+    separate = IfCondition(PythonExpression(["'", grouping, "' == 'separate'"]))
     common = [params_file, {'observers': observers}]
+    plant_params = {'mode': LaunchConfiguration('mode'),
+                    'duration_s': LaunchConfiguration('duration_s'),
+                    'wait_faults': True,
+                    'wait_for': [names.NODE_SENSORS, names.NODE_CONTROLLER, names.NODE_FAULTS,
+                                 names.NODE_FDI]}
     plant = Node(package='joint_sim', executable='plant', name=names.NODE_PLANT, output='screen',
-                 parameters=common + [{'mode': LaunchConfiguration('mode'),
-                                       'duration_s': LaunchConfiguration('duration_s'),
-                                       'wait_faults': True,
-                                       'wait_for': [names.NODE_SENSORS,
-                                                    names.NODE_CONTROLLER, names.NODE_FAULTS,
-                                                    names.NODE_FDI]}])
+                 parameters=common + [plant_params], condition=separate)
+    # the closed loop in one process: no name= (it would rename every node of the process);
+    # the parameters go to all three ('/**'), each node takes the ones it declares
+    loop = Node(package='joint_bringup', executable='joint_container', output='screen',
+                arguments=['sensors', 'controller', 'plant'], condition=looped,
+                parameters=common + [{**plant_params, 'reaction': reaction}])
     return LaunchDescription([
         DeclareLaunchArgument('params_file', default_value=params),
         DeclareLaunchArgument('mode', default_value='lockstep',
@@ -53,6 +64,9 @@ def generate_launch_description():
                               description='fault scenario YAML ("" = none)'),
         DeclareLaunchArgument('reaction', default_value='false',
                               description='fault management: supervisor + controller reaction'),
+        DeclareLaunchArgument('grouping', default_value='loop',
+                              description="'loop': plant, sensors and controller in one process; "
+                              "'separate': every node its own"),
         Node(package='joint_faults', executable='fault_manager', name=names.NODE_FAULTS,
              output='screen', parameters=[{'observers': observers,
                                            'scenario_file': LaunchConfiguration(
@@ -66,13 +80,16 @@ def generate_launch_description():
              parameters=[{'observers': observers}]),
         # sensors and controller take their times from the message stamps (no /clock needed)
         Node(package='joint_sim', executable='sensors', name=names.NODE_SENSORS, output='screen',
-             parameters=common + [{'wait_faults': True}]),
+             parameters=common + [{'wait_faults': True}], condition=separate),
         Node(package='joint_fdi', executable='supervisor', name=names.NODE_SUPERVISOR,
              output='screen', condition=IfCondition(reaction),
              parameters=[{'observers': observers}]),
         Node(package='joint_sim', executable='controller', name=names.NODE_CONTROLLER,
-             output='screen', parameters=common + [{'reaction': reaction}]),
+             output='screen', parameters=common + [{'reaction': reaction}], condition=separate),
         plant,
+        loop,
         RegisterEventHandler(OnProcessExit(target_action=plant,
+                                           on_exit=[EmitEvent(event=Shutdown())])),
+        RegisterEventHandler(OnProcessExit(target_action=loop,
                                            on_exit=[EmitEvent(event=Shutdown())])),
     ])

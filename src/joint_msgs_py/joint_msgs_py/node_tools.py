@@ -9,7 +9,8 @@ are matched, so no sample of a run is published into the void.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 import signal
 import sys
 
@@ -106,6 +107,24 @@ NodeFactory = Callable[..., Node]
 DrainHook = Callable[[Node, Executor], object]
 
 
+@dataclass(frozen=True)
+class Component:
+    """One node of a process: how to build it and end it (what :func:`run_many` takes).
+
+    ``make_node`` is called as ``make_node(context=context)``; ``config_errors`` raised while it
+    builds are a configuration error (exit code 2 with ``<prog>: invalid parameters: ...``);
+    ``drain(node, executor)`` runs after the spin loop has ended, while the context is valid;
+    ``executor`` is the executor class the node needs (the process takes the first one that
+    is not the EventsExecutor, if any).
+    """
+
+    make_node: NodeFactory
+    prog: str
+    config_errors: tuple[type[Exception], ...] = (ValueError,)
+    drain: DrainHook | None = None
+    executor: Callable[..., Executor] = EventsExecutor
+
+
 def run(make_node: NodeFactory, argv: list[str] | None = None,
         config_errors: tuple[type[Exception], ...] = (ValueError,), *, prog: str | None = None,
         executor: Callable[..., Executor] = EventsExecutor, drain: DrainHook | None = None,
@@ -141,12 +160,30 @@ def run(make_node: NodeFactory, argv: list[str] | None = None,
     ``close()`` (if it has one) prints its figures, the node is destroyed and the context shut
     down.  The exit code is the node's ``exit_code`` (default 0).
     """
-    prog = prog or getattr(make_node, '__name__', 'node')
+    comp = Component(make_node, prog or getattr(make_node, '__name__', 'node'),
+                     tuple(config_errors), drain, executor)
+    return run_many([comp], argv, ack_timeout_s=ack_timeout_s)
+
+
+def run_many(components: Sequence[Component], argv: list[str] | None = None, *,
+             prog: str | None = None, ack_timeout_s: float = ACK_TIMEOUT_S) -> int:
+    """Several nodes in one process, one executor spinning them all (a component container).
+
+    As :func:`run` for each node, with one context: ``--ros-args`` of ``argv`` apply to every
+    node (a parameter a node does not declare is ignored by it).  The loop ends at SIGINT or
+    SIGTERM or when any node sets ``finished`` (the plant ending the run ends its process);
+    then every node's drain hook runs, every publisher waits for its acknowledgements, and each
+    node is closed and destroyed, in order.  The exit code is the first non-zero ``exit_code``
+    of the nodes (2 if one cannot be built: the ones built before are destroyed).
+    """
+    if not components:
+        raise ValueError('run_many needs at least one component')
+    prog = prog or components[0].prog
     stop: list[int] = []
     previous = {sig: signal.signal(sig, lambda signum, _frame: stop.append(signum))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     context = Context()
-    node = None
+    nodes: list[Node] = []
     try:
         try:
             rclpy.init(args=argv if argv is not None else sys.argv, context=context,
@@ -154,16 +191,20 @@ def run(make_node: NodeFactory, argv: list[str] | None = None,
         except (_rclpy.UnknownROSArgsError, _rclpy.RCLError) as err:
             print(f'{prog}: invalid ROS arguments: {err}', file=sys.stderr)
             return 2
-        try:
-            node = make_node(context=context)
-        except (*config_errors, ParameterException) as err:
-            print(f'{prog}: invalid parameters: {err}', file=sys.stderr)
-            return 2
-        return _spin(node, context, executor(context=context), stop, drain, ack_timeout_s)
+        for comp in components:
+            try:
+                nodes.append(comp.make_node(context=context))
+            except (*comp.config_errors, ParameterException) as err:
+                print(f'{comp.prog}: invalid parameters: {err}', file=sys.stderr)
+                return 2
+        kinds = [c.executor for c in components if c.executor is not EventsExecutor]
+        executor = (kinds[0] if kinds else EventsExecutor)(context=context)
+        return _spin(nodes, [c.drain for c in components], context, executor, stop,
+                     ack_timeout_s)
     except (KeyboardInterrupt, ExternalShutdownException):
-        return getattr(node, 'exit_code', 0)
+        return _exit_code(nodes)
     finally:
-        if node is not None:
+        for node in nodes:
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
@@ -173,17 +214,25 @@ def run(make_node: NodeFactory, argv: list[str] | None = None,
             signal.signal(sig, handler)
 
 
-def _spin(node: Node, context: Context, executor: Executor, stop: list[int],
-          drain: DrainHook | None, ack_timeout_s: float) -> int:
-    """Spin ``node`` until a stop, drain it, wait for the acks; return its exit code."""
-    executor.add_node(node)
+def _exit_code(nodes: Sequence[Node]) -> int:
+    """The first non-zero ``exit_code`` of ``nodes`` (0 if none)."""
+    return next((c for c in (getattr(n, 'exit_code', 0) for n in nodes) if c), 0)
+
+
+def _spin(nodes: Sequence[Node], drains: Sequence[DrainHook | None], context: Context,
+          executor: Executor, stop: list[int], ack_timeout_s: float) -> int:
+    """Spin ``nodes`` until a stop, drain them, wait for the acks; return the exit code."""
+    for node in nodes:
+        executor.add_node(node)
     # spin_once in a loop: EventsExecutor.spin() / spin_until_future_complete() were seen to
     # hang here (no timers, SIGTERM not honoured) with rclpy 7.1 from the PyPI wheels
-    while context.ok() and not stop and not getattr(node, 'finished', False):
+    while context.ok() and not stop and not any(getattr(n, 'finished', False) for n in nodes):
         executor.spin_once(timeout_sec=0.1)
     if context.ok():
-        if drain is not None:
-            drain(node, executor)
-        for pub in list(node.publishers):
-            pub.wait_for_all_acked(Duration(seconds=ack_timeout_s))
-    return getattr(node, 'exit_code', 0)
+        for node, drain in zip(nodes, drains):
+            if drain is not None:
+                drain(node, executor)
+        for node in nodes:
+            for pub in list(node.publishers):
+                pub.wait_for_all_acked(Duration(seconds=ack_timeout_s))
+    return _exit_code(nodes)

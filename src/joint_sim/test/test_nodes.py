@@ -202,3 +202,38 @@ def test_run_refuses_unknown_ros_arguments_with_exit_code_2(probe, capsys):
     assert run(_Probe, ['run_probe', '--ros-args', '--no-such-flag'], prog='probe') == 2
     assert capsys.readouterr().err.startswith('probe: invalid ROS arguments: ')
     assert probe == []
+
+
+class _Idle(_Probe):
+    """A node that never finishes on its own (as the sensors and the controller)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(node_name='idle_probe', **kwargs)
+        self.exit_code = 0
+
+    def _tick(self) -> None:
+        self.events.append('idle')
+
+    def drain(self, executor) -> None:
+        self.events.append(('drain idle', type(executor).__name__))
+
+    def close(self) -> None:
+        self.events.append('close idle')
+
+
+def test_run_many_spins_its_nodes_in_one_executor_until_one_finishes(probe):
+    """The finishing node ends the process; every node drains, then every node closes."""
+    from joint_msgs_py.node_tools import Component, run_many
+    code = run_many([Component(_Idle, 'idle', drain=_Idle.drain),
+                     Component(_Probe, 'probe', drain=_Probe.drain)], ['container'])
+    assert code == 3                                        # the first non-zero exit code
+    assert 'tick' in probe
+    assert probe[-4:] == [('drain idle', 'EventsExecutor'), ('drain', 'EventsExecutor', True),
+                          'close idle', 'close']
+    # a node that cannot be built: exit code 2, the ones built before are closed
+    def broken(**_kwargs):
+        raise ParameterError('broken: no such joint')
+    probe.clear()
+    code = run_many([Component(_Idle, 'idle'), Component(broken, 'broken', (ParameterError,))],
+                    ['container'])
+    assert code == 2 and probe == ['close idle']

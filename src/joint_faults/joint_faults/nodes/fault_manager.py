@@ -39,7 +39,7 @@ from joint_faults.catalogue import (
 )
 from joint_faults.schedule import Schedule
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import ReadyAnnouncer, declare_observers, run
+from joint_msgs_py.node_tools import Component, ReadyAnnouncer, declare_observers, run_many
 
 #: a start this far before "now" is still taken as "now" (one control period of slack)
 PAST_TOLERANCE_S = 1e-3
@@ -299,9 +299,13 @@ class FaultManager(Node):
         print(f'published {itf.TOPIC_FAULTS} {self.published}', flush=True)
 
 
+#: the node as a component (``joint_container fault_manager`` runs it beside others)
+COMPONENT = Component(FaultManager, 'fault_manager', (FaultError,))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``fault_manager``."""
-    return run(FaultManager, argv, (FaultError,), prog='fault_manager')
+    return run_many([COMPONENT], argv)
 
 
 if __name__ == '__main__':

@@ -36,7 +36,7 @@ from joint_fdi.online.live_pipeline import (
 )
 from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import ReadyAnnouncer, declare_observers, run
+from joint_msgs_py.node_tools import Component, ReadyAnnouncer, declare_observers, run_many
 
 DRAIN_IDLE_S = 0.3      # at exit: stop taking messages after this long without one [s]
 DRAIN_LIMIT_S = 8.0     # ... and after this long in any case [s]
@@ -191,9 +191,13 @@ class FdiNode(Node):
                   f'{e}={sum(c[e] for c in comm.values())}' for e in COMM_EVENTS), flush=True)
 
 
+#: the node as a component (``joint_container fdi`` runs it beside others)
+COMPONENT = Component(FdiNode, 'fdi', drain=FdiNode.drain)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``fdi`` (SIGINT/SIGTERM end the spin, then the node drains)."""
-    return run(FdiNode, argv, prog='fdi', drain=FdiNode.drain)
+    return run_many([COMPONENT], argv)
 
 
 if __name__ == '__main__':

@@ -23,7 +23,7 @@ from rclpy.parameter import Parameter
 
 from joint_fdi.online.fault_management import ReactionError, Supervisor, load_policy
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import ReadyAnnouncer, declare_observers, run
+from joint_msgs_py.node_tools import Component, ReadyAnnouncer, declare_observers, run_many
 
 #: diagnostic level of each action (OK, WARN, WARN, ERROR)
 LEVELS = {itf.ACTION_NONE: 0, itf.ACTION_WARN: 1, itf.ACTION_TOLERATE_MOTOR_ENCODER: 1,
@@ -131,9 +131,13 @@ class SupervisorNode(Node):
               f'at_s={d.at_s:.3f} changes={len(self.supervisor.history)}', flush=True)
 
 
+#: the node as a component (``joint_container supervisor`` runs it beside others)
+COMPONENT = Component(SupervisorNode, 'supervisor', (ReactionError, ValueError))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``supervisor``."""
-    return run(SupervisorNode, argv, (ReactionError, ValueError), prog='supervisor')
+    return run_many([COMPONENT], argv)
 
 
 if __name__ == '__main__':

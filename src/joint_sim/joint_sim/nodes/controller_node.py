@@ -30,7 +30,7 @@ from joint_sim.controller import (
     C_DDQ_D, C_DQ_D, C_LEN, C_Q_D, C_TAU_M_DES, MODE_NAMES, MS_MODE, ControllerModeError,
     controller_kernel, controller_mode_step, controller_step, new_mode_state, request_action,
 )
-from joint_sim.nodes.common import ReadyAnnouncer, declare, declare_observers, run
+from joint_sim.nodes.common import ReadyAnnouncer, component, declare, declare_observers, run
 from joint_sim.params import ParameterError
 from joint_sim.ros_params import declare_joint_params
 from joint_sim.sensors import (
@@ -193,9 +193,13 @@ class ControllerNode(Node):
                                                  self.mode_log), flush=True)
 
 
+#: the node as a component (``joint_container controller`` runs it beside others)
+COMPONENT = component(ControllerNode, 'controller')
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``controller``."""
-    return run(ControllerNode, argv, prog='controller')
+    return run(COMPONENT, argv)
 
 
 if __name__ == '__main__':

@@ -36,7 +36,7 @@ from std_msgs.msg import String
 
 from joint_msgs_py import interface as itf
 from joint_sim.nodes.common import (
-    declare, declare_observers, declare_spread, follow_faults, run, steady_clock,
+    component, declare, declare_observers, declare_spread, follow_faults, run, steady_clock,
 )
 from joint_sim.params import ParameterError, to_dict
 from joint_sim.plant.core import P_LEN, PERIOD_NAMES, TR_LEN, TRUE_NAMES
@@ -273,9 +273,13 @@ class PlantNode(Node):
             print(f'published {topic} {n}', flush=True)
 
 
+#: the node as a component (``joint_container plant`` runs it beside others)
+COMPONENT = component(PlantNode, 'plant')
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``plant``."""
-    return run(PlantNode, argv, prog='plant')
+    return run(COMPONENT, argv)
 
 
 if __name__ == '__main__':

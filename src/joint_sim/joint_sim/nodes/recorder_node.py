@@ -35,7 +35,7 @@ import yaml
 
 from joint_msgs_py import interface
 from joint_msgs_py.bag import BagError, BagWriter
-from joint_msgs_py.node_tools import run
+from joint_msgs_py.node_tools import Component, run_many
 
 DISCOVERY_PERIOD_S = 0.5
 #: never picked up by discovery (name them in ``topics`` to record them anyway)
@@ -175,10 +175,14 @@ class RecorderNode(Node):
             yaml.safe_dump(summary, sort_keys=False))
 
 
+#: the node as a component (``joint_container recorder`` runs it beside others)
+COMPONENT = Component(RecorderNode, 'recorder', (BagError,), drain=RecorderNode.drain,
+                      executor=SingleThreadedExecutor)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM; returns the exit code (2: bad parameters or bag path)."""
-    return run(RecorderNode, argv, (BagError,), prog='recorder', executor=SingleThreadedExecutor,
-               drain=RecorderNode.drain)
+    return run_many([COMPONENT], argv)
 
 
 if __name__ == '__main__':

@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from joint_msgs_py import interface as itf
 from joint_sim.faults import TOPIC_SLOTS, CommFaults, SensorFaults
 from joint_sim.nodes.common import (
-    ReadyAnnouncer, declare, declare_observers, declare_spread, follow_faults, run,
+    ReadyAnnouncer, component, declare, declare_observers, declare_spread, follow_faults, run,
 )
 from joint_sim.plant.core import TR_Q, TR_THETA_M, TRUE_NAMES
 from joint_sim.ros_params import declare_joint_params
@@ -118,9 +118,13 @@ class SensorsNode(Node):
         print(f'published {itf.TOPIC_SENSOR_FRAME} {self.count}', flush=True)
 
 
+#: the node as a component (``joint_container sensors`` runs it beside others)
+COMPONENT = component(SensorsNode, 'sensors')
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``sensors``."""
-    return run(SensorsNode, argv, prog='sensors')
+    return run(COMPONENT, argv)
 
 
 if __name__ == '__main__':
