@@ -8,9 +8,9 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 
 from joint_msgs_py.node_tools import (
-    ACK_TIMEOUT_S, REPEAT_S, Component, NodeFactory, ReadyAnnouncer, declare, run_many,
-    steady_clock,
+    REPEAT_S, Component, NodeFactory, ReadyAnnouncer, declare, steady_clock,
 )
+from joint_msgs_py.node_tools import run as _run
 from joint_msgs_py.node_tools import declare_observers as _declare_observers
 from joint_sim.params import JointParams, ParameterError
 
@@ -86,14 +86,6 @@ def component(make_node: NodeFactory, prog: str, **options: Any) -> Component:
     return Component(make_node, prog, (ParameterError,), **options)
 
 
-def run(node: NodeFactory | Component, argv: list[str] | None = None, **options: Any) -> int:
-    """One node in its own process (:func:`joint_msgs_py.node_tools.run_many`).
-
-    ``node``: a :class:`Component`, or a factory with the component's ``options`` (``prog``,
-    ``drain``, ``executor``; ``ack_timeout_s`` for the process); a ParameterError while building
-    exits with code 2.
-    """
-    ack = options.pop('ack_timeout_s', ACK_TIMEOUT_S)
-    comp = node if isinstance(node, Component) else component(
-        node, options.pop('prog', getattr(node, '__name__', 'node')), **options)
-    return run_many([comp], argv, ack_timeout_s=ack)
+def run(make_node: NodeFactory, argv: list[str] | None = None, **options: Any) -> int:
+    """:func:`joint_msgs_py.node_tools.run`; a ParameterError while building exits with code 2."""
+    return _run(make_node, argv, (ParameterError,), **options)

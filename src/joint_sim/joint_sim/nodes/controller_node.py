@@ -30,7 +30,8 @@ from joint_sim.controller import (
     C_DDQ_D, C_DQ_D, C_LEN, C_Q_D, C_TAU_M_DES, MODE_NAMES, MS_MODE, ControllerModeError,
     controller_kernel, controller_mode_step, controller_step, new_mode_state, request_action,
 )
-from joint_sim.nodes.common import ReadyAnnouncer, component, declare, declare_observers, run
+from joint_msgs_py.node_tools import run_many
+from joint_sim.nodes.common import ReadyAnnouncer, component, declare, declare_observers
 from joint_sim.params import ParameterError
 from joint_sim.ros_params import declare_joint_params
 from joint_sim.sensors import (
@@ -199,7 +200,7 @@ COMPONENT = component(ControllerNode, 'controller')
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``controller``."""
-    return run(COMPONENT, argv)
+    return run_many([COMPONENT], argv)
 
 
 if __name__ == '__main__':

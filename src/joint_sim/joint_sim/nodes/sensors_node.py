@@ -18,8 +18,9 @@ from rclpy.parameter import Parameter
 
 from joint_msgs_py import interface as itf
 from joint_sim.faults import TOPIC_SLOTS, CommFaults, SensorFaults
+from joint_msgs_py.node_tools import run_many
 from joint_sim.nodes.common import (
-    ReadyAnnouncer, component, declare, declare_observers, declare_spread, follow_faults, run,
+    ReadyAnnouncer, component, declare, declare_observers, declare_spread, follow_faults,
 )
 from joint_sim.plant.core import TR_Q, TR_THETA_M, TRUE_NAMES
 from joint_sim.ros_params import declare_joint_params
@@ -124,7 +125,7 @@ COMPONENT = component(SensorsNode, 'sensors')
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``sensors``."""
-    return run(COMPONENT, argv)
+    return run_many([COMPONENT], argv)
 
 
 if __name__ == '__main__':
