@@ -22,7 +22,7 @@ import sys
 import time
 
 from joint_msgs_py.names import (
-    NODE_CONTROLLER, NODE_FAULTS, NODE_FDI, NODE_SENSORS, NODE_SUPERVISOR,
+    NODE_CONTROLLER, NODE_FAULTS, NODE_FDI, NODE_SENSORS, NODE_SUPERVISOR, TOPIC_FDI_FLAGS,
 )
 from joint_sim.params import ParameterError, default_params_path, load_params
 
@@ -312,8 +312,19 @@ class Graph:
         out.append(('plant', _script('plant') + common + wait + spread + [
             '-p', f'mode:={self.mode}', '-p', f'duration_s:={float(self.duration_s)}',
             '-p', f'wait_for:=[{",".join(self.awaited())}]',
-            '-p', f'clock_every_periods:={int(self.clock_every)}']))
+            '-p', f'clock_every_periods:={int(self.clock_every)}'] + self.pacing()))
         return out
+
+    def pacing(self) -> list[str]:
+        """The plant's pacing arguments: with the reaction in lock-step, the FDI's flags.
+
+        The supervisor's action changes the joint, so the plant time at which it takes effect
+        must not depend on how far the FDI has fallen behind the loop (the load of the
+        machine): the plant sends sample k only once the FDI has flagged sample k - 10.
+        """
+        if self.reaction and self.mode == 'lockstep':
+            return ['-p', f'pace_topic:={TOPIC_FDI_FLAGS}']
+        return []
 
     def awaited(self) -> list[str]:
         """The nodes the plant waits for (their announcements on /joint/ready)."""

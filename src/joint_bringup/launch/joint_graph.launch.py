@@ -39,8 +39,13 @@ def generate_launch_description():
     looped = IfCondition(PythonExpression(["'", grouping, "' == 'loop'"]))
     separate = IfCondition(PythonExpression(["'", grouping, "' == 'separate'"]))
     common = [params_file, {'observers': observers}]
+    # with the reaction the plant is paced by the FDI (lock-step: the action's plant time must
+    # not depend on the machine's load)
+    pace = PythonExpression(["'", names.TOPIC_FDI_FLAGS, "' if '", reaction, "' == 'true' and '",
+                             LaunchConfiguration('mode'), "' == 'lockstep' else ''"])
     plant_params = {'mode': LaunchConfiguration('mode'),
                     'duration_s': LaunchConfiguration('duration_s'),
+                    'pace_topic': pace,
                     'wait_faults': True,
                     'wait_for': [names.NODE_SENSORS, names.NODE_CONTROLLER, names.NODE_FAULTS,
                                  names.NODE_FDI]}

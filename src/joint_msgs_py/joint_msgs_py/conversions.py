@@ -18,6 +18,7 @@ from array import array
 from collections.abc import Sequence
 import importlib
 import math
+import struct
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -59,6 +60,19 @@ def time_msg(t_ns: int) -> Time:
 def stamp_ns(stamp: Time) -> int:
     """Integer ns of a ``builtin_interfaces/Time``."""
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def cdr_stamp_ns(data: bytes) -> int:
+    """The stamp (ns) of a serialized message whose first field is a Header or a Time.
+
+    Raw CDR as a ``raw=True`` subscription takes it: the 4-byte encapsulation (CDR little- or
+    big-endian), then the stamp's int32 sec and uint32 nanosec -- read without deserializing.
+    InterfaceError if ``data`` is too short or not plain CDR.
+    """
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        raise InterfaceError(f'not a CDR message with a stamp ({len(data)} bytes)')
+    sec, nsec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 4)
+    return sec * NS_PER_S + nsec
 
 
 def restamp(msg, t_ns: int):

@@ -15,7 +15,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 
 from joint_msgs_py.conversions import (
-    InterfaceError, bus_voltage_msg, clock_msg, command_drive_enabled, command_msg, command_off_msg,
+    InterfaceError, bus_voltage_msg, cdr_stamp_ns, clock_msg, command_drive_enabled, command_msg,
+    command_off_msg,
     command_reference, command_value, diagnostics_msg, duty_trace_values, fdi_action_msg,
     fdi_action_values, fdi_residuals_msg, fdi_residuals_values, fdi_verdict_msg, fdi_verdict_values,
     fill_joint_state, fill_sensor_msg, frame_counts, frame_msg, joint_state_fields, joint_state_msg,
@@ -92,7 +93,7 @@ __all__ = ['ACTION_NONE', 'ACTION_SAFE_STOP', 'ACTION_TOLERATE_MOTOR_ENCODER', '
            'InterfaceError', 'msg_class', 'time_msg', 'stamp_ns', 'restamp', 'fill_joint_state',
            'clock_msg', 'named_vector_msg', 'named_vector_values', 'set_duty_trace',
            'duty_trace_values', 'joint_state_msg', 'joint_state_fields', 'vector3_msg',
-           'vector3_values', 'bus_voltage_msg', 'command_msg', 'command_value',
+           'vector3_values', 'bus_voltage_msg', 'cdr_stamp_ns', 'command_msg', 'command_value',
            'command_reference', 'sensor_msgs_of', 'fill_sensor_msg', 'frame_msg', 'frame_counts',
            'sensor_values', 'status_msg', 'fdi_residuals_msg', 'fdi_residuals_values',
            'fdi_verdict_msg', 'fdi_verdict_values', 'diagnostics_msg', 'command_off_msg',

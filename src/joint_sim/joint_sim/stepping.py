@@ -151,6 +151,13 @@ class Lockstep(_Schedule):
             return None
         return self._advance(tau_nm, False, now_s)
 
+    def sample_sent(self, now_s: float) -> None:
+        """The sample that the awaited command answers went out at ``now_s``: wait from then.
+
+        (A plant paced by a slower reader sends it later than the period's advance.)
+        """
+        self._start_s = now_s
+
     def on_watchdog(self, now_s: float) -> Period | None:
         """The period released by a deadline miss at ``now_s`` (None: still within the wait)."""
         if self.done or now_s - self._start_s <= self.timeout_s:

@@ -237,3 +237,92 @@ def test_run_many_spins_its_nodes_in_one_executor_until_one_finishes(probe):
     code = run_many([Component(_Idle, 'idle'), Component(broken, 'broken', (ParameterError,))],
                     ['container'])
     assert code == 2 and probe == ['close idle']
+
+
+class _Pacer(Node):
+    """Stands in for the FDI: echoes each true-signal sample's stamp on its flags topic, once
+    ``open``; the samples it has seen (their stamps, ns)."""
+
+    def __init__(self, *, context: Context) -> None:
+        from joint_msgs_py import interface as itf
+        super().__init__('pacer', context=context)
+        self.itf = itf
+        self.open = False
+        self.seen: list[int] = []
+        self.backlog: list[int] = []
+        self.pub = self.create_publisher(itf.JointState, itf.TOPIC_FDI_FLAGS, itf.QOS_STREAM)
+        self.create_subscription(itf.JointState, itf.TOPIC_TRUE_SIGNALS, self._on_true,
+                                 itf.QOS_STREAM)
+
+    def _on_true(self, msg) -> None:
+        self.seen.append(self.itf.stamp_ns(msg.header.stamp))
+        self.backlog.append(self.seen[-1])
+        if self.open:
+            self.release()
+
+    def release(self) -> None:
+        """Open: echo every stamp seen so far, and each one from now on."""
+        self.open = True
+        while self.backlog:
+            self.pub.publish(self.itf.named_vector_msg(self.backlog.pop(0), ['x'], [0.0]))
+
+
+def _paced_graph(ctx, duration_s, lag, timeout_s=2.0):
+    plant = PlantNode(context=ctx, parameter_overrides=[
+        Parameter('duration_s', value=duration_s),
+        Parameter('pace_topic', value=names.TOPIC_FDI_FLAGS),
+        Parameter('pace_lag_periods', value=lag), Parameter('command_timeout_s', value=timeout_s)])
+    pacer = _Pacer(context=ctx)
+    nodes = [plant, SensorsNode(context=ctx), ControllerNode(context=ctx), pacer]
+    executor = SingleThreadedExecutor(context=ctx)
+    for node in nodes:
+        executor.add_node(node)
+    return plant, pacer, nodes, executor
+
+
+def _spin(executor, until, limit_s):
+    deadline = time.monotonic() + limit_s
+    while not until() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def test_a_paced_plant_waits_for_its_pacing_topic_and_still_runs_the_offline_loop(ctx):
+    """Lock-step paced by a slower reader: no sample goes out before the reader has reached
+    the sample ``pace_lag_periods`` earlier; the run is still the offline one, bit for bit."""
+    duration_s, lag = 0.03, 5
+    plant, pacer, nodes, executor = _paced_graph(ctx, duration_s, lag)
+    try:
+        _spin(executor, lambda: len(pacer.seen) >= lag and plant.pending is not None, 20.0)
+        _spin(executor, lambda: False, 0.3)           # the pacer stays closed: nothing moves
+        assert pacer.seen == [k * 1_000_000 for k in range(lag)] and plant.pending == lag
+        pacer.release()
+        _spin(executor, lambda: plant.finished, GRAPH_TIMEOUT_S)
+        assert plant.finished and plant.misses == 0 and plant.pace_waits >= 1
+        assert not plant.pace_stalled
+        off = simulate(load_params(), duration_s)
+        assert_array_equal(plant.plant.true, np.array([off.true[n][-1] for n in TRUE_NAMES]))
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+
+
+def test_a_paced_plant_goes_on_when_its_pacing_topic_stays_silent(ctx):
+    """The pacing reader stalls for longer than command_timeout_s: the plant warns, stops
+    pacing (``pace_stalled``), and finishes the run without a missed command."""
+    plant, pacer, nodes, executor = _paced_graph(ctx, 0.02, 3, timeout_s=0.2)
+    try:
+        _spin(executor, lambda: plant.finished, GRAPH_TIMEOUT_S)
+        assert plant.finished and plant.pace_stalled and plant.misses == 0
+        assert plant.k == 20
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+
+
+def test_the_pacing_parameters_are_checked(ctx):
+    for overrides, reason in (([Parameter('pace_topic', value='/no/such')], 'not a topic'),
+                              ([Parameter('pace_lag_periods', value=0)], 'must be >= 1')):
+        with pytest.raises(ParameterError, match=reason):
+            PlantNode(context=ctx, parameter_overrides=overrides)

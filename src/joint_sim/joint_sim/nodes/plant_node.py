@@ -35,8 +35,9 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
 from joint_msgs_py import interface as itf
+from joint_msgs_py.node_tools import run_many
 from joint_sim.nodes.common import (
-    component, declare, declare_observers, declare_spread, follow_faults, run, steady_clock,
+    component, declare, declare_observers, declare_spread, follow_faults, steady_clock,
 )
 from joint_sim.params import ParameterError, to_dict
 from joint_sim.plant.core import P_LEN, PERIOD_NAMES, TR_LEN, TRUE_NAMES
@@ -66,6 +67,16 @@ class PlantNode(Node):
                                    'publish /clock every N control periods [-]')
         self.wait_faults = declare(self, 'wait_faults', False,
                                    'start only after the fault schedule has arrived')
+        self.pace_topic = declare(self, 'pace_topic', '', 'lock-step: a topic stamped per sample '
+                                  '(the FDI\'s /joint/fdi/flags) that paces the run: sample k '
+                                  'goes out once it has reached sample k - pace_lag_periods '
+                                  '("" = no pacing)')
+        self.pace_lag = declare(self, 'pace_lag_periods', 10,
+                                'lock-step: how many samples the pacing topic may lag [-]')
+        if self.pace_topic and self.pace_topic not in itf.TOPIC_TYPES:
+            raise ParameterError(f'pace_topic {self.pace_topic!r} is not a topic of the graph')
+        if self.pace_lag < 1:
+            raise ParameterError(f'pace_lag_periods must be >= 1, got {self.pace_lag}')
         try:
             self.sched = make_schedule(self.mode, p.controller.rate_hz, duration, timeout_s)
         except SteppingError as err:
@@ -108,6 +119,18 @@ class PlantNode(Node):
         follow_faults(self, (self.plant.plant_faults, self.plant.command_faults))
         self.watchdog = None
         self.rt_timer = None
+        #: pacing (lock-step): the newest stamp of the pacing topic, and the sample held back
+        #: until it is reached (with the wall time it was held from)
+        self.paced_ns = -1
+        self.pending: int | None = None
+        self.pending_since = 0.0
+        self.pace_waits = 0
+        self.pace_stalled = False
+        self.sub_pace = None
+        if self.pace_topic and self.mode == 'lockstep':
+            self.sub_pace = self.create_subscription(
+                itf.msg_class(itf.TOPIC_TYPES[self.pace_topic]), self.pace_topic, self._on_pace,
+                itf.recorder_qos(self.pace_topic), raw=True)
 
     @property
     def k(self) -> int:
@@ -134,6 +157,8 @@ class PlantNode(Node):
                                'matched)')
         if self.sub_cmd.get_publisher_count() < 1:
             missing.append(f'a publisher of {itf.TOPIC_COMMAND}')
+        if self.sub_pace is not None and self.sub_pace.get_publisher_count() < 1:
+            missing.append(f'a publisher of {self.pace_topic} (pace_topic)')
         if self.wait_faults and not self.schedule_seen:
             missing.append(f'the fault schedule on {itf.TOPIC_FAULTS}')
         return missing
@@ -188,12 +213,38 @@ class PlantNode(Node):
             self.exit_code = 1
             self._finish()
         if period.next_sample is not None and not self.finished_pending:
-            self._publish_sample(period.next_sample)
+            self._release(period.next_sample)
         drive = itf.set_duty_trace(itf.fill_joint_state(self.msg_drive, self.plant.period),
                                    self.plant.trace)
         self._publish(itf.TOPIC_DRIVE_STATE, itf.restamp(drive, k * self.period_ns))
         if period.next_sample is None:
             self._finish()
+
+    def _paced(self, k: int) -> bool:
+        """Whether sample ``k`` may go out: no pacing, or its topic reached k - lag."""
+        return self.sub_pace is None or self.paced_ns >= (k - self.pace_lag) * self.period_ns
+
+    def _release(self, k: int) -> None:
+        """Publish sample ``k`` now, or hold it back until the pacing topic catches up."""
+        if self._paced(k):
+            self._publish_sample(k)
+            return
+        self.pending, self.pending_since = k, time.perf_counter()
+        self.pace_waits += 1
+
+    def _send_pending(self) -> None:
+        k, self.pending = self.pending, None
+        self._publish_sample(k)
+        self.sched.sample_sent(time.perf_counter())
+
+    def _on_pace(self, data: bytes) -> None:
+        try:
+            self.paced_ns = max(self.paced_ns, itf.cdr_stamp_ns(data))
+        except itf.InterfaceError as err:
+            self.get_logger().warning(f'{self.pace_topic}: {err}', throttle_duration_sec=1.0)
+            return
+        if self.pending is not None and self._paced(self.pending):
+            self._send_pending()
 
     def _on_command(self, msg) -> None:
         try:
@@ -215,6 +266,16 @@ class PlantNode(Node):
                 self._carry_out(period)
 
     def _watchdog(self) -> None:
+        if self.pending is not None:
+            if time.perf_counter() - self.pending_since > self.sched.timeout_s:
+                # the pacing topic's publisher stalled: go on without it (counted, not hidden)
+                self.get_logger().warning(
+                    f'{self.pace_topic} silent for {self.sched.timeout_s} s at sample '
+                    f'{self.pending}: no more pacing')
+                self.sub_pace = None
+                self.pace_stalled = True
+                self._send_pending()
+            return
         period = self.sched.on_watchdog(time.perf_counter())
         if period is not None:
             self.get_logger().warning(f'no command for t = {period.k * self.period_ns} ns '
@@ -268,7 +329,8 @@ class PlantNode(Node):
         wall = time.perf_counter() - self.wall0 if self.wall0 else 0.0
         print(f'plant: mode {self.mode} periods {self.k} misses {self.misses} late_ticks '
               f'{self.sched.late_ticks} max_lateness_s {self.sched.max_lateness_s:.6f} '
-              f'wall_s {wall:.3f} cpu_s {time.process_time():.3f}', flush=True)
+              f'wall_s {wall:.3f} cpu_s {time.process_time():.3f} pace_waits {self.pace_waits}'
+              f' pace_stalled {int(self.pace_stalled)}', flush=True)
         for topic, n in sorted(self.counts.items()):
             print(f'published {topic} {n}', flush=True)
 
@@ -279,7 +341,7 @@ COMPONENT = component(PlantNode, 'plant')
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``plant``."""
-    return run(COMPONENT, argv)
+    return run_many([COMPONENT], argv)
 
 
 if __name__ == '__main__':
