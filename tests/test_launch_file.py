@@ -36,6 +36,12 @@ class PythonExpression(_Recorded):
         return eval(''.join(p if isinstance(p, str) else p.value(cfg) for p in self.args[0]))
 
 
+class ParameterValue(_Recorded):
+    def value(self, cfg):
+        v = self.args[0]
+        return self.kwargs['value_type'](v.value(cfg) if hasattr(v, 'value') else v)
+
+
 class IfCondition(_Recorded):
     def holds(self, cfg) -> bool:
         e = self.args[0]
@@ -64,6 +70,7 @@ def _stand_ins() -> dict[str, types.ModuleType]:
            PythonExpression=PythonExpression)
     module('launch_ros')
     module('launch_ros.actions', Node=rec['Node'])
+    module('launch_ros.parameter_descriptions', ParameterValue=ParameterValue)
     module('ament_index_python')
     module('ament_index_python.packages', get_package_share_directory=lambda pkg: f'/share/{pkg}')
     return mods
@@ -132,3 +139,16 @@ def test_the_loop_is_the_default_and_the_run_ends_with_the_plant(description):
     separate = _started(description, grouping='separate')
     assert {n.kwargs.get('name') for n in separate} >= {names.NODE_PLANT, names.NODE_SENSORS,
                                                         names.NODE_CONTROLLER}
+
+
+@pytest.mark.parametrize('reaction, mode, topic', [
+    ('true', 'lockstep', names.TOPIC_FDI_FLAGS), ('false', 'lockstep', ''),
+    ('true', 'realtime', '')])
+def test_the_plant_is_paced_by_the_fdi_with_the_reaction_in_lock_step(description, reaction,
+                                                                       mode, topic):
+    cfg = {**_defaults(description), 'reaction': reaction, 'mode': mode}
+    plants = [n for g in GROUPINGS for n in _started(description, grouping=g)
+              if 'plant' in _node_names(n)]
+    for p in plants:
+        params = {k: v for d in p.kwargs['parameters'] if isinstance(d, dict) for k, v in d.items()}
+        assert params['pace_topic'].value(cfg) == topic

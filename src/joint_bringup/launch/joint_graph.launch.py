@@ -24,6 +24,7 @@ from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
 from joint_msgs_py import names
 
@@ -40,12 +41,12 @@ def generate_launch_description():
     separate = IfCondition(PythonExpression(["'", grouping, "' == 'separate'"]))
     common = [params_file, {'observers': observers}]
     # with the reaction the plant is paced by the FDI (lock-step: the action's plant time must
-    # not depend on the machine's load)
+    # not depend on the machine's load); a string even when empty ('' = no pacing)
     pace = PythonExpression(["'", names.TOPIC_FDI_FLAGS, "' if '", reaction, "' == 'true' and '",
                              LaunchConfiguration('mode'), "' == 'lockstep' else ''"])
     plant_params = {'mode': LaunchConfiguration('mode'),
                     'duration_s': LaunchConfiguration('duration_s'),
-                    'pace_topic': pace,
+                    'pace_topic': ParameterValue(pace, value_type=str),
                     'wait_faults': True,
                     'wait_for': [names.NODE_SENSORS, names.NODE_CONTROLLER, names.NODE_FAULTS,
                                  names.NODE_FDI]}
