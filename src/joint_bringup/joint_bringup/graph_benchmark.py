@@ -3,8 +3,9 @@
 Runs the real processes (as ``run_graph`` does), per grouping of the nodes into processes
 (``--groupings``, default every one of ``run_graph``'s): a recorded lock-step run, the same
 without the recorder, and a recorded real-time run, and prints the figures (CPU seconds include
-each process's start-up, about 1.5 s) and a table of them per grouping.  Asserts nothing
-(benchmarks are scripts, not tests).
+each process's start-up, about 1.5 s) and a table of them per grouping; first, the per-message
+cost table of rclpy + Fast DDS in this process (:mod:`joint_bringup.message_costs`).  Asserts
+nothing (benchmarks are scripts, not tests).
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import shutil
 import sys
 import tempfile
 
+from joint_bringup import message_costs
 from joint_bringup.launcher import GROUPINGS, LaunchError, run_graph
 
 
@@ -35,7 +37,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--domain-id', type=int, default=None)
     ap.add_argument('--groupings', nargs='+', choices=tuple(GROUPINGS), default=list(GROUPINGS),
                     help='groupings of the nodes into processes to measure (default: all)')
+    ap.add_argument('--costs-only', action='store_true',
+                    help='print the per-message cost table only (a few seconds)')
     args = ap.parse_args(argv)
+    try:
+        message_costs.print_table(message_costs.measure(
+            domain_id=args.domain_id if args.domain_id is not None else message_costs.DOMAIN_ID))
+    except RuntimeError as err:
+        print(f'graph_benchmark: per-message costs: {err}', file=sys.stderr)
+        return 1
+    if args.costs_only:
+        return 0
     tmp = Path(tempfile.mkdtemp(prefix='graph_bench_'))
     rows = []
     try:
