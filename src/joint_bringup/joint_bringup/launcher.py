@@ -40,6 +40,11 @@ _COUNT = re.compile(r'^(published|recorded) (\S+) (\d+)$')
 _PLANT = re.compile(r'^plant: (.*)$')
 
 
+def proc_nodes(proc: str) -> list[str]:
+    """The nodes of a process named by :meth:`Graph.commands` (``a+b``: a container of both)."""
+    return proc.split('+')
+
+
 class LaunchError(RuntimeError):
     """A process of the graph could not be started or did not end as expected."""
 
@@ -74,12 +79,12 @@ class RunSummary:
 
     def node_log(self, node: str) -> Path:
         """The log file of the process that ran ``node`` (KeyError: no process ran it)."""
-        return next(log for proc, log in self.logs.items() if node in proc.split('+'))
+        return {n: log for proc, log in self.logs.items() for n in proc_nodes(proc)}[node]
 
     @property
     def node_exit_codes(self) -> dict:
         """Per node, its process's exit code (a process of several nodes gives each its own)."""
-        return {n: c for proc, c in self.exit_codes.items() for n in proc.split('+')}
+        return {n: c for proc, c in self.exit_codes.items() for n in proc_nodes(proc)}
 
     @property
     def lost(self) -> dict:

@@ -33,6 +33,9 @@ from joint_msgs_py import interface as itf
 
 TOPIC = '/message_costs/state'
 DOMAIN_ID = 229
+#: the executors whose dispatch and round trip are measured
+EXECUTORS = (('SingleThreadedExecutor', SingleThreadedExecutor),
+             ('EventsExecutor', EventsExecutor))
 
 
 def _qos(depth: int) -> QoSProfile:
@@ -124,8 +127,7 @@ def _take_us(pub, data: bytes, sub, raw: bool, n: int) -> float:
 
 def _dispatch(context, pub, data, n, repeats, node) -> list[tuple[str, float]]:
     rows = []
-    for name, cls in (('SingleThreadedExecutor', SingleThreadedExecutor),
-                      ('EventsExecutor', EventsExecutor)):
+    for name, cls in EXECUTORS:
         got = []
         reader = node(f'cost_dispatch_{name}')
         reader.create_subscription(JointState, TOPIC, got.append, _qos(n))
@@ -150,8 +152,7 @@ def _dispatch(context, pub, data, n, repeats, node) -> list[tuple[str, float]]:
 
 def _ping_pong(context, node, n, repeats) -> list[tuple[str, float]]:
     rows = []
-    for name, cls in (('SingleThreadedExecutor', SingleThreadedExecutor),
-                      ('EventsExecutor', EventsExecutor)):
+    for name, cls in EXECUTORS:
         a, b = node(f'cost_ping_{name}'), node(f'cost_pong_{name}')
         pong = b.create_publisher(JointState, '/message_costs/pong', _qos(10))
         b.create_subscription(JointState, '/message_costs/ping', pong.publish, _qos(10))
