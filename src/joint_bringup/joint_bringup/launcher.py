@@ -24,6 +24,7 @@ import time
 from joint_msgs_py.names import (
     NODE_CONTROLLER, NODE_FAULTS, NODE_FDI, NODE_SENSORS, NODE_SUPERVISOR, TOPIC_FDI_FLAGS,
 )
+from joint_msgs_py.interface import use_fastdds_profiles
 from joint_sim.params import ParameterError, default_params_path, load_params
 
 NODES = ('sensors', 'controller', 'plant')
@@ -76,6 +77,11 @@ class RunSummary:
     killed: list = field(default_factory=list)
     cpu_s: dict = field(default_factory=dict)
     logs: dict = field(default_factory=dict)
+    #: per process, the StreamExecutor's time budget [s] per part (``budget:`` lines; only
+    #: when the processes ran with ``JOINT_GRAPH_BUDGET`` set, as graph_benchmark does)
+    budget: dict = field(default_factory=dict)
+    #: the FDI's latency from each sample's stamp (real time): n, p50_ms, p99_ms, max_ms
+    fdi_latency: dict = field(default_factory=dict)
 
     def node_log(self, node: str) -> Path:
         """The log file of the process that ran ``node`` (KeyError: no process ran it)."""
@@ -247,6 +253,7 @@ def _environment(domain_id: int | None) -> dict:
     env['ROS_DOMAIN_ID'] = str(domain_id if domain_id is not None else 100 + os.getpid() % 100)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    use_fastdds_profiles(env)
     return env
 
 
@@ -294,7 +301,7 @@ class Graph:
         if self.bag is not None:
             out.append(('recorder', _script('recorder') + [
                 '--ros-args', '-p', f'bag_path:={self.bag}', '-p',
-                f'params_file:={self.params_file}', '-p', 'use_sim_time:=true']))
+                f'params_file:={self.params_file}']))
         if self.fdi:
             # its times come from the message stamps (no /clock); its own parameter files
             out.append(('fdi', _script('fdi') + ['--ros-args', *observers] + (
@@ -412,11 +419,22 @@ def _summary(procs: list[Proc], graph: Graph, wall_s: float, cpu: dict) -> RunSu
             sim_s = int(kv.get('periods', 0)) / load_params(graph.params_file).controller.rate_hz
             wall_s = float(kv.get('wall_s', wall_s))
     cpu[plant.name] = _plant_cpu(plant.log)      # the plant's process (and its container's)
+    budget, latency = {}, {}
+    for p in procs:
+        for line in p.log.read_text(errors='replace').splitlines():
+            if line.startswith('budget: '):
+                kv = line[len('budget: '):].split()
+                budget[p.name] = {k[:-2] if k.endswith('_s') else k: float(v)
+                                  for k, v in zip(kv[::2], kv[1::2])}
+            elif line.startswith('fdi: stamp_latency '):
+                latency = {k: float(v) for k, v in (
+                    item.split('=') for item in line.split()[2:])}
     return RunSummary(bag=graph.bag, mode=graph.mode, sim_s=sim_s, wall_s=wall_s,
                       misses=misses, plant_line=plant_line, published=published,
                       recorded=recorded, exit_codes={p.name: p.exit_code for p in procs},
                       killed=[p.name for p in procs if p.killed], cpu_s=cpu,
-                      logs={p.name: p.log for p in procs})
+                      logs={p.name: p.log for p in procs}, budget=budget,
+                      fdi_latency=latency)
 
 
 def _plant_cpu(log: Path) -> float:
@@ -431,6 +449,18 @@ def print_summary(s: RunSummary) -> None:
     print(f'mode {s.mode}: {s.sim_s:.3f} s simulated in {s.wall_s:.3f} s wall '
           f'({s.sim_s / s.wall_s if s.wall_s else 0.0:.2f}x real time), deadline misses '
           f'{s.misses}')
+    if s.mode == 'realtime':
+        words = s.plant_line.split()
+        periods = int(dict(zip(words[::2], words[1::2])).get('periods', 0))
+        print(f'deadlines (command of period k at the plant before tick k+1): '
+              f'{periods - s.misses} of {periods} met'
+              + (f' ({100 * (1 - s.misses / periods):.3f} %)' if periods else '')
+              + f'; plant: {s.plant_line}')
+        if s.fdi_latency:
+            lat = s.fdi_latency
+            print(f'FDI latency, sample stamp -> flags published: p50 {lat["p50_ms"]:.3f} ms, '
+                  f'p99 {lat["p99_ms"]:.3f} ms, max {lat["max_ms"]:.3f} ms '
+                  f'({int(lat["n"])} samples)')
     print(f'{"topic":40s} {"published":>10s} {"recorded":>10s}')
     for t in sorted(set(s.published) | set(s.recorded)):
         rec = s.recorded.get(t, '-') if s.bag is not None else '-'

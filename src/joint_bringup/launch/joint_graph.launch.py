@@ -79,8 +79,8 @@ def generate_launch_description():
                                                'scenario_file')}]),
         Node(package='joint_sim', executable='recorder', name='joint_recorder', output='screen',
              condition=IfCondition(record),
-             parameters=[{'bag_path': LaunchConfiguration('bag'), 'params_file': params_file,
-                          'use_sim_time': True}]),
+             # log time: the newest recorded /clock stamp (no time-source subscription)
+             parameters=[{'bag_path': LaunchConfiguration('bag'), 'params_file': params_file}]),
         # the FDI: shipped FDI parameters and thresholds, times from the message stamps
         Node(package='joint_fdi', executable='fdi', name=names.NODE_FDI, output='screen',
              parameters=[{'observers': observers}]),

@@ -133,9 +133,11 @@ def named_vector_msg(t_ns: int, names: Sequence[str], values) -> JointState:
 
 def named_vector_values(msg: JointState, names: Sequence[str]) -> NDArray[np.float64]:
     """Values of a named vector in the order of ``names`` (every name must be present)."""
-    index = {n: i for i, n in enumerate(msg.name)}
     if len(msg.position) != len(msg.name):
         raise InterfaceError(f'named vector: {len(msg.name)} names, {len(msg.position)} values')
+    if msg.name == names:          # the same order (a codec view of the graph's own message)
+        return np.array(msg.position, dtype=np.float64)
+    index = {n: i for i, n in enumerate(msg.name)}
     try:
         return np.array([msg.position[index[n]] for n in names], dtype=np.float64)
     except KeyError as err:
@@ -280,10 +282,14 @@ def fill_sensor_msg(msg, topic: str, t_ns: int, values) -> object:
     return restamp(msg, t_ns)
 
 
+def frame_text(counts: dict) -> str:
+    """The frame id of a sensor-bus frame: ``motor_encoder=1,link_encoder=1,...``."""
+    return ','.join(f'{SENSOR_TOPIC_NAMES.get(t, t)}={n}' for t, n in counts.items())
+
+
 def frame_msg(t_ns: int, counts: dict) -> Header:
     """The sensor-bus frame of sample ``t_ns``: ``counts`` = messages delivered per topic."""
-    h = Header(frame_id=','.join(f'{SENSOR_TOPIC_NAMES.get(t, t)}={n}' for t, n in
-                                 counts.items()))
+    h = Header(frame_id=frame_text(counts))
     h.stamp = time_msg(t_ns)
     return h
 

@@ -8,12 +8,16 @@ all topics.
 """
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 
+from joint_msgs_py.codec import frame_bytes
 from joint_msgs_py.conversions import (
     InterfaceError, bus_voltage_msg, cdr_stamp_ns, clock_msg, command_drive_enabled, command_msg,
     command_off_msg,
@@ -35,6 +39,21 @@ from joint_msgs_py.names import (
     TOPIC_LINE_CURRENTS, TOPIC_LINK_ENCODER, TOPIC_MOTOR_ENCODER, TOPIC_PLANT_STATUS, TOPIC_READY,
     TOPIC_RUN_PARAMETERS, TOPIC_SENSOR_FRAME, TOPIC_TRUE_SIGNALS, TOPIC_TYPES,
 )
+
+
+# ----------------------------------------------------------------------------- transport
+#: the Fast DDS profile of the graph's nodes (a deeper shared-memory port: see the file)
+FASTDDS_PROFILES = str(Path(__file__).with_name('config') / 'fastdds_profiles.xml')
+
+
+def use_fastdds_profiles(env: dict | None = None) -> str:
+    """Point ``FASTDDS_DEFAULT_PROFILES_FILE`` at :data:`FASTDDS_PROFILES` if unset.
+
+    ``env`` defaults to this process's environment; a file it names already is kept.
+    Returns the file in force.
+    """
+    env = os.environ if env is None else env
+    return env.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', FASTDDS_PROFILES)
 
 
 # ----------------------------------------------------------------------------- QoS
@@ -89,12 +108,13 @@ __all__ = ['ACTION_NONE', 'ACTION_SAFE_STOP', 'ACTION_TOLERATE_MOTOR_ENCODER', '
            'TOPIC_PLANT_STATUS', 'TOPIC_READY', 'TOPIC_RUN_PARAMETERS', 'TOPIC_SENSOR_FRAME',
            'TOPIC_TRUE_SIGNALS', 'TOPIC_TYPES', 'QOS_CLOCK', 'QOS_COMMAND', 'QOS_FAULTS',
            'QOS_FDI_ACTION', 'QOS_LATCHED', 'QOS_READY_READER', 'QOS_STREAM', 'TOPIC_QOS',
-           'recorder_qos',
+           'recorder_qos', 'FASTDDS_PROFILES', 'use_fastdds_profiles',
            'InterfaceError', 'msg_class', 'time_msg', 'stamp_ns', 'restamp', 'fill_joint_state',
            'clock_msg', 'named_vector_msg', 'named_vector_values', 'set_duty_trace',
            'duty_trace_values', 'joint_state_msg', 'joint_state_fields', 'vector3_msg',
            'vector3_values', 'bus_voltage_msg', 'cdr_stamp_ns', 'command_msg', 'command_value',
-           'command_reference', 'sensor_msgs_of', 'fill_sensor_msg', 'frame_msg', 'frame_counts',
+           'command_reference', 'sensor_msgs_of', 'fill_sensor_msg', 'frame_msg', 'frame_bytes',
+           'frame_counts',
            'sensor_values', 'status_msg', 'fdi_residuals_msg', 'fdi_residuals_values',
            'fdi_verdict_msg', 'fdi_verdict_values', 'diagnostics_msg', 'command_off_msg',
            'command_drive_enabled', 'fdi_action_msg', 'fdi_action_values', 'parameters_msg',

@@ -11,23 +11,32 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+import gc
+import heapq
+import os
 import signal
 import sys
+import time
+import weakref
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
-from rclpy.executors import Executor, ExternalShutdownException
-from rclpy.experimental import EventsExecutor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.exceptions import InvalidHandle, ParameterException
+from rclpy.executors import (
+    ConditionReachedException, Executor, ExternalShutdownException, ShutdownException,
+    SingleThreadedExecutor, TimeoutException,
+)
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.timer import Timer
 from std_msgs.msg import String
 
-from joint_msgs_py.interface import QOS_LATCHED, TOPIC_READY
+from joint_msgs_py.interface import QOS_LATCHED, TOPIC_READY, use_fastdds_profiles
 
 #: period of repeating the /joint/ready announcement until the run starts [s]
 REPEAT_S = 0.25
@@ -101,6 +110,413 @@ class ReadyAnnouncer:
             self._timer.cancel()
 
 
+# ----------------------------------------------------------------------------- streams
+#: how often a StreamExecutor serves the nodes' other entities (timers, services, latched
+#: topics) while its streams keep it busy or it waits on them [s]
+OTHERS_PERIOD_S = 0.005
+#: messages taken from one stream subscription per round at most (fairness under a flood)
+STREAM_BURST = 256
+#: set (to anything but "" or "0") in a node's environment: its StreamExecutor keeps the time
+#: budget (waiting, taking, publishing, computing, the other entities) and prints it at the end
+BUDGET_ENV = 'JOINT_GRAPH_BUDGET'
+#: the parts of the budget, in the order printed
+BUDGET_PARTS = ('wait', 'take', 'publish', 'compute', 'others')
+#: how often a StreamExecutor runs the generic round regardless of readiness [ns]
+REFRESH_NS = 100_000_000
+#: the run holds the garbage collector off; in the generic round it collects once this many
+#: objects were allocated since the last collection (everything built at start is frozen, so
+#: a collection only visits what the run created: short, counted and timed)
+GC_ALLOCATIONS = 50_000
+
+
+class StreamGroup(ReentrantCallbackGroup):
+    """The callback group of a node's stream subscriptions (raw, one per hot topic).
+
+    Any executor runs them as usual; a :class:`StreamExecutor` *claims* them: it waits on them
+    itself and takes every queued message in one round, and its generic wait skips them.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.claimed = False
+
+    def can_execute(self, entity) -> bool:
+        return not self.claimed
+
+    def beginning_execution(self, entity) -> bool:
+        return not self.claimed
+
+
+def stream_subscription(node: Node, msg_type, topic: str, callback: Callable[[bytes], None],
+                        qos):
+    """A raw subscription of ``node`` on a hot topic: ``callback(bytes)`` per message.
+
+    Decode the bytes with :mod:`joint_msgs_py.codec`.  Under a :class:`StreamExecutor` the
+    messages are taken in batches from one wait set (no executor dispatch per message).
+    """
+    group = getattr(node, '_joint_stream_group', None)
+    if group is None:
+        group = StreamGroup()
+        node._joint_stream_group = group
+    return node.create_subscription(msg_type, topic, callback, qos, raw=True,
+                                    callback_group=group)
+
+
+def add_deadline(node: Node, callback: Callable[[int], int | None], first_ns: int) -> bool:
+    """Run ``callback(now_ns)`` at the absolute CLOCK_MONOTONIC time ``first_ns`` [ns].
+
+    The callback returns its next deadline (absolute, so that no drift accumulates) or None
+    to stop.  Only a :class:`StreamExecutor` runs deadlines (it sleeps in its wait until the
+    earliest one); returns False if ``node`` is not spun by one (then use a timer).
+    """
+    ref = getattr(node, '_joint_stream_executor', None)
+    executor = ref() if ref is not None else None
+    if executor is None:
+        return False
+    executor.add_deadline(callback, first_ns)
+    return True
+
+
+class StreamExecutor(SingleThreadedExecutor):
+    """A single-threaded executor for 1 kHz nodes: streams in batches, deadlines on time.
+
+    - **Streams** (:func:`stream_subscription`): one persistent rcl wait set holds every stream
+      subscription of the executor's nodes; when it wakes, every ready one is emptied (raw
+      takes, up to ``STREAM_BURST`` each) and its callback called per message.  That costs a
+      few microseconds per message instead of a wait-set rebuild and a dispatch per message
+      (measured: ``python -m joint_bringup.message_costs``).
+    - **Deadlines** (:func:`add_deadline`): absolute CLOCK_MONOTONIC times; the wait's timeout
+      ends at the earliest, so a periodic loop does not drift.  They run before the streams.
+    - **Everything else** (timers, services, parameters, latched topics): the generic
+      SingleThreadedExecutor machinery, every ``OTHERS_PERIOD_S`` (at once, if the executor
+      has no streams and no deadlines).
+    - **Polled streams**: a node with a ``stream_period_s`` attribute > 0 (the recorder) asks
+      for its streams to be emptied every that many seconds instead of at once: one round per
+      period instead of a wait per message.  The smallest period of the executor's nodes
+      applies (a node without the attribute: 0, at once).
+    """
+
+    def __init__(self, *, context: Context | None = None,
+                 others_period_s: float = OTHERS_PERIOD_S) -> None:
+        super().__init__(context=context)
+        self._others_ns = int(others_period_s * 1e9)
+        self._others_due = 0
+        self._streams: list = []
+        self._deadlines: list[tuple[int, int, Callable]] = []
+        self._seq = 0
+        self._wait_set = None
+        self._sig = -1
+        self._others_sig = None
+        self._refresh_due = 0
+        self._poll_due = 0
+        self._others = ([], [], [], [], [])
+        self._others_ws = None
+        self.rounds = 0
+        self.taken = 0
+        self.gc_runs = 0
+        self.gc_max_s = 0.0
+        self.published = 0
+        #: seconds per part of BUDGET_PARTS (kept when BUDGET_ENV is set): "compute" is the
+        #: callbacks' time (decoding, the cores, encoding) less their publishing
+        self.budget = dict.fromkeys(BUDGET_PARTS, 0.0) if os.environ.get(
+            BUDGET_ENV, '') not in ('', '0') else None
+
+    # ------------------------------------------------------------------ membership
+    def add_node(self, node: Node) -> bool:
+        added = super().add_node(node)
+        node._joint_stream_executor = weakref.ref(self)
+        if self.budget is not None:
+            self._time_publishers(node)
+        group = getattr(node, '_joint_stream_group', None)
+        if group is not None:
+            group.claimed = True
+        self._wait_set = None
+        return added
+
+    def _time_publishers(self, node: Node) -> None:
+        """Budget: every publish of ``node`` (now and created later) timed."""
+        budget, clock = self.budget, time.perf_counter
+
+        def timed(publish):
+            def run(msg):
+                t0 = clock()
+                publish(msg)
+                budget['publish'] += clock() - t0
+                self.published += 1
+            return run
+        for pub in node.publishers:
+            if not getattr(pub, '_joint_timed', False):
+                pub.publish = timed(pub.publish)
+                pub._joint_timed = True
+        create = node.create_publisher
+
+        def create_timed(*args, **kwargs):
+            pub = create(*args, **kwargs)
+            pub.publish = timed(pub.publish)
+            pub._joint_timed = True
+            return pub
+        node.create_publisher = create_timed
+
+    def budget_line(self) -> str:
+        """``budget: wait_s .. take_s .. publish_s .. compute_s .. others_s .. taken ..``."""
+        b = self.budget or dict.fromkeys(BUDGET_PARTS, float('nan'))
+        return 'budget: ' + ' '.join(f'{k}_s {b[k]:.4f}' for k in BUDGET_PARTS) + \
+            f' taken {self.taken} published {self.published}'
+
+    def remove_node(self, node: Node) -> None:
+        group = getattr(node, '_joint_stream_group', None)
+        if group is not None:
+            group.claimed = False
+        node._joint_stream_executor = None
+        self._wait_set = None
+        super().remove_node(node)
+
+    def add_deadline(self, callback: Callable[[int], int | None], first_ns: int) -> None:
+        """See :func:`add_deadline`."""
+        self._seq += 1
+        heapq.heappush(self._deadlines, (int(first_ns), self._seq, callback))
+
+    def _stream_subs(self) -> list:
+        out = []
+        for node in self.get_nodes():
+            group = getattr(node, '_joint_stream_group', None)
+            if group is not None:
+                out.extend(s for s in node.subscriptions if s.callback_group is group)
+        return out
+
+    # ------------------------------------------------------------------ spinning
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        """Run what is due: deadlines, ready streams, and the other entities when due."""
+        now = time.monotonic_ns()
+        self._run_deadlines(now)
+        subs = self._current_streams()
+        if not subs and not self._deadlines:
+            super().spin_once(timeout_sec)      # nothing of ours: the generic executor
+            return
+        budget = self.budget
+        t_others = time.perf_counter() if budget is not None else 0.0
+        if now >= self._others_due:
+            if now >= self._refresh_due:
+                # the generic round regardless (new timers, QoS events), and the entity lists
+                self._refresh_due = now + REFRESH_NS
+                self._others_sig = None
+                self._spin_others()
+                self._collect_if_due()
+            elif self._others_ready():
+                self._spin_others()
+            self._others_due = time.monotonic_ns() + self._others_ns
+        if budget is not None:
+            budget['others'] += time.perf_counter() - t_others
+        end = self._others_due
+        if self._deadlines:
+            end = min(end, self._deadlines[0][0])
+        if timeout_sec is not None and timeout_sec >= 0:
+            end = min(end, now + int(timeout_sec * 1e9))
+        poll = self._poll_ns()
+        if poll:
+            # polled streams: sleep to the next poll tick, then empty every subscription
+            if now >= self._poll_due:
+                self._poll_due = max(self._poll_due + poll, now)
+                self._take(subs, None)
+            end = min(end, self._poll_due)
+            self._wait([], max(end - time.monotonic_ns(), 0))
+            self._run_deadlines(time.monotonic_ns())
+            return
+        ready = self._wait(subs, max(end - time.monotonic_ns(), 0))
+        self._run_deadlines(time.monotonic_ns())
+        if ready:
+            self._take(subs, ready)
+
+    def _poll_ns(self) -> int:
+        """The streams' poll period [ns]: the smallest ``stream_period_s`` of the nodes.
+
+        A node without one, or with 0, wants every message at once: 0.
+        """
+        periods = [getattr(n, 'stream_period_s', 0.0) for n in self.get_nodes()]
+        return int(min(periods, default=0.0) * 1e9)
+
+    def _current_streams(self) -> list:
+        # a node may add stream subscriptions while it runs (the recorder's discovery)
+        sig = sum(1 for n in self.get_nodes() for _ in n.subscriptions)
+        if self._wait_set is None or sig != self._sig:
+            self._sig = sig
+            self._streams = self._stream_subs()
+            with self._context.handle:
+                self._wait_set = _rclpy.WaitSet(len(self._streams), 1, 0, 0, 0, 0,
+                                                self._context.handle)
+        return self._streams
+
+    def _wait(self, subs: list, timeout_ns: int) -> set:
+        if self.budget is None:
+            return self._wait_untimed(subs, timeout_ns)
+        t0 = time.perf_counter()
+        try:
+            return self._wait_untimed(subs, timeout_ns)
+        finally:
+            self.budget['wait'] += time.perf_counter() - t0
+
+    def _wait_untimed(self, subs: list, timeout_ns: int) -> set:
+        ws = self._wait_set
+        entered = []
+        try:
+            ws.clear_entities()
+            for sub in subs:
+                try:
+                    sub.handle.__enter__()
+                except InvalidHandle:
+                    continue
+                entered.append(sub.handle)
+                ws.add_subscription(sub.handle)
+            with self._guard.handle:
+                ws.add_guard_condition(self._guard.handle)
+                with self._context.handle:
+                    ws.wait(timeout_ns)
+            return set(ws.get_ready_entities('subscription'))
+        finally:
+            for h in entered:
+                h.__exit__(None, None, None)
+
+    def _take(self, subs: list, ready: set | None) -> None:
+        """Empty the ready subscriptions, one message of each in turn (round robin).
+
+        Round robin keeps the messages of one sample together when a node has fallen behind
+        by several samples (taking one topic's backlog before the next would make every other
+        topic's messages look delayed to the FDI's aligner).  After the first round every
+        subscription takes part: one that was empty at the wait may have messages now.
+        """
+        self.rounds += 1
+        active = subs if ready is None else [s for s in subs if s.handle.pointer in ready]
+        budget = self.budget
+        if budget is not None:
+            t_pub = budget['publish']
+            t_cb = 0.0
+            t0 = time.perf_counter()
+        for _ in range(STREAM_BURST):
+            if not active:
+                break
+            still = False
+            for sub in active:
+                handle = sub.handle
+                try:
+                    with handle:
+                        taken = handle.take_message(sub.msg_type, True)
+                except InvalidHandle:
+                    continue
+                if taken is None:
+                    continue
+                self.taken += 1
+                still = True
+                if budget is None:
+                    sub.callback(taken[0])
+                else:
+                    t1 = time.perf_counter()
+                    sub.callback(taken[0])
+                    t_cb += time.perf_counter() - t1
+            active = subs if still else None
+        if budget is not None:
+            total = time.perf_counter() - t0
+            budget['take'] += total - t_cb
+            budget['compute'] += t_cb - (budget['publish'] - t_pub)
+
+    def _run_deadlines(self, now: int) -> None:
+        dl = self._deadlines
+        while dl and dl[0][0] <= now:
+            _, seq, cb = heapq.heappop(dl)
+            if self.budget is None:
+                nxt = cb(now)
+            else:
+                t_pub, t0 = self.budget['publish'], time.perf_counter()
+                nxt = cb(now)
+                self.budget['compute'] += time.perf_counter() - t0 - (
+                    self.budget['publish'] - t_pub)
+            if nxt is not None:
+                heapq.heappush(dl, (int(nxt), seq, cb))
+            now = time.monotonic_ns()
+
+    def _others_ready(self) -> bool:
+        """Whether a timer, service, client, guard or plain subscription is ready now.
+
+        A non-blocking rcl wait on those entities alone (the lists refreshed every
+        ``REFRESH_NS``, when the generic round runs regardless): the generic machinery, which
+        rebuilds its wait set with every QoS event handler of every publisher, runs only when
+        it has work.  (A QoS event alone -- an incompatible QoS, say -- and a timer created
+        since the last refresh wait for that round.)
+        """
+        if self._others_sig is None:
+            nodes = self.get_nodes()
+            self._others_sig = True
+            self._others = (
+                [s for n in nodes for s in n.subscriptions
+                 if not isinstance(s.callback_group, StreamGroup)],
+                [t for n in nodes for t in n.timers],
+                [v for n in nodes for v in n.services],
+                [c for n in nodes for c in n.clients],
+                [g for n in nodes for g in n.guards])
+            subs, timers, services, clients, guards = self._others
+            with self._context.handle:
+                self._others_ws = _rclpy.WaitSet(len(subs), len(guards), len(timers),
+                                                 len(clients), len(services), 0,
+                                                 self._context.handle)
+        subs, timers, services, clients, guards = self._others
+        if any(g._executor_triggered for g in guards):
+            return True
+        ws = self._others_ws
+        entered = []
+        try:
+            ws.clear_entities()
+            for items, add in ((subs, ws.add_subscription), (timers, ws.add_timer),
+                               (services, ws.add_service), (clients, ws.add_client)):
+                for e in items:
+                    if isinstance(e, Timer) and e.is_canceled():
+                        continue
+                    try:
+                        e.handle.__enter__()
+                    except InvalidHandle:
+                        continue
+                    entered.append(e.handle)
+                    add(e.handle)
+            for g in guards:
+                try:
+                    g.handle.__enter__()
+                except InvalidHandle:
+                    continue
+                entered.append(g.handle)
+                ws.add_guard_condition(g.handle)
+            with self._context.handle:
+                ws.wait(0)
+            ready = any(ws.get_ready_entities(kind) for kind in (
+                'subscription', 'timer', 'service', 'client'))
+            ready_guards = set(ws.get_ready_entities('guard_condition'))
+        finally:
+            for h in entered:
+                h.__exit__(None, None, None)
+        for g in guards:
+            if g.handle.pointer in ready_guards:
+                g._executor_triggered = True    # as the generic wait does: auto-taken
+                ready = True
+        return ready
+
+    def _collect_if_due(self) -> None:
+        if gc.isenabled() or gc.get_count()[0] < GC_ALLOCATIONS:
+            return
+        t0 = time.perf_counter()
+        gc.collect()
+        dt = time.perf_counter() - t0
+        self.gc_runs += 1
+        self.gc_max_s = max(self.gc_max_s, dt)
+
+    def _spin_others(self, limit: int = 64) -> None:
+        """Serve the ready timers, services and plain subscriptions (at most ``limit``)."""
+        for _ in range(limit):
+            try:
+                handler, _entity, _node = self.wait_for_ready_callbacks(timeout_sec=0)
+            except (TimeoutException, ShutdownException, ConditionReachedException):
+                return
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+
+
 #: what :func:`run` calls to build the node: a node class or any callable taking ``context=``
 NodeFactory = Callable[..., Node]
 #: a drain hook: called as ``drain(node, executor)`` once the spin loop has ended
@@ -115,19 +531,19 @@ class Component:
     builds are a configuration error (exit code 2 with ``<prog>: invalid parameters: ...``);
     ``drain(node, executor)`` runs after the spin loop has ended, while the context is valid;
     ``executor`` is the executor class the node needs (the process takes the first one that
-    is not the EventsExecutor, if any).
+    is not the StreamExecutor, if any).
     """
 
     make_node: NodeFactory
     prog: str
     config_errors: tuple[type[Exception], ...] = (ValueError,)
     drain: DrainHook | None = None
-    executor: Callable[..., Executor] = EventsExecutor
+    executor: Callable[..., Executor] = StreamExecutor
 
 
 def run(make_node: NodeFactory, argv: list[str] | None = None,
         config_errors: tuple[type[Exception], ...] = (ValueError,), *, prog: str | None = None,
-        executor: Callable[..., Executor] = EventsExecutor, drain: DrainHook | None = None,
+        executor: Callable[..., Executor] = StreamExecutor, drain: DrainHook | None = None,
         ack_timeout_s: float = ACK_TIMEOUT_S) -> int:
     """The main loop of every node of the graph (jazzy main pattern); returns the exit code.
 
@@ -145,7 +561,7 @@ def run(make_node: NodeFactory, argv: list[str] | None = None,
     prog : str, optional
         The program name of that message (default: the name of ``make_node``).
     executor : callable
-        The executor class (or factory taking ``context=``): EventsExecutor by default.
+        The executor class (or factory taking ``context=``): StreamExecutor by default.
     drain : callable, optional
         Called as ``drain(node, executor)`` after the loop has ended, while the context is still
         valid: take what is still queued, flush, publish the last outputs.
@@ -182,6 +598,7 @@ def run_many(components: Sequence[Component], argv: list[str] | None = None, *,
     stop: list[int] = []
     previous = {sig: signal.signal(sig, lambda signum, _frame: stop.append(signum))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
+    use_fastdds_profiles()      # before the middleware reads it (at init)
     context = Context()
     nodes: list[Node] = []
     try:
@@ -197,8 +614,14 @@ def run_many(components: Sequence[Component], argv: list[str] | None = None, *,
             except (*comp.config_errors, ParameterException) as err:
                 print(f'{comp.prog}: invalid parameters: {err}', file=sys.stderr)
                 return 2
-        kinds = [c.executor for c in components if c.executor is not EventsExecutor]
-        executor = (kinds[0] if kinds else EventsExecutor)(context=context)
+        kinds = [c.executor for c in components if c.executor is not StreamExecutor]
+        executor = (kinds[0] if kinds else StreamExecutor)(context=context)
+        if isinstance(executor, StreamExecutor):
+            # no collection pauses in the loop: what start-up built is frozen, and the
+            # executor collects the rest in its generic round (GC_ALLOCATIONS)
+            gc.collect()
+            gc.freeze()
+            gc.disable()
         return _spin(nodes, [c.drain for c in components], context, executor, stop,
                      ack_timeout_s)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -212,6 +635,7 @@ def run_many(components: Sequence[Component], argv: list[str] | None = None, *,
         rclpy.try_shutdown(context=context)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        gc.enable()
 
 
 def _exit_code(nodes: Sequence[Node]) -> int:
@@ -228,6 +652,8 @@ def _spin(nodes: Sequence[Node], drains: Sequence[DrainHook | None], context: Co
     # hang here (no timers, SIGTERM not honoured) with rclpy 7.1 from the PyPI wheels
     while context.ok() and not stop and not any(getattr(n, 'finished', False) for n in nodes):
         executor.spin_once(timeout_sec=0.1)
+    if getattr(executor, 'budget', None) is not None:
+        print(executor.budget_line(), flush=True)
     if context.ok():
         for node, drain in zip(nodes, drains):
             if drain is not None:

@@ -192,6 +192,15 @@ class Realtime(_Schedule):
         """A command stamped ``stamp_ns`` has arrived."""
         self.commands.put(stamp_ns, tau_nm)
 
+    def next_due_s(self) -> float:
+        """The wall time [s] at which the next tick is due (``t0 + (k + 1) period``)."""
+        return self._start_s + (self.k + 1) * self.period_ns * 1e-9
+
+    @property
+    def start_s(self) -> float:
+        """The wall time [s] of tick 0 (sample 0 goes out then)."""
+        return self._start_s
+
     def next_period(self, now_s: float) -> Period | None:
         """The next period due at wall time ``now_s`` (None: none is due yet, or the run ended).
 

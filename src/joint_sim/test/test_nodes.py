@@ -183,7 +183,7 @@ def test_run_stops_on_sigint_drains_and_restores_the_handler(probe):
     code = run(_Probe, ['run_probe', '--ros-args', '-p', 'how:=sigint'], prog='probe',
                drain=_Probe.drain)
     assert code == 0
-    assert probe[-2:] == [('drain', 'EventsExecutor', True), 'close']
+    assert probe[-2:] == [('drain', 'StreamExecutor', True), 'close']
     assert signal.getsignal(signal.SIGINT) is before
 
 
@@ -228,7 +228,7 @@ def test_run_many_spins_its_nodes_in_one_executor_until_one_finishes(probe):
                      Component(_Probe, 'probe', drain=_Probe.drain)], ['container'])
     assert code == 3                                        # the first non-zero exit code
     assert 'tick' in probe
-    assert probe[-4:] == [('drain idle', 'EventsExecutor'), ('drain', 'EventsExecutor', True),
+    assert probe[-4:] == [('drain idle', 'StreamExecutor'), ('drain', 'StreamExecutor', True),
                           'close idle', 'close']
     # a node that cannot be built: exit code 2, the ones built before are closed
     def broken(**_kwargs):

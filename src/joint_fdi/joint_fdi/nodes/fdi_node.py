@@ -9,13 +9,21 @@ messages are counted (communication diagnostics); a malformed message is logged 
 counted and skipped. On SIGINT/SIGTERM it takes what is still queued, flushes the aligner,
 publishes the rest (its drain hook of :func:`joint_msgs_py.node_tools.run`), waits (bounded) for
 its readers' acks and prints ``published <topic> <n>`` lines and ``fdi: samples=..
-latency_p50_ms=.. p99_ms=.. cpu_s=..``.
+latency_p50_ms=.. p99_ms=.. cpu_s=..`` (from the receipt of the message that completed a sample
+to its flags' publish).  In a real-time run it also reads the plant's tick 0 from
+``/joint/plant/status`` and prints ``fdi: stamp_latency n=.. p50_ms=.. p99_ms=.. max_ms=..``:
+from each sample's stamp (its nominal tick, CLOCK_MONOTONIC) to its flags' publish.
+
+The inputs are stream subscriptions (raw CDR, :mod:`joint_msgs_py.codec` views) and the
+residuals and flags go out as CDR templates: no rclpy message object on the hot path.
 """
 from __future__ import annotations
 
+from array import array
 from dataclasses import replace
-
 import time
+
+import numpy as np
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.context import Context
@@ -35,8 +43,11 @@ from joint_fdi.online.live_pipeline import (
     DIAGNOSTIC_GROUPS, FLAG_NAMES, LiveError, LiveFdi, MalformedMessage, isolation_status,
 )
 from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
+from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import Component, ReadyAnnouncer, declare_observers, run_many
+from joint_msgs_py.node_tools import (
+    Component, ReadyAnnouncer, declare_observers, run_many, stream_subscription,
+)
 
 DRAIN_IDLE_S = 0.3      # at exit: stop taking messages after this long without one [s]
 DRAIN_LIMIT_S = 8.0     # ... and after this long in any case [s]
@@ -109,12 +120,15 @@ class FdiNode(Node):
         self.pubs = [self.pub_res, self.pub_flags, self.pub_verdict, *self.pub_diag.values(),
                      self.pub_all]
         self.counts = {p.topic_name: 0 for p in self.pubs}
+        # the per-sample outputs as CDR templates (joint_msgs_py.codec; the layouts of
+        # fdi_residuals_msg and named_vector_msg)
         n = len(RESIDUAL_NAMES)
-        self.msg_res = itf.fdi_residuals_msg(0, self.live.names, [0.0] * n,
-                                             self.live.thresholds, [0.0] * n)
-        self.msg_flags = itf.named_vector_msg(0, FLAG_NAMES, [0.0] * len(FLAG_NAMES))
-        subs = [self.create_subscription(itf.msg_class(itf.TOPIC_TYPES[t]), t,
-                                         lambda m, t=t: self._on_msg(t, m), itf.recorder_qos(t))
+        self.tpl_res = codec.joint_state_template(self.live.names, itf.FRAME_ID, [0.0] * n,
+                                                  self.live.thresholds, [0.0] * n)
+        self.tpl_flags = codec.joint_state_template(FLAG_NAMES, itf.FRAME_ID,
+                                                    [0.0] * len(FLAG_NAMES))
+        subs = [stream_subscription(self, itf.msg_class(itf.TOPIC_TYPES[t]), t,
+                                    lambda data, t=t: self._on_msg(t, data), itf.recorder_qos(t))
                 for t in self.live.topics]
         self.ready_nodes: set[str] = set()
         if self.wait_for:
@@ -122,23 +136,40 @@ class FdiNode(Node):
                                      lambda m: self.ready_nodes.add(m.data), itf.QOS_READY_READER)
         self.ready = ReadyAnnouncer(self, [(p, 0) for p in self.pubs], observers, subs,
                                     extra=lambda: self.wait_for <= self.ready_nodes)
+        # real time: the plant's tick 0 (CLOCK_MONOTONIC, from its status), so that the latency
+        # from each sample's stamp (its nominal tick) to the flags' publish can be measured
+        self.tick0_s: float | None = None
+        self.stamp_latency = array('d')
+        self.create_subscription(itf.DiagnosticArray, itf.TOPIC_PLANT_STATUS, self._on_plant,
+                                 itf.QOS_STREAM)
         self.last_rx = 0.0
         self.cpu0: float | None = None
         self.cpu1 = 0.0
 
-    def _on_msg(self, topic: str, msg) -> None:
+    def _on_msg(self, topic: str, data: bytes) -> None:
         recv = time.perf_counter()
         self.last_rx = recv
         if self.cpu0 is None:
             self.cpu0 = time.process_time()
             self.ready.stop_repeating()
         try:
-            outs = self.live.push(topic, msg, recv)
+            outs = self.live.push_cdr(topic, data, recv)
         except MalformedMessage as err:
             self.get_logger().warning(f'message skipped: {err}', throttle_duration_sec=1.0)
             return
         if outs:
             self._publish(outs)
+
+    def _on_plant(self, msg) -> None:
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if values.get('mode') == 'realtime' and 'tick 0 monotonic (ns)' in values:
+                try:
+                    tick0 = int(values['tick 0 monotonic (ns)'])
+                except ValueError:
+                    continue
+                if tick0 > 0:
+                    self.tick0_s = tick0 * 1e-9
 
     def _send(self, pub, msg) -> None:
         pub.publish(msg)
@@ -146,11 +177,10 @@ class FdiNode(Node):
 
     def _publish(self, outs) -> None:
         for o in outs:
-            itf.fill_joint_state(self.msg_res, o.residuals, velocity=o.thresholds,
-                                 effort=o.flags.astype(float))
-            self._send(self.pub_res, itf.restamp(self.msg_res, o.stamp_ns))
-            itf.fill_joint_state(self.msg_flags, o.method_flags)
-            self._send(self.pub_flags, itf.restamp(self.msg_flags, o.stamp_ns))
+            self._send(self.pub_res, self.tpl_res.encode(
+                o.stamp_ns, position=o.residuals, velocity=o.thresholds, effort=o.flags))
+            self._send(self.pub_flags, self.tpl_flags.encode(o.stamp_ns,
+                                                             position=o.method_flags))
             if o.verdict_changed:
                 flagged = [RESIDUAL_NAMES[i] for i in o.flags.nonzero()[0]]
                 self._send(self.pub_verdict, itf.fdi_verdict_msg(o.stamp_ns, o.verdict, flagged,
@@ -162,7 +192,11 @@ class FdiNode(Node):
                 self._send(self.pub_all, itf.diagnostics_msg(
                     o.stamp_ns, [isolation_status(o.verdict)]
                     + [s for g in DIAGNOSTIC_GROUPS for s in diag[g]]))
-        self.live.mark_published(outs, time.perf_counter())
+        now = time.perf_counter()
+        self.live.mark_published(outs, now)
+        if self.tick0_s is not None:
+            for o in outs:
+                self.stamp_latency.append(now - self.tick0_s - o.stamp_ns * 1e-9)
         self.cpu1 = time.process_time()
 
     def drain(self, executor: Executor) -> None:
@@ -189,6 +223,10 @@ class FdiNode(Node):
               f'cpu_s={time.process_time():.3f} run_cpu_s={run_cpu:.3f} '
               f'malformed={sum(self.live.malformed.values())} ' + ' '.join(
                   f'{e}={sum(c[e] for c in comm.values())}' for e in COMM_EVENTS), flush=True)
+        if self.stamp_latency:
+            x = np.frombuffer(self.stamp_latency, dtype=np.float64) * 1e3
+            print(f'fdi: stamp_latency n={x.size} p50_ms={np.percentile(x, 50):.3f} '
+                  f'p99_ms={np.percentile(x, 99):.3f} max_ms={x.max():.3f}', flush=True)
 
 
 #: the node as a component (``joint_container fdi`` runs it beside others)

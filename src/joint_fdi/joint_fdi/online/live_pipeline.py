@@ -39,6 +39,7 @@ from joint_fdi.core.recording import COMM_EVENTS, COMM_MISSING, COMM_NONFINITE
 from joint_fdi.core.signals import GROUP_NAMES, METHODS, N_RES, RESIDUALS, labelled_name
 from joint_fdi.core.thresholds import Thresholds
 from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS, TOPIC_GROUPS, decode
+from joint_msgs_py.codec import Decoders
 from joint_msgs_py.interface import InterfaceError
 from joint_msgs_py.names import FDI_COMM_GROUP, FDI_DIAGNOSTIC_GROUPS
 
@@ -188,6 +189,8 @@ class LiveFdi:
         self._diag_slot: int | None = None
         self.samples = 0
         self._latency = array('d')
+        decoders = Decoders()
+        self._cdr = {t: decoders.for_type(FDI_INPUT_TOPICS[t]) for t in topics}
 
     # ------------------------------------------------------------------ input
     def push(self, topic: str, msg, recv_wall_s: float | None = None) -> list[LiveOutput]:
@@ -213,6 +216,24 @@ class LiveFdi:
             self.malformed[topic] += 1
             raise MalformedMessage(f'{topic}: {err}') from err
         return [self._step(s, recv_wall_s) for s in samples]
+
+    def push_cdr(self, topic: str, data: bytes, recv_wall_s: float | None = None
+                 ) -> list[LiveOutput]:
+        """As :meth:`push`, for the serialized message (a raw subscription's bytes).
+
+        Decoded with :mod:`joint_msgs_py.codec` into a view with the message's fields, so both
+        paths see the same values; bytes that do not decode are a malformed message.
+        """
+        try:
+            fn = self._cdr[topic]
+        except KeyError:
+            raise LiveError(f'{topic} is not one of this FDI\'s input topics') from None
+        try:
+            msg = fn(data)
+        except InterfaceError as err:
+            self.malformed[topic] += 1
+            raise MalformedMessage(f'{topic}: {err}') from err
+        return self.push(topic, msg, recv_wall_s)
 
     def flush(self) -> list[LiveOutput]:
         """Evaluate every sample still waiting in the aligner (end of the stream)."""

@@ -25,12 +25,13 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
 from joint_sim.controller import (
     C_DDQ_D, C_DQ_D, C_LEN, C_Q_D, C_TAU_M_DES, MODE_NAMES, MS_MODE, ControllerModeError,
     controller_kernel, controller_mode_step, controller_step, new_mode_state, request_action,
 )
-from joint_msgs_py.node_tools import run_many
+from joint_msgs_py.node_tools import run_many, stream_subscription
 from joint_sim.nodes.common import ReadyAnnouncer, component, declare, declare_observers
 from joint_sim.params import ParameterError
 from joint_sim.ros_params import declare_joint_params
@@ -82,12 +83,16 @@ class ControllerNode(Node):
         self.action: tuple | None = None                   # (action, safe-stop values) to apply
         self.mode_log: list[tuple[int, str]] = []          # (t_ns, mode) at each change
         self.pub_cmd = self.create_publisher(itf.JointState, itf.TOPIC_COMMAND, itf.QOS_COMMAND)
-        self.msg_cmd = itf.command_msg(0, 0.0, 0.0, 0.0, 0.0)
-        subs = [self.create_subscription(itf.msg_class(itf.TOPIC_TYPES[topic]), topic,
-                                         lambda msg, t=topic: self._on_sensor(t, msg),
-                                         itf.QOS_STREAM) for topic in self.inputs]
-        subs.append(self.create_subscription(itf.Header, itf.TOPIC_SENSOR_FRAME, self._on_frame,
-                                             itf.QOS_STREAM))
+        # the command as a CDR template (joint_msgs_py.codec; the layout of command_msg)
+        self.tpl_cmd = codec.joint_state_template((itf.JOINT_MOTOR, itf.JOINT_LINK), itf.FRAME_ID,
+                                                  [0.0] * 2, [0.0] * 2, [0.0] * 2)
+        decoders = codec.Decoders()
+        self.decode = {t: decoders.for_type(itf.TOPIC_TYPES[t]) for t in self.inputs}
+        subs = [stream_subscription(self, itf.msg_class(itf.TOPIC_TYPES[topic]), topic,
+                                    lambda data, t=topic: self._on_sensor(t, data),
+                                    itf.QOS_STREAM) for topic in self.inputs]
+        subs.append(stream_subscription(self, itf.Header, itf.TOPIC_SENSOR_FRAME, self._on_frame,
+                                        itf.QOS_STREAM))
         pubs = [(self.pub_cmd, 1)]
         self.counts = {itf.TOPIC_COMMAND: 0}
         if self.reaction:
@@ -104,10 +109,11 @@ class ControllerNode(Node):
         self.pending: int | None = None                    # stamp of a frame not yet run
         self.ready = ReadyAnnouncer(self, pubs, observers, subs)
 
-    def _on_frame(self, msg) -> None:
+    def _on_frame(self, data: bytes) -> None:
         if self.count == 0:
             self.ready.stop_repeating()
         try:
+            msg = codec.decode_header(data)
             counts = itf.frame_counts(msg)
         except itf.InterfaceError as err:
             self.get_logger().warning(f'frame refused: {err}', throttle_duration_sec=1.0)
@@ -127,10 +133,10 @@ class ControllerNode(Node):
             t_ns, self.pending = self.pending, None
             self._step(t_ns)
 
-    def _on_sensor(self, topic: str, msg) -> None:
+    def _on_sensor(self, topic: str, data: bytes) -> None:
         self.received[topic] += 1
         try:
-            values = itf.sensor_values(topic, msg)
+            values = itf.sensor_values(topic, self.decode[topic](data))
         except itf.InterfaceError as err:
             self.get_logger().warning(f'{topic}: {err}', throttle_duration_sec=1.0)
         else:
@@ -167,11 +173,12 @@ class ControllerNode(Node):
             if int(self.ms[MS_MODE]) != before or not self.mode_log:
                 self._mode_changed(t_ns, int(self.ms[MS_MODE]))
         if drive_on:
-            cmd = itf.fill_joint_state(self.msg_cmd, [math.nan, c[C_Q_D]], [math.nan, c[C_DQ_D]],
-                                       [c[C_TAU_M_DES], c[C_DDQ_D]])
+            cmd = self.tpl_cmd.encode(t_ns, position=(math.nan, c[C_Q_D]),
+                                      velocity=(math.nan, c[C_DQ_D]),
+                                      effort=(c[C_TAU_M_DES], c[C_DDQ_D]))
         else:
             cmd = itf.command_off_msg(t_ns, c[C_Q_D], c[C_DQ_D], c[C_DDQ_D])
-        self.pub_cmd.publish(itf.restamp(cmd, t_ns))
+        self.pub_cmd.publish(cmd)
         self.count += 1
 
     def _mode_changed(self, t_ns: int, mode: int) -> None:

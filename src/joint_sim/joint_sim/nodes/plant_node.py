@@ -5,10 +5,17 @@ period k only when the controller's command stamped t_k has arrived, so a run is
 and equals the offline simulation with the same parameters and seed.  If no command arrives
 within ``command_timeout_s`` (wall) it holds the last command and counts a deadline miss.
 
-Real time: a 1 kHz wall-clock loop (a steady timer of the executor); at tick k the plant
-advances period k-1 with the command stamped t_{k-1} if it has arrived, otherwise with the last
-one (zero-order hold, a deadline miss), then publishes t_k.  Misses and tick lateness are
-reported on /joint/plant/status.  Both schedules are :mod:`joint_sim.stepping` (pure); this
+Real time: a 1 kHz wall-clock loop on absolute CLOCK_MONOTONIC deadlines (tick k at
+t0 + k T: a deadline of the process's StreamExecutor, which sleeps in its wait until then, so
+no drift accumulates; a steady timer under any other executor).  At tick k the plant advances
+period k-1 with the command stamped t_{k-1} if it has arrived, otherwise with the last one
+(zero-order hold, a deadline miss), then publishes t_k.  **The deadline**: the command of
+period k must reach the plant before tick k+1.  Misses, late ticks (more than half a period)
+and the worst tick lateness are reported on /joint/plant/status and in the summary line; the
+status also carries tick 0's CLOCK_MONOTONIC time, from which the FDI measures its latency
+from each sample's stamp.  In real time the node's thread asks for ``SCHED_FIFO`` at
+``rt_priority`` and the CPUs of ``cpu_affinity``; where the process may not, the summary says
+so and the run goes on.  Both schedules are :mod:`joint_sim.stepping` (pure); this
 node carries out the periods they release.
 
 Faults: the plant follows the latched fault schedule (``/joint/faults/active``) and applies the
@@ -28,14 +35,16 @@ import time
 
 import numpy as np
 import yaml
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
+from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import run_many
+from joint_msgs_py.node_tools import add_deadline, run_many, stream_subscription
 from joint_sim.nodes.common import (
     component, declare, declare_observers, declare_spread, follow_faults, steady_clock,
 )
@@ -73,6 +82,17 @@ class PlantNode(Node):
                                   '("" = no pacing)')
         self.pace_lag = declare(self, 'pace_lag_periods', 10,
                                 'lock-step: how many samples the pacing topic may lag [-]')
+        ro = ParameterDescriptor
+        self.rt_priority = self.declare_parameter('rt_priority', 20, ro(
+            description='real time: SCHED_FIFO priority of the stepping thread (1-99; 0: keep '
+                        'the normal scheduling) [-]', read_only=True)).value
+        self.cpu_affinity = list(self.declare_parameter(
+            'cpu_affinity', Parameter.Type.INTEGER_ARRAY, ro(
+                description='real time: the CPUs the stepping thread may run on ([] = any)',
+                read_only=True)).value or [])
+        if not 0 <= self.rt_priority <= 99:
+            raise ParameterError(f'rt_priority must be 0..99, got {self.rt_priority}')
+        self.sched_report = 'normal (lock-step)'
         if self.pace_topic and self.pace_topic not in itf.TOPIC_TYPES:
             raise ParameterError(f'pace_topic {self.pace_topic!r} is not a topic of the graph')
         if self.pace_lag < 1:
@@ -101,9 +121,11 @@ class PlantNode(Node):
         self.wall0 = 0.0
         self.counts: dict[str, int] = {}
         self.ready_nodes: set[str] = set()
-        self.msg_clock = itf.clock_msg(0)
-        self.msg_true = itf.named_vector_msg(0, TRUE_NAMES, np.zeros(TR_LEN))
-        self.msg_drive = itf.named_vector_msg(0, PERIOD_NAMES, np.zeros(P_LEN))
+        # the hot messages as CDR templates (joint_msgs_py.codec): stamp and values patched
+        self.tpl_clock = codec.clock_template()
+        self.tpl_true = codec.joint_state_template(TRUE_NAMES, itf.FRAME_ID, np.zeros(TR_LEN))
+        self.tpl_drive = self._drive_template(np.asarray(self.plant.trace).shape[0])
+        self.decode_cmd = codec.JointStateDecoder()
         pub = self.create_publisher
         self.pubs = {
             itf.TOPIC_CLOCK: pub(itf.Clock, itf.TOPIC_CLOCK, itf.QOS_CLOCK),
@@ -113,8 +135,8 @@ class PlantNode(Node):
                                         itf.QOS_STREAM),
             itf.TOPIC_RUN_PARAMETERS: pub(String, itf.TOPIC_RUN_PARAMETERS, itf.QOS_LATCHED),
         }
-        self.sub_cmd = self.create_subscription(itf.JointState, itf.TOPIC_COMMAND,
-                                                self._on_command, itf.QOS_COMMAND)
+        self.sub_cmd = stream_subscription(self, itf.JointState, itf.TOPIC_COMMAND,
+                                           self._on_command, itf.QOS_COMMAND)
         self.create_subscription(String, itf.TOPIC_READY, self._on_ready, itf.QOS_READY_READER)
         follow_faults(self, (self.plant.plant_faults, self.plant.command_faults))
         self.watchdog = None
@@ -128,9 +150,15 @@ class PlantNode(Node):
         self.pace_stalled = False
         self.sub_pace = None
         if self.pace_topic and self.mode == 'lockstep':
-            self.sub_pace = self.create_subscription(
-                itf.msg_class(itf.TOPIC_TYPES[self.pace_topic]), self.pace_topic, self._on_pace,
-                itf.recorder_qos(self.pace_topic), raw=True)
+            self.sub_pace = stream_subscription(
+                self, itf.msg_class(itf.TOPIC_TYPES[self.pace_topic]), self.pace_topic,
+                self._on_pace, itf.recorder_qos(self.pace_topic))
+
+    @staticmethod
+    def _drive_template(n_sub: int) -> codec.Template:
+        """The drive state's template: PERIOD_NAMES values, 3 legs x ``n_sub`` PWM duties."""
+        return codec.joint_state_template(PERIOD_NAMES, itf.FRAME_ID, np.zeros(P_LEN),
+                                          effort=np.zeros(3 * n_sub))
 
     @property
     def k(self) -> int:
@@ -185,9 +213,12 @@ class PlantNode(Node):
         if self.mode == 'lockstep':
             self.watchdog = self.create_timer(0.05, self._watchdog, clock=steady_clock())
         else:
-            # the 1 kHz wall-clock loop: a steady timer of the executor (no extra thread)
-            self.rt_timer = self.create_timer(self.period_ns * 1e-9, self._realtime_tick,
-                                              clock=steady_clock())
+            self.sched_report = realtime_scheduling(self.rt_priority, self.cpu_affinity)
+            self.get_logger().info(f'real time: scheduling {self.sched_report}')
+            # the 1 kHz wall-clock loop on absolute deadlines (tick k at t0 + k T)
+            if not add_deadline(self, self._rt_deadline, int(self.sched.next_due_s() * 1e9)):
+                self.rt_timer = self.create_timer(self.period_ns * 1e-9, self._realtime_tick,
+                                                  clock=steady_clock())
 
     # ------------------------------------------------------------------ stepping
     def _publish(self, topic: str, msg) -> None:
@@ -198,10 +229,9 @@ class PlantNode(Node):
         t_ns = k * self.period_ns
         tr = self.plant.sample(k)
         # the sensor node's input first: it is on the critical path of the lock-step loop
-        self._publish(itf.TOPIC_TRUE_SIGNALS,
-                      itf.restamp(itf.fill_joint_state(self.msg_true, tr), t_ns))
+        self._publish(itf.TOPIC_TRUE_SIGNALS, self.tpl_true.encode(t_ns, position=tr))
         if k % self.clock_every == 0:
-            self._publish(itf.TOPIC_CLOCK, itf.restamp(self.msg_clock, t_ns))
+            self._publish(itf.TOPIC_CLOCK, self.tpl_clock.encode(t_ns))
         if k % 1000 == 0:
             self._publish(itf.TOPIC_PLANT_STATUS, self._status(t_ns))
 
@@ -214,9 +244,10 @@ class PlantNode(Node):
             self._finish()
         if period.next_sample is not None and not self.finished_pending:
             self._release(period.next_sample)
-        drive = itf.set_duty_trace(itf.fill_joint_state(self.msg_drive, self.plant.period),
-                                   self.plant.trace)
-        self._publish(itf.TOPIC_DRIVE_STATE, itf.restamp(drive, k * self.period_ns))
+        trace = self.plant.trace
+        # effort: the duties of each PWM period, leg-major (a..., b..., c...)
+        self._publish(itf.TOPIC_DRIVE_STATE, self.tpl_drive.encode(
+            k * self.period_ns, position=self.plant.period, effort=trace.T.ravel()))
         if period.next_sample is None:
             self._finish()
 
@@ -246,8 +277,9 @@ class PlantNode(Node):
         if self.pending is not None and self._paced(self.pending):
             self._send_pending()
 
-    def _on_command(self, msg) -> None:
+    def _on_command(self, data: bytes) -> None:
         try:
+            msg = self.decode_cmd(data)
             tau = itf.command_value(msg)
             off = not itf.command_drive_enabled(msg)
         except itf.InterfaceError as err:
@@ -288,8 +320,14 @@ class PlantNode(Node):
         while (period := self.sched.next_period(time.perf_counter())) is not None:
             self._carry_out(period)
         if self.sched.done:
-            self.rt_timer.cancel()
+            if self.rt_timer is not None:
+                self.rt_timer.cancel()
             self._finish()
+
+    def _rt_deadline(self, _now_ns: int) -> int | None:
+        """The deadline callback: the ticks due now; the next tick's absolute time [ns]."""
+        self._realtime_tick()
+        return None if self.sched.done else int(self.sched.next_due_s() * 1e9)
 
     # ------------------------------------------------------------------ end
     def _status(self, t_ns: int):
@@ -302,6 +340,8 @@ class PlantNode(Node):
                                   'late ticks (-)': self.sched.late_ticks,
                                   'max tick lateness (s)': f'{self.sched.max_lateness_s:.6f}',
                                   'sim time (s)': f'{sim:.3f}', 'wall time (s)': f'{wall:.3f}',
+                                  'tick 0 monotonic (ns)': int(self.wall0 * 1e9),
+                                  'scheduling (-)': self.sched_report,
                               })
 
     def _finish(self) -> None:
@@ -324,15 +364,48 @@ class PlantNode(Node):
             pub.wait_for_all_acked(Duration(seconds=10.0))
         self.finished = True
 
+    def _executor_figures(self) -> str:
+        ref = getattr(self, '_joint_stream_executor', None)
+        ex = ref() if ref is not None else None
+        if ex is None:
+            return ''
+        return f' gc_runs {ex.gc_runs} gc_max_ms {ex.gc_max_s * 1e3:.3f}'
+
     def close(self) -> None:
         """Print the run's figures and the published counts (read by the launcher)."""
         wall = time.perf_counter() - self.wall0 if self.wall0 else 0.0
         print(f'plant: mode {self.mode} periods {self.k} misses {self.misses} late_ticks '
               f'{self.sched.late_ticks} max_lateness_s {self.sched.max_lateness_s:.6f} '
               f'wall_s {wall:.3f} cpu_s {time.process_time():.3f} pace_waits {self.pace_waits}'
-              f' pace_stalled {int(self.pace_stalled)}', flush=True)
+              f' pace_stalled {int(self.pace_stalled)} sched '
+              f'{self.sched_report.replace(" ", "_")}{self._executor_figures()}', flush=True)
         for topic, n in sorted(self.counts.items()):
             print(f'published {topic} {n}', flush=True)
+
+
+def realtime_scheduling(priority: int, cpus: list[int]) -> str:
+    """Ask for SCHED_FIFO at ``priority`` and the CPUs ``cpus`` for this thread; what was got.
+
+    Returns e.g. ``'fifo:20 cpus:1'``; a refusal is said in the text (``'normal (SCHED_FIFO
+    refused: ...)'``) and is not an error: the run goes on with the normal scheduling.
+    """
+    import os
+    out = []
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+            out.append('cpus:' + ','.join(str(c) for c in cpus))
+        except (OSError, ValueError) as err:
+            out.append(f'cpus any (affinity refused: {err})')
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            out.insert(0, f'fifo:{priority}')
+        except (OSError, AttributeError) as err:
+            out.insert(0, f'normal (SCHED_FIFO refused: {err})')
+    else:
+        out.insert(0, 'normal')
+    return ' '.join(out)
 
 
 #: the node as a component (``joint_container plant`` runs it beside others)

@@ -1,20 +1,19 @@
 """Recorder node: every subscribed topic, serialized and unchanged, into a rosbag2 MCAP bag.
 
-The subscriptions (raw bytes; deep, reliable, TRANSIENT_LOCAL where latched) belong to a second
-node, ``<name>_taps``, that no executor waits on: a steady-clock timer of the recorder node takes
-everything they hold every ``poll_period_s``.  That costs one executor round per poll instead of
-one per message (~70 us each in rclpy's Python executor), and the executor's wait set never holds
-a subscription with data that it will not take (which would turn its wait into a busy loop).
-Both nodes share the process's one DDS participant.
+The subscriptions (raw bytes; deep, reliable, TRANSIENT_LOCAL where latched) are stream
+subscriptions (:func:`joint_msgs_py.node_tools.stream_subscription`): the process's
+StreamExecutor empties all of them every ``poll_period_s`` in one round, without an executor
+dispatch or a wait per message.
 
-Log time: each message is stamped with the node clock when it is taken (``get_clock().now()``, at
-most one poll period after it arrived).  With ``use_sim_time:=true`` that is the plant's simulated
-time from /clock (0 before the first /clock message), otherwise the system time; the signal's own
-time is its ``header.stamp``.  The bag layer (``joint_msgs_py.bag``) writes a chunk out at least
-every 0.25 s, so a killed recorder leaves a bag that ``bag_reindex`` repairs.  On SIGINT/SIGTERM
-the node takes what the middleware already holds (the drain hook of
-:func:`joint_msgs_py.node_tools.run`), closes the bag, prints ``recorded <topic> <count>`` per
-topic and writes ``<bag>/record_summary.yaml``.
+Log time: each message is stamped when it is taken (at most one poll period after it arrived).
+While /clock is recorded, that is the newest /clock stamp taken so far (the plant time; 0 before
+the first), read from the recorded bytes themselves -- no /clock subscription of rclpy's time
+source, which would cost a dispatch per period; otherwise the node clock (system time, or sim
+time with ``use_sim_time:=true``).  The signal's own time is its ``header.stamp``.  The bag
+layer (``joint_msgs_py.bag``) writes a chunk out at least every 0.25 s, so a killed recorder
+leaves a bag that ``bag_reindex`` repairs.  On SIGINT/SIGTERM the node takes what the middleware
+already holds (the drain hook of :func:`joint_msgs_py.node_tools.run`), closes the bag, prints
+``recorded <topic> <count>`` per topic and writes ``<bag>/record_summary.yaml``.
 """
 from __future__ import annotations
 
@@ -26,7 +25,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
-from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -35,7 +34,7 @@ import yaml
 
 from joint_msgs_py import interface
 from joint_msgs_py.bag import BagError, BagWriter
-from joint_msgs_py.node_tools import Component, run_many
+from joint_msgs_py.node_tools import Component, run_many, stream_subscription
 
 DISCOVERY_PERIOD_S = 0.5
 #: never picked up by discovery (name them in ``topics`` to record them anyway)
@@ -67,9 +66,11 @@ class RecorderNode(Node):
                                  f'in the graph (polled every {DISCOVERY_PERIOD_S} s)')
         params_file = declare('params_file', '', "path of the run's parameter file, stored as "
                               'params.yaml in the bag ("" = none)')
-        poll_s = declare('poll_period_s', 0.002, 'period (s, steady clock) of taking the '
-                         'received messages: log-time resolution vs. CPU', floating_point_range=[
-                             FloatingPointRange(from_value=0.0005, to_value=0.1)])
+        self.stream_period_s = declare(
+            'poll_period_s', 0.01, 'period (s, steady clock) of taking the received messages, '
+            'every subscription emptied in one round (0: each message at once; log-time '
+            'resolution vs. CPU)', floating_point_range=[
+                FloatingPointRange(from_value=0.0, to_value=0.1)])
         if not bag_path:
             raise BagError('parameter bag_path is required (the bag folder to create)')
         try:
@@ -77,10 +78,8 @@ class RecorderNode(Node):
         except OSError as err:
             raise BagError(f'params_file {params_file}: {err}') from err
         self._bag = BagWriter(bag_path, params_yaml=params_yaml)
-        # the taps: never added to an executor, polled by _poll
-        self._taps = Node(f'{self.get_name()}_taps', context=self.context,
-                          start_parameter_services=False, enable_rosout=False)
         self._subs: list = []
+        self._clock_ns: int | None = None   # the newest /clock stamp taken (log time)
         self._wanted = set(topics)
         self._skipped: set[str] = set()
         self._drained = 0               # messages taken by the drain hook at shutdown
@@ -89,7 +88,8 @@ class RecorderNode(Node):
                 self._subscribe(topic, interface.TOPIC_TYPES[topic], interface.recorder_qos(topic),
                                 interface.TOPIC_QOS[topic])
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(poll_s, self._poll, clock=steady)
+        # an idle bag still gets its last chunk out in time
+        self.create_timer(0.05, self._bag.flush_if_due, clock=steady)
         self.create_timer(DISCOVERY_PERIOD_S, self._discover_topics, clock=steady)
         self.get_logger().info(f'recording {len(self._subs)} topics to {bag_path}')
 
@@ -101,8 +101,22 @@ class RecorderNode(Node):
             self._skipped.add(topic)
             self.get_logger().warning(f'not recording {topic} ({msgtype}): {err}')
             return
-        sub = self._taps.create_subscription(cls, topic, lambda _: None, qos, raw=True)
+        sub = stream_subscription(self, cls, topic, lambda data, t=topic: self._write(t, data),
+                                  qos)
         self._subs.append((sub, topic))
+
+    def _log_time_ns(self) -> int:
+        if self._clock_ns is not None or interface.TOPIC_CLOCK in self._bag.topics:
+            return self._clock_ns or 0
+        return self.get_clock().now().nanoseconds
+
+    def _write(self, topic: str, data: bytes) -> None:
+        if topic == interface.TOPIC_CLOCK:
+            try:
+                self._clock_ns = interface.cdr_stamp_ns(data)
+            except interface.InterfaceError:
+                pass        # recorded as it came; the log time stays
+        self._bag.write(topic, self._log_time_ns(), data)
 
     def _discover_topics(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -125,32 +139,23 @@ class RecorderNode(Node):
                               else DurabilityPolicy.VOLATILE)
             self._subscribe(topic, types[0], qos, offered)
 
-    def _poll(self) -> None:
-        self.take_all()
-        self._bag.flush_if_due()    # an idle bag still gets its last chunk out in time
-
     def drain(self, executor: Executor | None = None) -> None:
         """The drain hook at shutdown: write what the subscriptions still hold."""
         self._drained += self.take_all()
 
     def take_all(self) -> int:
         """Take and write whatever the subscriptions hold now (works after rclpy shut down)."""
-        write, clock, taken_n, busy = self._bag.write, self.get_clock(), 0, True
+        taken_n, busy = 0, True
         while busy and taken_n < DRAIN_LIMIT:
             busy = False
             for sub, topic in self._subs:
                 with sub.handle:
                     taken = sub.handle.take_message(sub.msg_type, True)
                 if taken is not None:
-                    write(topic, clock.now().nanoseconds, taken[0])
+                    self._write(topic, taken[0])
                     taken_n += 1
                     busy = True
         return taken_n
-
-    def destroy_node(self) -> None:
-        """Destroy the taps with this node."""
-        self._taps.destroy_node()
-        super().destroy_node()
 
     def close(self) -> None:
         """Drain, close the bag, print one line per topic and write record_summary.yaml."""
@@ -176,8 +181,7 @@ class RecorderNode(Node):
 
 
 #: the node as a component (``joint_container recorder`` runs it beside others)
-COMPONENT = Component(RecorderNode, 'recorder', (BagError,), drain=RecorderNode.drain,
-                      executor=SingleThreadedExecutor)
+COMPONENT = Component(RecorderNode, 'recorder', (BagError,), drain=RecorderNode.drain)
 
 
 def main(argv: list[str] | None = None) -> int:

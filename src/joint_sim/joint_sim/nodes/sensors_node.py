@@ -16,9 +16,10 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
+from joint_msgs_py.node_tools import run_many, stream_subscription
 from joint_sim.faults import TOPIC_SLOTS, CommFaults, SensorFaults
-from joint_msgs_py.node_tools import run_many
 from joint_sim.nodes.common import (
     ReadyAnnouncer, component, declare, declare_observers, declare_spread, follow_faults,
 )
@@ -58,7 +59,8 @@ class SensorsNode(Node):
                                               itf.QOS_STREAM) for t in itf.SENSOR_TOPICS}
         self.pub_frame = self.create_publisher(itf.Header, itf.TOPIC_SENSOR_FRAME,
                                                itf.QOS_STREAM)
-        self.out = itf.sensor_msgs_of(0, *([0.0] * 9))     # reused, refilled per sample
+        self.encoder = codec.SensorEncoder()       # CDR templates, patched per sample
+        self.decode_true = codec.JointStateDecoder()
         self.counts = {t: 0 for t in itf.SENSOR_TOPICS}
         self.short = itf.SENSOR_TOPIC_NAMES
         # load the compiled kernels now, not on the first sample of the run
@@ -68,8 +70,8 @@ class SensorsNode(Node):
                     self.meas)
         follow_faults(self, (self.sensor_faults, self.comm))
         true_to_sensor_input(np.zeros(len(TRUE_NAMES)), self.tv)
-        sub = self.create_subscription(itf.JointState, itf.TOPIC_TRUE_SIGNALS, self._on_true,
-                                       itf.QOS_STREAM)
+        sub = stream_subscription(self, itf.JointState, itf.TOPIC_TRUE_SIGNALS, self._on_true,
+                                  itf.QOS_STREAM)
         # a writer must see its readers itself (a reader seeing the writer is not enough: a
         # sample written before the writer matched it is not delivered to it): the controller
         # on the motor encoder, the observers (recorder) on every topic
@@ -78,16 +80,21 @@ class SensorsNode(Node):
         self.ready = ReadyAnnouncer(self, pubs + [(self.pub_frame, 1)], observers, [sub],
                                     extra=lambda: self.schedule_seen or not self.wait_faults)
 
-    def _on_true(self, msg) -> None:
+    def _on_true(self, data: bytes) -> None:
         if self.count == 0:
             self.ready.stop_repeating()
+        try:
+            msg = self.decode_true(data)
+            tr = itf.named_vector_values(msg, TRUE_NAMES)
+        except itf.InterfaceError as err:
+            self.get_logger().warning(f'true sample refused: {err}', throttle_duration_sec=1.0)
+            return
         t_ns = itf.stamp_ns(msg.header.stamp)
         k, rem = divmod(t_ns, self.period_ns)
         if rem or k <= self.k_prev:
             self.get_logger().warning(f'skipping true sample at {t_ns} ns (k_prev {self.k_prev})',
                                       throttle_duration_sec=1.0)
             return
-        tr = itf.named_vector_values(msg, TRUE_NAMES)
         if self.state is None:
             self.state = new_bank_state(self.sk, tr[TR_Q], tr[TR_THETA_M])
         dt = self.dt * (k - self.k_prev) if self.k_prev >= 0 else self.dt
@@ -101,12 +108,12 @@ class SensorsNode(Node):
         m = self.meas
         sent = {topic: self.comm.deliver(k, t, self.short[topic], tuple(
             float(m[i]) for i in TOPIC_SLOTS[self.short[topic]])) for topic in itf.SENSOR_TOPICS}
-        frame = itf.frame_msg(t_ns, {topic: len(v) for topic, v in sent.items()})
+        frame = itf.frame_bytes(t_ns, {topic: len(v) for topic, v in sent.items()})
         # the controller's input and the frame first: they are on the critical path
+        encode = self.encoder.encode
         for topic in itf.SENSOR_TOPICS:      # motor encoder first
             for k_msg, values in sent[topic]:
-                self.pubs[topic].publish(itf.fill_sensor_msg(self.out[topic], topic,
-                                                             k_msg * self.period_ns, values))
+                self.pubs[topic].publish(encode(topic, k_msg * self.period_ns, values))
             self.counts[topic] += len(sent[topic])
             if topic == itf.TOPIC_MOTOR_ENCODER:
                 self.pub_frame.publish(frame)
