@@ -30,8 +30,8 @@ from joint_sim.params import ParameterError, default_params_path, load_params
 NODES = ('sensors', 'controller', 'plant')
 #: how the nodes share processes: per grouping, the sets of nodes that run in one process
 #: (``joint_container``, one executor); every other node has its own process.  The recorder
-#: (``use_sim_time``) and the FDI, supervisor and fault service (their own parameter files,
-#: not the joint's ``/**`` parameters) stay alone.
+#: and the FDI, supervisor and fault service stay alone: their parameters (``params_file`` of
+#: the recorder and of the FDI, say) would collide in one process's ``--ros-args``.
 GROUPINGS = {
     'separate': (),
     'loop': (('sensors', 'controller', 'plant'),),
@@ -406,7 +406,10 @@ def _summary(procs: list[Proc], graph: Graph, wall_s: float, cpu: dict) -> RunSu
         if p.name != 'recorder':
             for t, n in _parse_counts(p.log, 'published').items():
                 published[t] = published.get(t, 0) + n
-    recorded = _parse_counts(procs[0].log, 'recorded') if graph.bag is not None else {}
+    recorded = {}
+    for p in procs:
+        if 'recorder' in proc_nodes(p.name) and graph.bag is not None:
+            recorded = _parse_counts(p.log, 'recorded')
     plant_line = ''
     misses = 0
     sim_s = 0.0

@@ -111,11 +111,18 @@ class ReadyAnnouncer:
 
 
 # ----------------------------------------------------------------------------- streams
-#: how often a StreamExecutor serves the nodes' other entities (timers, services, latched
-#: topics) while its streams keep it busy or it waits on them [s]
-OTHERS_PERIOD_S = 0.005
+#: how often a StreamExecutor serves the nodes' other entities (timers, services, parameters,
+#: plain subscriptions) while its streams keep it busy or it waits on them [s]; what must
+#: reach a node at once (commands, fault schedules, actions) is a stream
+OTHERS_PERIOD_S = 0.02
 #: messages taken from one stream subscription per round at most (fairness under a flood)
 STREAM_BURST = 256
+#: polled streams: messages taken per slice at most (a tick never waits for a whole backlog)
+POLL_SLICE = 16
+#: ... and a slice is taken only when the next deadline is at least this far [ns]
+SLICE_SLACK_NS = 300_000
+#: a round of the other entities waits until the next deadline is at least this far [ns]
+OTHERS_SLACK_NS = 600_000
 #: set (to anything but "" or "0") in a node's environment: its StreamExecutor keeps the time
 #: budget (waiting, taking, publishing, computing, the other entities) and prints it at the end
 BUDGET_ENV = 'JOINT_GRAPH_BUDGET'
@@ -187,13 +194,14 @@ class StreamExecutor(SingleThreadedExecutor):
       (measured: ``python -m joint_bringup.message_costs``).
     - **Deadlines** (:func:`add_deadline`): absolute CLOCK_MONOTONIC times; the wait's timeout
       ends at the earliest, so a periodic loop does not drift.  They run before the streams.
-    - **Everything else** (timers, services, parameters, latched topics): the generic
-      SingleThreadedExecutor machinery, every ``OTHERS_PERIOD_S`` (at once, if the executor
-      has no streams and no deadlines).
-    - **Polled streams**: a node with a ``stream_period_s`` attribute > 0 (the recorder) asks
-      for its streams to be emptied every that many seconds instead of at once: one round per
-      period instead of a wait per message.  The smallest period of the executor's nodes
-      applies (a node without the attribute: 0, at once).
+    - **Everything else** (timers, services, parameters, plain subscriptions): the generic
+      SingleThreadedExecutor machinery, every ``OTHERS_PERIOD_S`` when a cheap non-blocking
+      wait on those entities finds one ready, and every ``REFRESH_NS`` regardless (at once, if
+      the executor has no streams and no deadlines).
+    - **Polled streams**: a node with a ``stream_period_s`` attribute > 0 (the recorder) has
+      its streams emptied every that many seconds instead of waited on: no wait per message,
+      taken ``POLL_SLICE`` messages per spin so that the other nodes' streams and deadlines
+      never wait for a whole backlog (a recorder beside the loop in one process).
     """
 
     def __init__(self, *, context: Context | None = None,
@@ -209,6 +217,10 @@ class StreamExecutor(SingleThreadedExecutor):
         self._others_sig = None
         self._refresh_due = 0
         self._poll_due = 0
+        self._poll_ns = 0
+        self._poll_pending = False
+        self._polled: list = []
+        self._events: list = []
         self._others = ([], [], [], [], [])
         self._others_ws = None
         self.rounds = 0
@@ -293,9 +305,9 @@ class StreamExecutor(SingleThreadedExecutor):
         if not subs and not self._deadlines:
             super().spin_once(timeout_sec)      # nothing of ours: the generic executor
             return
-        budget = self.budget
-        t_others = time.perf_counter() if budget is not None else 0.0
-        if now >= self._others_due:
+        if now >= self._others_due and self._slack(OTHERS_SLACK_NS):
+            budget = self.budget
+            t_others = time.perf_counter() if budget is not None else 0.0
             if now >= self._refresh_due:
                 # the generic round regardless (new timers, QoS events), and the entity lists
                 self._refresh_due = now + REFRESH_NS
@@ -305,35 +317,38 @@ class StreamExecutor(SingleThreadedExecutor):
             elif self._others_ready():
                 self._spin_others()
             self._others_due = time.monotonic_ns() + self._others_ns
-        if budget is not None:
-            budget['others'] += time.perf_counter() - t_others
+            if budget is not None:
+                budget['others'] += time.perf_counter() - t_others
         end = self._others_due
         if self._deadlines:
             end = min(end, self._deadlines[0][0])
         if timeout_sec is not None and timeout_sec >= 0:
             end = min(end, now + int(timeout_sec * 1e9))
-        poll = self._poll_ns()
-        if poll:
-            # polled streams: sleep to the next poll tick, then empty every subscription
+        polled, events = self._polled, self._events
+        if polled:
+            # polled streams (the recorder's): from each poll tick on, taken a slice at a time
+            # after the event streams and only with time to spare before the next deadline,
+            # so that neither a tick nor the loop's own messages wait for a backlog
             if now >= self._poll_due:
-                self._poll_due = max(self._poll_due + poll, now)
-                self._take(subs, None)
-            end = min(end, self._poll_due)
-            self._wait([], max(end - time.monotonic_ns(), 0))
-            self._run_deadlines(time.monotonic_ns())
-            return
-        ready = self._wait(subs, max(end - time.monotonic_ns(), 0))
+                self._poll_due = max(self._poll_due + self._poll_ns, now)
+                self._poll_pending = True
+            slice_now = self._poll_pending and self._slack()
+            end = min(end, now if slice_now else self._poll_due)
+        ready = self._wait(events, max(end - time.monotonic_ns(), 0))
         self._run_deadlines(time.monotonic_ns())
         if ready:
-            self._take(subs, ready)
+            self._take(events, ready)
+        if polled and self._poll_pending and self._slack():
+            self._poll_pending = self._take(polled, None, POLL_SLICE) >= POLL_SLICE
 
-    def _poll_ns(self) -> int:
-        """The streams' poll period [ns]: the smallest ``stream_period_s`` of the nodes.
+    def _slack(self, margin_ns: int = 0) -> bool:
+        """Whether the next deadline is far enough for background work.
 
-        A node without one, or with 0, wants every message at once: 0.
+        ``margin_ns`` (default SLICE_SLACK_NS): a slice of the polled streams or a round of
+        the other entities runs only with that much time before the next deadline.
         """
-        periods = [getattr(n, 'stream_period_s', 0.0) for n in self.get_nodes()]
-        return int(min(periods, default=0.0) * 1e9)
+        return not self._deadlines or \
+            self._deadlines[0][0] - time.monotonic_ns() > (margin_ns or SLICE_SLACK_NS)
 
     def _current_streams(self) -> list:
         # a node may add stream subscriptions while it runs (the recorder's discovery)
@@ -341,8 +356,16 @@ class StreamExecutor(SingleThreadedExecutor):
         if self._wait_set is None or sig != self._sig:
             self._sig = sig
             self._streams = self._stream_subs()
+            # a node with a stream_period_s > 0 has its streams polled, the others are waited on
+            polled_nodes = [n for n in self.get_nodes()
+                            if (getattr(n, 'stream_period_s', 0.0) or 0.0) > 0]
+            polled_ids = {id(sub) for n in polled_nodes for sub in n.subscriptions}
+            self._polled = [s for s in self._streams if id(s) in polled_ids]
+            self._events = [s for s in self._streams if id(s) not in polled_ids]
+            self._poll_ns = int(min((n.stream_period_s for n in polled_nodes), default=0.0)
+                                * 1e9)
             with self._context.handle:
-                self._wait_set = _rclpy.WaitSet(len(self._streams), 1, 0, 0, 0, 0,
+                self._wait_set = _rclpy.WaitSet(len(self._events), 1, 0, 0, 0, 0,
                                                 self._context.handle)
         return self._streams
 
@@ -376,15 +399,18 @@ class StreamExecutor(SingleThreadedExecutor):
             for h in entered:
                 h.__exit__(None, None, None)
 
-    def _take(self, subs: list, ready: set | None) -> None:
+    def _take(self, subs: list, ready: set | None, limit: int | None = None) -> int:
         """Empty the ready subscriptions, one message of each in turn (round robin).
 
         Round robin keeps the messages of one sample together when a node has fallen behind
         by several samples (taking one topic's backlog before the next would make every other
         topic's messages look delayed to the FDI's aligner).  After the first round every
         subscription takes part: one that was empty at the wait may have messages now.
+        ``ready`` None: all of ``subs``; ``limit``: stop after that many messages.  Returns
+        how many were taken.
         """
         self.rounds += 1
+        n = 0
         active = subs if ready is None else [s for s in subs if s.handle.pointer in ready]
         budget = self.budget
         if budget is not None:
@@ -405,6 +431,7 @@ class StreamExecutor(SingleThreadedExecutor):
                 if taken is None:
                     continue
                 self.taken += 1
+                n += 1
                 still = True
                 if budget is None:
                     sub.callback(taken[0])
@@ -412,11 +439,12 @@ class StreamExecutor(SingleThreadedExecutor):
                     t1 = time.perf_counter()
                     sub.callback(taken[0])
                     t_cb += time.perf_counter() - t1
-            active = subs if still else None
+            active = subs if still and (limit is None or n < limit) else None
         if budget is not None:
             total = time.perf_counter() - t0
             budget['take'] += total - t_cb
             budget['compute'] += t_cb - (budget['publish'] - t_pub)
+        return n
 
     def _run_deadlines(self, now: int) -> None:
         dl = self._deadlines

@@ -10,7 +10,7 @@ from std_msgs.msg import Header
 from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
 from joint_msgs_py.node_tools import (
-    StreamExecutor, StreamGroup, add_deadline, stream_subscription,
+    POLL_SLICE, StreamExecutor, StreamGroup, add_deadline, stream_subscription,
 )
 from joint_msgs_py.testing.ros import private_context, spin_until
 
@@ -145,7 +145,8 @@ def test_polled_streams_are_emptied_in_one_round_per_period(context):
         pubs['/stream_p'].publish(codec.header_bytes(i, f'p{i}'))
         pubs['/stream_q'].publish(codec.header_bytes(i, f'q{i}'))
     assert spin_until(ex, lambda: len(got) == 40, 5.0)
-    assert ex.rounds - rounds <= 2          # a round or two, not one per message
+    # slices of POLL_SLICE from one poll tick (or two), not a round per message
+    assert ex.rounds - rounds <= 2 * (40 // POLL_SLICE + 1)
     assert [f for t, f in got if t == '/stream_p'] == [f'p{i}' for i in range(20)]
     ex.shutdown()
     writer.destroy_node()

@@ -106,7 +106,7 @@ class Aligner:
         if group in slot:
             self.counts[name]['duplicate'] += 1
         else:
-            slot[group] = tuple(float(v) for v in values)
+            slot[group] = tuple(map(float, values))
             if self._newest >= k + 2:
                 self.counts[name]['delayed'] += 1
                 self._delayed.setdefault(k, set()).add(group)

@@ -177,6 +177,11 @@ class LiveFdi:
         self._expected = np.array(sorted(GROUP_NAMES.index(g) for g in self.groups))
         self._method_idx = [np.array([i for i, r in enumerate(RESIDUALS) if r.method == m])
                             for m in METHODS]
+        #: (methods, residuals) membership, so that "any residual of each method" is one
+        #: matrix product per sample instead of a numpy call per method
+        self._members = np.zeros((len(METHODS), N_RES))
+        for j, idx in enumerate(self._method_idx):
+            self._members[j, idx] = 1.0
         self._last_flag = np.full(N_RES, -np.inf)
         self._last_bad = np.full(len(GROUP_NAMES), -np.inf)     # missing / non-finite, per group
         self._group_topic = {g: t for t in topics for g in TOPIC_GROUPS[t]}
@@ -247,8 +252,7 @@ class LiveFdi:
         bad_idx = self._expected[(ce == COMM_MISSING) | (ce == COMM_NONFINITE)]
         self._last_bad[bad_idx] = t
         mflags = np.empty(len(FLAG_NAMES))
-        for j, idx in enumerate(self._method_idx):
-            mflags[j] = 1.0 if f[idx].any() else 0.0
+        mflags[:-1] = self._members @ f > 0.0
         mflags[-1] = 1.0 if bad_idx.size else 0.0
         levels = self._sample_levels(t, r, f, bad_idx.size > 0)
         stamp_ns = s.k * self.period_ns
@@ -269,16 +273,10 @@ class LiveFdi:
         return out
 
     def _sample_levels(self, t: float, r, f, comm_bad: bool) -> tuple:
-        out = []
-        recent = (t - self._last_flag) <= RECENT_S
-        nan = np.isnan(r)
-        for idx in self._method_idx:
-            if f[idx].any():
-                out.append(ERROR)
-            elif recent[idx].any() or nan[idx].any():
-                out.append(WARN)
-            else:
-                out.append(OK)
+        m = self._members
+        flagged = m @ f > 0.0
+        warn = m @ (((t - self._last_flag) <= RECENT_S) | np.isnan(r)) > 0.0
+        out = np.where(flagged, ERROR, np.where(warn, WARN, OK)).tolist()
         if comm_bad:
             out.append(ERROR)
         elif ((t - self._last_bad[self._expected]) <= RECENT_S).any():

@@ -57,17 +57,22 @@ def follow_faults(node: Node, layers) -> None:
 
     A layer is anything with ``set_schedule(schedule)`` (joint_sim.faults); the node's
     ``schedule_seen`` becomes True at the first valid schedule; an invalid one is logged and
-    ignored (the previous schedule stays).
+    ignored (the previous schedule stays).  A stream subscription: a fault injected while the
+    graph runs reaches the plant and the sensors at once, not at the executor's next round of
+    the other entities.
     """
+    from rclpy.serialization import deserialize_message
     from std_msgs.msg import String
+
+    from joint_msgs_py.node_tools import stream_subscription
 
     from joint_faults.catalogue import FaultError
     from joint_faults.schedule import Schedule
     from joint_msgs_py import interface as itf
 
-    def on_faults(msg: String) -> None:
+    def on_faults(data: bytes) -> None:
         try:
-            sched = Schedule.from_yaml(msg.data)
+            sched = Schedule.from_yaml(deserialize_message(data, String).data)
         except FaultError as err:
             node.get_logger().error(f'fault schedule refused: {err}')
             return
@@ -78,7 +83,7 @@ def follow_faults(node: Node, layers) -> None:
                                f'{len(sched.faults)} fault(s)')
 
     node.schedule_seen = False
-    node.create_subscription(String, itf.TOPIC_FAULTS, on_faults, itf.QOS_LATCHED)
+    stream_subscription(node, String, itf.TOPIC_FAULTS, on_faults, itf.QOS_LATCHED)
 
 
 def component(make_node: NodeFactory, prog: str, **options: Any) -> Component:

@@ -24,6 +24,7 @@ import numpy as np
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 
 from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
@@ -98,8 +99,10 @@ class ControllerNode(Node):
         if self.reaction:
             controller_mode_step(self.ck, 0.0, self.dt, np.zeros(N_MEAS), new_mode_state(),
                                  self.cmd)
-            self.create_subscription(itf.String, itf.TOPIC_FDI_ACTION, self._on_action,
-                                     itf.QOS_FDI_ACTION)
+            # a stream: the action reaches the next cycle, not the executor's next round of
+            # the other entities
+            stream_subscription(self, itf.String, itf.TOPIC_FDI_ACTION, self._on_action,
+                                itf.QOS_FDI_ACTION)
             self.pub_diag = self.create_publisher(itf.DiagnosticArray, itf.TOPIC_DIAGNOSTICS,
                                                   itf.QOS_STREAM)
             self.counts[itf.TOPIC_DIAGNOSTICS] = 0
@@ -144,9 +147,10 @@ class ControllerNode(Node):
                 self.meas[slot] = math.nan if v is None else v
         self._try_step()
 
-    def _on_action(self, msg) -> None:
+    def _on_action(self, data: bytes) -> None:
         try:
-            _, action, verdict, _, values = itf.fdi_action_values(msg)
+            _, action, verdict, _, values = itf.fdi_action_values(
+                deserialize_message(data, itf.String))
         except itf.InterfaceError as err:
             self.get_logger().error(f'action refused: {err}')
             return
