@@ -57,6 +57,31 @@ def print_budget(name: str, s) -> None:
               f'{b["published"] / periods:.1f} |')
 
 
+def _grouping(g: str, args, tmp: Path) -> tuple:
+    """The three runs of grouping ``g``; its row of the summary table."""
+    ls = run_graph(args.lockstep_duration, 'lockstep', bag=tmp / f'lockstep_{g}',
+                   domain_id=args.domain_id, grouping=g)
+    _report(f'lockstep, {g}', ls)
+    chain = run_graph(args.lockstep_duration, 'lockstep', bag=None,
+                      domain_id=args.domain_id, grouping=g)
+    print(f'[lockstep, {g}, no recorder] {chain.sim_s / chain.wall_s:.2f} sim s per '
+          'wall s (with the FDI and the fault service)')
+    print_budget(f'lockstep, {g}, no recorder', chain)
+    rt = run_graph(args.realtime_duration, 'realtime', bag=tmp / f'realtime_{g}',
+                   domain_id=args.domain_id, grouping=g)
+    periods = int(round(rt.sim_s * 1000))
+    hit = 1.0 - rt.misses / periods if periods else float('nan')
+    lat = rt.fdi_latency or {'p50_ms': float('nan'), 'p99_ms': float('nan'),
+                             'max_ms': float('nan')}
+    print(f'[realtime, {g}] {periods} periods, {rt.misses} deadline misses: '
+          f'{100 * hit:.3f} % of 1 ms deadlines met (target >= 99.9 %); FDI latency '
+          f'from the stamp p50 {lat["p50_ms"]:.3f} / p99 {lat["p99_ms"]:.3f} / max '
+          f'{lat["max_ms"]:.3f} ms; {rt.plant_line}')
+    _report(f'realtime, {g}', rt)
+    return (g, ls.sim_s / ls.wall_s, chain.sim_s / chain.wall_s, 100 * hit,
+            lat['p50_ms'], lat['p99_ms'], sum(ls.cpu_s.values()) / ls.sim_s)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``graph_benchmark``."""
     ap = argparse.ArgumentParser(prog='graph_benchmark', description=__doc__.splitlines()[0])
@@ -79,33 +104,15 @@ def main(argv: list[str] | None = None) -> int:
     os.environ[BUDGET_ENV] = '1'        # the processes inherit it: their budget lines
     tmp = Path(tempfile.mkdtemp(prefix='graph_bench_'))
     rows = []
-    try:
-        for g in args.groupings:
-            ls = run_graph(args.lockstep_duration, 'lockstep', bag=tmp / f'lockstep_{g}',
-                           domain_id=args.domain_id, grouping=g)
-            _report(f'lockstep, {g}', ls)
-            chain = run_graph(args.lockstep_duration, 'lockstep', bag=None,
-                              domain_id=args.domain_id, grouping=g)
-            print(f'[lockstep, {g}, no recorder] {chain.sim_s / chain.wall_s:.2f} sim s per '
-                  'wall s (with the FDI and the fault service)')
-            print_budget(f'lockstep, {g}, no recorder', chain)
-            rt = run_graph(args.realtime_duration, 'realtime', bag=tmp / f'realtime_{g}',
-                           domain_id=args.domain_id, grouping=g)
-            periods = int(round(rt.sim_s * 1000))
-            hit = 1.0 - rt.misses / periods if periods else float('nan')
-            lat = rt.fdi_latency or {'p50_ms': float('nan'), 'p99_ms': float('nan'),
-                                     'max_ms': float('nan')}
-            print(f'[realtime, {g}] {periods} periods, {rt.misses} deadline misses: '
-                  f'{100 * hit:.3f} % of 1 ms deadlines met (target >= 99.9 %); FDI latency '
-                  f'from the stamp p50 {lat["p50_ms"]:.3f} / p99 {lat["p99_ms"]:.3f} / max '
-                  f'{lat["max_ms"]:.3f} ms; {rt.plant_line}')
-            _report(f'realtime, {g}', rt)
-            rows.append((g, ls.sim_s / ls.wall_s, chain.sim_s / chain.wall_s, 100 * hit,
-                         lat['p50_ms'], lat['p99_ms'], sum(ls.cpu_s.values()) / ls.sim_s))
-    except LaunchError as err:
-        print(f'graph_benchmark: {err} (kept {tmp})', file=sys.stderr)
-        return 1
-    shutil.rmtree(tmp, ignore_errors=True)
+    failed = []
+    for g in args.groupings:
+        try:
+            rows.append(_grouping(g, args, tmp))
+        except LaunchError as err:          # reported; the other groupings still run
+            print(f'graph_benchmark: {g}: {err} (kept {tmp})', file=sys.stderr)
+            failed.append(g)
+    if not failed:
+        shutil.rmtree(tmp, ignore_errors=True)
     print('\n| grouping | lock-step, recorded (sim s / wall s) | lock-step, no recorder | '
           'real-time deadlines met | FDI latency p50 / p99 (ms) | CPU s per simulated s '
           '(lock-step, recorded, all processes) |')
@@ -113,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     for g, ls, chain, hit, p50, p99, cpu in rows:
         print(f'| {g} | {ls:.2f} | {chain:.2f} | {hit:.3f} % | {p50:.2f} / {p99:.2f} | '
               f'{cpu:.2f} |')
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == '__main__':

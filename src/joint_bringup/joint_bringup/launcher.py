@@ -35,8 +35,14 @@ NODES = ('sensors', 'controller', 'plant')
 GROUPINGS = {
     'separate': (),
     'loop': (('sensors', 'controller', 'plant'),),
+    # the recorder beside the loop too: its subscriptions are in-process readers of the loop's
+    # ten topics per period (no shared-memory delivery each), and the FDI gets a core of its own
+    'loop_recorder': (('recorder', 'sensors', 'controller', 'plant'),),
 }
 DEFAULT_GROUPING = 'loop'
+#: real time: the recorder beside the loop, so that the FDI has a core of its own and keeps
+#: up (graph_benchmark: FDI latency p99 of tens of ms instead of tens of seconds behind)
+REALTIME_GROUPING = 'loop_recorder'
 _COUNT = re.compile(r'^(published|recorded) (\S+) (\d+)$')
 _PLANT = re.compile(r'^plant: (.*)$')
 
@@ -162,10 +168,11 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
               scenario: str | Path | None = None, fdi: bool = True,
               reaction: bool = False, reactions_file: str | Path | None = None,
               spread_seed: int = -1, commissioning: str | Path | None = None,
-              grouping: str = DEFAULT_GROUPING) -> RunSummary:
+              grouping: str | None = None) -> RunSummary:
     """Run the graph once; ``bag=None`` runs without the recorder.
 
-    ``grouping`` (:data:`GROUPINGS`): which nodes share a process (``separate``: each its own).
+    ``grouping`` (:data:`GROUPINGS`): which nodes share a process (``separate``: each its own;
+    default :data:`DEFAULT_GROUPING` in lock-step, :data:`REALTIME_GROUPING` in real time).
 
     ``spread_seed`` >= 0 runs a plant drawn from the parameter envelope (the plant and sensor
     nodes' ``spread_seed``; the controller stays nominal); ``commissioning`` runs the FDI node
@@ -182,6 +189,8 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
     FDI.
     """
     _check_options(duration_s, mode, faults, scenario, fdi, reaction, reactions_file)
+    if grouping is None:
+        grouping = REALTIME_GROUPING if mode == 'realtime' else DEFAULT_GROUPING
     if grouping not in GROUPINGS:
         raise LaunchError(f'grouping must be one of {", ".join(GROUPINGS)}, got {grouping!r}')
     pfile = str(params_file or default_params_path())
@@ -391,10 +400,10 @@ def _stop_all(procs: list[Proc]) -> None:
     recorder, stopped last, drains everything.
     """
     last = ('fdi', 'supervisor', 'recorder')
-    for p in [p for p in procs if p.name not in last]:
+    for p in [p for p in procs if not set(proc_nodes(p.name)) & set(last)]:
         stop(p)
     for name in last:
-        for p in [p for p in procs if p.name == name]:
+        for p in [p for p in procs if name in proc_nodes(p.name)]:
             stop(p, timeout_s=30.0 if name == 'fdi' else 10.0)
 
 
@@ -403,7 +412,7 @@ def _summary(procs: list[Proc], graph: Graph, wall_s: float, cpu: dict) -> RunSu
     plant = procs[-1]
     published: dict = {}
     for p in procs:
-        if p.name != 'recorder':
+        if p.name != 'recorder':           # a container's nodes print their own counts
             for t, n in _parse_counts(p.log, 'published').items():
                 published[t] = published.get(t, 0) + n
     recorded = {}
@@ -500,9 +509,10 @@ def main(argv: list[str] | None = None) -> int:
                     help='plant drawn from the parameter envelope with this seed (-1: nominal)')
     ap.add_argument('--commissioning', help='commissioning folder for the FDI node '
                     '(fdi_commission --out)')
-    ap.add_argument('--grouping', choices=tuple(GROUPINGS), default=DEFAULT_GROUPING,
+    ap.add_argument('--grouping', choices=tuple(GROUPINGS), default=None,
                     help='which nodes share a process: separate (each its own), loop (plant, '
-                    'sensors and controller in one joint_container; default %(default)s)')
+                    'sensors and controller in one joint_container; the lock-step default), '
+                    'loop_recorder (the recorder with them; the real-time default)')
     args = ap.parse_args(argv)
     bag = None if args.no_record else (
         args.bag or f'bags/{time.strftime("%Y%m%d_%H%M%S")}_{args.mode}')

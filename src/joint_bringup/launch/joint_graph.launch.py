@@ -37,8 +37,16 @@ def generate_launch_description():
     observers = LaunchConfiguration('observers')
     reaction = LaunchConfiguration('reaction')
     grouping = LaunchConfiguration('grouping')
-    looped = IfCondition(PythonExpression(["'", grouping, "' == 'loop'"]))
+    # loop_recorder without a recorder (record:=false) is the loop
+    looped = IfCondition(PythonExpression(["'", grouping, "' == 'loop' or ('", grouping,
+                                           "' == 'loop_recorder' and '", record,
+                                           "' != 'true')"]))
+    with_recorder = IfCondition(PythonExpression(["'", grouping, "' == 'loop_recorder' and '",
+                                                  record, "' == 'true'"]))
     separate = IfCondition(PythonExpression(["'", grouping, "' == 'separate'"]))
+    recorder_alone = IfCondition(PythonExpression(["'", record, "' == 'true' and '", grouping,
+                                                   "' != 'loop_recorder'"]))
+    recorder_params = {'bag_path': LaunchConfiguration('bag'), 'params_file': params_file}
     common = [params_file, {'observers': observers}]
     # with the reaction the plant is paced by the FDI (lock-step: the action's plant time must
     # not depend on the machine's load); a string even when empty ('' = no pacing)
@@ -57,6 +65,13 @@ def generate_launch_description():
     loop = Node(package='joint_bringup', executable='joint_container', output='screen',
                 arguments=['sensors', 'controller', 'plant'], condition=looped,
                 parameters=common + [{**plant_params, 'reaction': reaction}])
+    # ... with the recorder: it records the loop's topics as in-process readers and, at the
+    # plant's end, goes on recording until the FDI's last outputs are in (its drain)
+    loop_recorder = Node(package='joint_bringup', executable='joint_container', output='screen',
+                         arguments=['recorder', 'sensors', 'controller', 'plant'],
+                         condition=with_recorder,
+                         parameters=common + [{**plant_params, 'reaction': reaction,
+                                               **recorder_params}])
     return LaunchDescription([
         DeclareLaunchArgument('params_file', default_value=params),
         DeclareLaunchArgument('mode', default_value='lockstep',
@@ -72,15 +87,16 @@ def generate_launch_description():
                               description='fault management: supervisor + controller reaction'),
         DeclareLaunchArgument('grouping', default_value='loop',
                               description="'loop': plant, sensors and controller in one process; "
-                              "'separate': every node its own"),
+                              "'loop_recorder': the recorder with them; 'separate': every node "
+                              'its own'),
         Node(package='joint_faults', executable='fault_manager', name=names.NODE_FAULTS,
              output='screen', parameters=[{'observers': observers,
                                            'scenario_file': LaunchConfiguration(
                                                'scenario_file')}]),
         Node(package='joint_sim', executable='recorder', name='joint_recorder', output='screen',
-             condition=IfCondition(record),
+             condition=recorder_alone,
              # log time: the newest recorded /clock stamp (no time-source subscription)
-             parameters=[{'bag_path': LaunchConfiguration('bag'), 'params_file': params_file}]),
+             parameters=[recorder_params]),
         # the FDI: shipped FDI parameters and thresholds, times from the message stamps
         Node(package='joint_fdi', executable='fdi', name=names.NODE_FDI, output='screen',
              parameters=[{'observers': observers}]),
@@ -94,8 +110,11 @@ def generate_launch_description():
              output='screen', parameters=common + [{'reaction': reaction}], condition=separate),
         plant,
         loop,
+        loop_recorder,
         RegisterEventHandler(OnProcessExit(target_action=plant,
                                            on_exit=[EmitEvent(event=Shutdown())])),
         RegisterEventHandler(OnProcessExit(target_action=loop,
+                                           on_exit=[EmitEvent(event=Shutdown())])),
+        RegisterEventHandler(OnProcessExit(target_action=loop_recorder,
                                            on_exit=[EmitEvent(event=Shutdown())])),
     ])

@@ -33,7 +33,6 @@ from rclpy.executors import (
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from rclpy.timer import Timer
 from std_msgs.msg import String
 
 from joint_msgs_py.interface import QOS_LATCHED, TOPIC_READY, use_fastdds_profiles
@@ -111,6 +110,39 @@ class ReadyAnnouncer:
 
 
 # ----------------------------------------------------------------------------- streams
+def _add_entered(entities, add: Callable, entered: list) -> None:
+    """Enter each entity's handle (held while the wait uses it) and ``add`` it to a wait set.
+
+    A handle already destroyed is skipped; the caller exits every handle in ``entered``.
+    """
+    for e in entities:
+        try:
+            e.handle.__enter__()
+        except InvalidHandle:
+            continue
+        entered.append(e.handle)
+        add(e.handle)
+
+
+def _call_timers(timers: list, ready: set) -> None:
+    """Call the ready timers as the generic machinery would, without its round.
+
+    Timers alone were ready (the recorder's flush check, a watchdog): ``call_timer``, then the
+    callback.
+    """
+    for t in timers:
+        if t.handle.pointer not in ready or t.is_canceled():
+            continue
+        try:
+            with t.handle:
+                if not t.handle.is_timer_ready():
+                    continue
+                t.handle.call_timer()
+        except InvalidHandle:
+            continue
+        t.callback()
+
+
 #: how often a StreamExecutor serves the nodes' other entities (timers, services, parameters,
 #: plain subscriptions) while its streams keep it busy or it waits on them [s]; what must
 #: reach a node at once (commands, fault schedules, actions) is a stream
@@ -128,8 +160,12 @@ OTHERS_SLACK_NS = 600_000
 BUDGET_ENV = 'JOINT_GRAPH_BUDGET'
 #: the parts of the budget, in the order printed
 BUDGET_PARTS = ('wait', 'take', 'publish', 'compute', 'others')
-#: how often a StreamExecutor runs the generic round regardless of readiness [ns]
+#: how often a StreamExecutor rebuilds the list of the other entities it checks [ns]
 REFRESH_NS = 100_000_000
+#: how often it runs the generic round regardless of readiness (QoS events) [ns]; that round
+#: rebuilds a wait set with every publisher's and subscription's event handlers: ~20 ms in a
+#: container of four nodes
+GENERIC_NS = 1_000_000_000
 #: the run holds the garbage collector off; in the generic round it collects once this many
 #: objects were allocated since the last collection (everything built at start is frozen, so
 #: a collection only visits what the run created: short, counted and timed)
@@ -216,9 +252,11 @@ class StreamExecutor(SingleThreadedExecutor):
         self._sig = -1
         self._others_sig = None
         self._refresh_due = 0
+        self._generic_due = 0
         self._poll_due = 0
         self._poll_ns = 0
         self._poll_pending = False
+        self._pending_since = 0
         self._polled: list = []
         self._events: list = []
         self._others = ([], [], [], [], [])
@@ -309,11 +347,14 @@ class StreamExecutor(SingleThreadedExecutor):
             budget = self.budget
             t_others = time.perf_counter() if budget is not None else 0.0
             if now >= self._refresh_due:
-                # the generic round regardless (new timers, QoS events), and the entity lists
+                # the entity lists again (new timers, services), and the collector if due
                 self._refresh_due = now + REFRESH_NS
                 self._others_sig = None
-                self._spin_others()
                 self._collect_if_due()
+            if now >= self._generic_due:
+                # the generic round regardless (QoS events are not in the cheap check)
+                self._generic_due = now + GENERIC_NS
+                self._spin_others()
             elif self._others_ready():
                 self._spin_others()
             self._others_due = time.monotonic_ns() + self._others_ns
@@ -331,15 +372,29 @@ class StreamExecutor(SingleThreadedExecutor):
             # so that neither a tick nor the loop's own messages wait for a backlog
             if now >= self._poll_due:
                 self._poll_due = max(self._poll_due + self._poll_ns, now)
+                if not self._poll_pending:
+                    self._pending_since = now
                 self._poll_pending = True
-            slice_now = self._poll_pending and self._slack()
+            slice_now = self._poll_pending and self._slack_for_poll(now)
             end = min(end, now if slice_now else self._poll_due)
         ready = self._wait(events, max(end - time.monotonic_ns(), 0))
         self._run_deadlines(time.monotonic_ns())
         if ready:
             self._take(events, ready)
-        if polled and self._poll_pending and self._slack():
-            self._poll_pending = self._take(polled, None, POLL_SLICE) >= POLL_SLICE
+        if polled and self._poll_pending and self._slack_for_poll(time.monotonic_ns()):
+            # in slices only where a deadline is waiting; else all of it (the event streams
+            # of a lock-step loop never pause, and a slice per round would starve the poll)
+            limit = POLL_SLICE if self._deadlines else None
+            n = self._take(polled, None, limit)
+            self._poll_pending = limit is not None and n >= limit
+
+    def _slack_for_poll(self, now: int) -> bool:
+        """Slack for a slice of the polled streams, or a backlog older than two poll periods.
+
+        Such a backlog is taken regardless: a recorder that never gets its turn would lose
+        messages once the writers' histories overflow.
+        """
+        return self._slack() or now - self._pending_since > 2 * self._poll_ns
 
     def _slack(self, margin_ns: int = 0) -> bool:
         """Whether the next deadline is far enough for background work.
@@ -380,16 +435,10 @@ class StreamExecutor(SingleThreadedExecutor):
 
     def _wait_untimed(self, subs: list, timeout_ns: int) -> set:
         ws = self._wait_set
-        entered = []
+        entered: list = []
         try:
             ws.clear_entities()
-            for sub in subs:
-                try:
-                    sub.handle.__enter__()
-                except InvalidHandle:
-                    continue
-                entered.append(sub.handle)
-                ws.add_subscription(sub.handle)
+            _add_entered(subs, ws.add_subscription, entered)
             with self._guard.handle:
                 ws.add_guard_condition(self._guard.handle)
                 with self._context.handle:
@@ -465,10 +514,10 @@ class StreamExecutor(SingleThreadedExecutor):
         """Whether a timer, service, client, guard or plain subscription is ready now.
 
         A non-blocking rcl wait on those entities alone (the lists refreshed every
-        ``REFRESH_NS``, when the generic round runs regardless): the generic machinery, which
-        rebuilds its wait set with every QoS event handler of every publisher, runs only when
-        it has work.  (A QoS event alone -- an incompatible QoS, say -- and a timer created
-        since the last refresh wait for that round.)
+        ``REFRESH_NS``): the generic machinery, which rebuilds its wait set with every QoS
+        event handler of every publisher, runs only when it has work, and every
+        ``GENERIC_NS`` regardless.  (A QoS event alone -- an incompatible QoS, say -- waits for
+        that round; a timer created since the last refresh for the next refresh.)
         """
         if self._others_sig is None:
             nodes = self.get_nodes()
@@ -492,28 +541,16 @@ class StreamExecutor(SingleThreadedExecutor):
         entered = []
         try:
             ws.clear_entities()
-            for items, add in ((subs, ws.add_subscription), (timers, ws.add_timer),
-                               (services, ws.add_service), (clients, ws.add_client)):
-                for e in items:
-                    if isinstance(e, Timer) and e.is_canceled():
-                        continue
-                    try:
-                        e.handle.__enter__()
-                    except InvalidHandle:
-                        continue
-                    entered.append(e.handle)
-                    add(e.handle)
-            for g in guards:
-                try:
-                    g.handle.__enter__()
-                except InvalidHandle:
-                    continue
-                entered.append(g.handle)
-                ws.add_guard_condition(g.handle)
+            _add_entered(subs, ws.add_subscription, entered)
+            _add_entered([t for t in timers if not t.is_canceled()], ws.add_timer, entered)
+            _add_entered(services, ws.add_service, entered)
+            _add_entered(clients, ws.add_client, entered)
+            _add_entered(guards, ws.add_guard_condition, entered)
             with self._context.handle:
                 ws.wait(0)
             ready = any(ws.get_ready_entities(kind) for kind in (
-                'subscription', 'timer', 'service', 'client'))
+                'subscription', 'service', 'client'))
+            ready_timers = set(ws.get_ready_entities('timer'))
             ready_guards = set(ws.get_ready_entities('guard_condition'))
         finally:
             for h in entered:
@@ -522,7 +559,10 @@ class StreamExecutor(SingleThreadedExecutor):
             if g.handle.pointer in ready_guards:
                 g._executor_triggered = True    # as the generic wait does: auto-taken
                 ready = True
-        return ready
+        if ready_timers and not ready:
+            _call_timers(timers, ready_timers)
+            return False
+        return ready or bool(ready_timers)
 
     def _collect_if_due(self) -> None:
         if gc.isenabled() or gc.get_count()[0] < GC_ALLOCATIONS:

@@ -54,6 +54,10 @@ from joint_sim.ros_params import declare_joint_params
 from joint_sim.stepping import Period, PlantStepper, SteppingError, make_schedule
 
 
+#: at the end: how long the plant waits for its readers' acknowledgements at most [s]
+ACK_WAIT_S = 10.0
+
+
 class PlantNode(Node):
     """The physical joint (inverter, motor, drive, mechanics) as a node."""
 
@@ -352,17 +356,31 @@ class PlantNode(Node):
         if self.watchdog is not None:
             self.watchdog.cancel()
         self._publish(itf.TOPIC_PLANT_STATUS, self._status(self.k * self.period_ns))
-        # linger so that reliable readers (recorder) receive the last samples
-        self.linger = self.create_timer(0.3 if self.mode == 'lockstep' else 1.0, self._done,
-                                        clock=steady_clock())
+        # linger so that reliable readers (recorder) receive the last samples, then check the
+        # acknowledgements every 50 ms
+        self.acks_since: float | None = None
+        self.linger = self.create_timer(0.3 if self.mode == 'lockstep' else 1.0,
+                                        self._start_acks, clock=steady_clock())
+
+    def _start_acks(self) -> None:
+        self.linger.cancel()
+        self.linger = self.create_timer(0.05, self._done, clock=steady_clock())
+        self._done()
 
     def _done(self) -> None:
-        self.linger.cancel()
         # reliable readers that fell behind (a loaded recorder) get every sample repaired
-        # before this process and its writers go away
-        for pub in self.pubs.values():
-            pub.wait_for_all_acked(Duration(seconds=10.0))
-        self.finished = True
+        # before this process and its writers go away: checked without blocking, so that a
+        # reader in this process (the recorder of loop_recorder) goes on taking meanwhile
+        if self.acks_since is None:
+            self.acks_since = time.perf_counter()
+        waiting = [t for t, pub in self.pubs.items()
+                   if not pub.wait_for_all_acked(Duration(seconds=0))]
+        if waiting and time.perf_counter() - self.acks_since > ACK_WAIT_S:
+            self.get_logger().warning(f'not acknowledged after {ACK_WAIT_S} s: '
+                                      + ', '.join(waiting))
+        if not waiting or time.perf_counter() - self.acks_since > ACK_WAIT_S:
+            self.linger.cancel()
+            self.finished = True
 
     def _executor_figures(self) -> str:
         ref = getattr(self, '_joint_stream_executor', None)

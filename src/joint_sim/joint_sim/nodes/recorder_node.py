@@ -20,6 +20,7 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 import sys
+import time
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 import rclpy
@@ -40,6 +41,8 @@ DISCOVERY_PERIOD_S = 0.5
 #: never picked up by discovery (name them in ``topics`` to record them anyway)
 DISCOVERY_EXCLUDED = ('/rosout', '/parameter_events')
 DRAIN_LIMIT = interface.QOS_RECORDER_DEPTH   # messages taken per poll at most
+DRAIN_IDLE_S = 0.5      # at the end: record until no stream message came for this long [s]
+DRAIN_LIMIT_S = 8.0     # ... and for this long at most [s]
 
 
 def _msg_class(msgtype: str) -> type:
@@ -80,6 +83,8 @@ class RecorderNode(Node):
         self._bag = BagWriter(bag_path, params_yaml=params_yaml)
         self._subs: list = []
         self._clock_ns: int | None = None   # the newest /clock stamp taken (log time)
+        self._volatile: set[str] = set()    # topics whose messages are a stream
+        self._streamed = 0                  # messages of those recorded so far
         self._wanted = set(topics)
         self._skipped: set[str] = set()
         self._drained = 0               # messages taken by the drain hook at shutdown
@@ -103,6 +108,8 @@ class RecorderNode(Node):
             return
         sub = stream_subscription(self, cls, topic, lambda data, t=topic: self._write(t, data),
                                   qos)
+        if qos.durability == DurabilityPolicy.VOLATILE:
+            self._volatile.add(topic)
         self._subs.append((sub, topic))
 
     def _log_time_ns(self) -> int:
@@ -117,6 +124,8 @@ class RecorderNode(Node):
             except interface.InterfaceError:
                 pass        # recorded as it came; the log time stays
         self._bag.write(topic, self._log_time_ns(), data)
+        if topic in self._volatile:
+            self._streamed += 1
 
     def _discover_topics(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -140,7 +149,22 @@ class RecorderNode(Node):
             self._subscribe(topic, types[0], qos, offered)
 
     def drain(self, executor: Executor | None = None) -> None:
-        """The drain hook at shutdown: write what the subscriptions still hold."""
+        """The drain hook at the end: record until the graph has been quiet, then take the rest.
+
+        Alone, the recorder is stopped last and the graph is quiet already (one idle period).
+        Beside the plant in one process (``loop_recorder``), the plant's end ends the spin
+        while the FDI may still be evaluating its backlog: its last outputs are recorded here,
+        for as long as they keep coming (up to ``DRAIN_LIMIT_S``).
+        """
+        if executor is not None and self.context.ok():
+            # quiet: no message on a stream topic (the latched ones, /joint/ready say, repeat)
+            t0 = last = time.perf_counter()
+            seen = self._streamed
+            while self.context.ok() and time.perf_counter() - last < DRAIN_IDLE_S and \
+                    time.perf_counter() - t0 < DRAIN_LIMIT_S:
+                executor.spin_once(timeout_sec=0.02)
+                if self._streamed != seen:
+                    seen, last = self._streamed, time.perf_counter()
         self._drained += self.take_all()
 
     def take_all(self) -> int:
