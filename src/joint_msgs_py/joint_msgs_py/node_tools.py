@@ -341,7 +341,11 @@ class StreamExecutor(SingleThreadedExecutor):
         self._run_deadlines(now)
         subs = self._current_streams()
         if not subs and not self._deadlines:
-            super().spin_once(timeout_sec)      # nothing of ours: the generic executor
+            # nothing of ours: the generic executor (and the collector, held off by run_many)
+            if now >= self._refresh_due:
+                self._refresh_due = now + REFRESH_NS
+                self._collect_if_due()
+            super().spin_once(timeout_sec)
             return
         if now >= self._others_due and self._slack(OTHERS_SLACK_NS):
             budget = self.budget

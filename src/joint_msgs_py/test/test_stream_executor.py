@@ -151,3 +151,25 @@ def test_polled_streams_are_emptied_in_one_round_per_period(context):
     ex.shutdown()
     writer.destroy_node()
     reader.destroy_node()
+
+
+def test_the_collector_runs_in_the_executor_while_automatic_collection_is_off(context):
+    import gc
+    from joint_msgs_py.node_tools import GC_ALLOCATIONS
+    node = Node('gc_probe', context=context)      # no streams: the generic executor's path
+    ex = StreamExecutor(context=context)
+    ex.add_node(node)
+    gc.disable()
+    try:
+        gc.collect()
+        for _ in range(GC_ALLOCATIONS + 10):      # cycles: only a collection frees them
+            cycle = []
+            cycle.append(cycle)
+        del cycle
+        ex.spin_once(timeout_sec=0.01)
+        assert ex.gc_runs == 1
+        assert gc.get_count()[0] < GC_ALLOCATIONS
+    finally:
+        gc.enable()
+        ex.shutdown()
+        node.destroy_node()
