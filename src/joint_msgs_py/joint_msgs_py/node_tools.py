@@ -250,7 +250,7 @@ class StreamExecutor(SingleThreadedExecutor):
         self._seq = 0
         self._wait_set = None
         self._sig = -1
-        self._others_sig = None
+        self._others_stale = True       # rebuild the lists of the other entities
         self._refresh_due = 0
         self._generic_due = 0
         self._poll_due = 0
@@ -353,7 +353,7 @@ class StreamExecutor(SingleThreadedExecutor):
             if now >= self._refresh_due:
                 # the entity lists again (new timers, services), and the collector if due
                 self._refresh_due = now + REFRESH_NS
-                self._others_sig = None
+                self._others_stale = True
                 self._collect_if_due()
             if now >= self._generic_due:
                 # the generic round regardless (QoS events are not in the cheap check)
@@ -523,9 +523,9 @@ class StreamExecutor(SingleThreadedExecutor):
         ``GENERIC_NS`` regardless.  (A QoS event alone -- an incompatible QoS, say -- waits for
         that round; a timer created since the last refresh for the next refresh.)
         """
-        if self._others_sig is None:
+        if self._others_stale:
             nodes = self.get_nodes()
-            self._others_sig = True
+            self._others_stale = False
             self._others = (
                 [s for n in nodes for s in n.subscriptions
                  if not isinstance(s.callback_group, StreamGroup)],
