@@ -170,3 +170,19 @@ def test_bad_parameter_file_refused(tmp_path):
         run_graph(0.1, 'lockstep', params_file=str(bad), bag=None, domain_id=_domain(3),
                   log_dir=tmp_path)
 
+
+
+def test_a_fault_injected_by_service_is_flagged_and_timed(tmp_path):
+    """graph_benchmark's injection probe on a running graph: the README's fault, injected by
+    the service while the joint runs, is flagged by the FDI at or after its start; the probe
+    gives the wall time from the call and the plant time from the fault's start."""
+    from joint_bringup.graph_benchmark import run_with_injections
+    summary, inj = run_with_injections(4.0, 'lockstep', tmp_path / 'inj', _domain(7), None, 1)
+    assert summary.node_exit_codes['plant'] == 0 and summary.killed == []
+    assert inj is not None and not inj.error and not inj.refused, inj
+    assert inj.not_flagged == 0 and inj.skipped == 0
+    assert len(inj.latencies_ms) == 1 and inj.latencies_ms[0] > 0.0
+    # the flagged sample is the fault's own (not an older flag), within the 5 s wait
+    assert len(inj.detection_ms) == 1 and 0.0 <= inj.detection_ms[0] < 5000.0
+    # the schedule went out three times (empty, with the fault, cleared), all recorded
+    assert summary.recorded[itf.TOPIC_FAULTS] == summary.published[itf.TOPIC_FAULTS] >= 3

@@ -11,7 +11,9 @@ budget of every process: the microseconds per control period its StreamExecutor 
 taking messages, publishing, computing (the callbacks: decoding, the numba cores, encoding) and
 serving the other entities (timers, services, parameters) -- where each microsecond goes.
 The real-time row gives the deadlines met (the command of period k at the plant before tick
-k+1) and the FDI's latency from each sample's stamp to its flags' publish.  Asserts nothing
+k+1), the FDI's latency from each sample's stamp to its flags' publish, and the wall time from
+a fault injection by service to the FDI's flag (:mod:`joint_bringup.injection_probe`,
+``--injections`` per run).  Asserts nothing
 (benchmarks are scripts, not tests).
 """
 from __future__ import annotations
@@ -21,18 +23,20 @@ from pathlib import Path
 import shutil
 import sys
 import tempfile
+import threading
 
 import os
 
-from joint_bringup import message_costs
+from joint_bringup import injection_probe, message_costs
 from joint_bringup.launcher import GROUPINGS, LaunchError, run_graph
 from joint_msgs_py.node_tools import BUDGET_ENV, BUDGET_PARTS
 
 
 def _report(name: str, s) -> None:
     rec = sum(s.recorded.values())
-    print(f'[{name}] {s.sim_s:.1f} s simulated in {s.wall_s:.2f} s wall: '
-          f'{s.sim_s / s.wall_s:.2f} sim s per wall s')
+    print(f'[{name}] {s.sim_s:.1f} s simulated in {s.run_s:.2f} s wall: '
+          f'{s.factor:.2f} sim s per wall s (then {s.wall_s - s.run_s:.2f} s until every '
+          'reader acknowledged the last samples)')
     print(f'[{name}] CPU s per simulated s: ' +
           ', '.join(f'{k} {v / s.sim_s:.2f}' for k, v in s.cpu_s.items()))
     print(f'[{name}] recorder: {rec} messages, {rec / s.wall_s:.0f} msg/s, lost '
@@ -45,7 +49,7 @@ def print_budget(name: str, s) -> None:
     if not s.budget:
         return
     periods = max(int(round(s.sim_s * 1000)), 1)
-    wall_us = s.wall_s / periods * 1e6
+    wall_us = s.run_s / periods * 1e6
     print(f'[{name}] per-period budget (us per period; wall {wall_us:.0f} us per period):')
     print('| process | ' + ' | '.join(BUDGET_PARTS) + ' | busy | messages taken / '
           'published per period |')
@@ -64,11 +68,10 @@ def _grouping(g: str, args, tmp: Path) -> tuple:
     _report(f'lockstep, {g}', ls)
     chain = run_graph(args.lockstep_duration, 'lockstep', bag=None,
                       domain_id=args.domain_id, grouping=g)
-    print(f'[lockstep, {g}, no recorder] {chain.sim_s / chain.wall_s:.2f} sim s per '
+    print(f'[lockstep, {g}, no recorder] {chain.factor:.2f} sim s per '
           'wall s (with the FDI and the fault service)')
     print_budget(f'lockstep, {g}, no recorder', chain)
-    rt = run_graph(args.realtime_duration, 'realtime', bag=tmp / f'realtime_{g}',
-                   domain_id=args.domain_id, grouping=g)
+    rt, inj = _realtime_with_injections(g, args, tmp)
     periods = int(round(rt.sim_s * 1000))
     hit = 1.0 - rt.misses / periods if periods else float('nan')
     lat = rt.fdi_latency or {'p50_ms': float('nan'), 'p99_ms': float('nan'),
@@ -78,8 +81,74 @@ def _grouping(g: str, args, tmp: Path) -> tuple:
           f'from the stamp p50 {lat["p50_ms"]:.3f} / p99 {lat["p99_ms"]:.3f} / max '
           f'{lat["max_ms"]:.3f} ms; {rt.plant_line}')
     _report(f'realtime, {g}', rt)
-    return (g, ls.sim_s / ls.wall_s, chain.sim_s / chain.wall_s, 100 * hit,
-            lat['p50_ms'], lat['p99_ms'], sum(ls.cpu_s.values()) / ls.sim_s)
+    inj_text = _injection_text(inj)
+    print(f'[realtime, {g}] fault injection by service ({injection_probe.FAULT}), call -> '
+          f'first flags message with a model flag: {inj_text}')
+    return (g, ls.factor, chain.factor, 100 * hit,
+            lat['p50_ms'], lat['p99_ms'], sum(ls.cpu_s.values()) / ls.sim_s,
+            _injection_cell(inj))
+
+
+def _realtime_with_injections(g: str, args, tmp: Path):
+    """The real-time run, with ``args.injections`` faults injected by service meanwhile."""
+    return run_with_injections(args.realtime_duration, 'realtime', tmp / f'realtime_{g}',
+                               args.domain_id, g, args.injections)
+
+
+def run_with_injections(duration_s: float, mode: str, bag: Path | None, domain_id: int | None,
+                        grouping: str | None, injections: int):
+    """``run_graph`` with ``injections`` faults injected by service while it runs.
+
+    Returns the run's summary and the :class:`injection_probe.InjectionResult` (None when
+    ``injections`` is 0).
+    """
+    domain = domain_id if domain_id is not None else 100 + os.getpid() % 100
+    probe = injection_probe.InjectionProbe(domain) if injections > 0 else None
+    done = threading.Event()
+    result: list = []
+
+    def inject():
+        result.append(probe.measure(injections, stop=done))
+    worker = threading.Thread(target=inject, daemon=True) if probe is not None else None
+    if worker is not None:
+        worker.start()
+    try:
+        rt = run_graph(duration_s, mode, bag=bag, domain_id=domain, grouping=grouping)
+    finally:
+        done.set()
+        if worker is not None:
+            worker.join(timeout=injection_probe.FLAG_TIMEOUT_S + 10.0)
+            probe.close()
+    return rt, (result[0] if result else None)
+
+
+def _injection_text(inj) -> str:
+    if inj is None:
+        return 'not measured'
+    if inj.error:
+        return inj.error
+    x = sorted(inj.latencies_ms)
+    text = f'{len(x)} flagged' + (
+        f', latency min {x[0]:.1f} / median {x[len(x) // 2]:.1f} / max {x[-1]:.1f} ms '
+        f'({sum(v <= 20.0 for v in x)} within 20 ms)' if x else '')
+    d = sorted(inj.detection_ms)
+    if d:
+        text += (f'; of it the FDI\'s detection delay in plant time (fault start -> flagged '
+                 f'sample) min {d[0]:.1f} / median {d[len(d) // 2]:.1f} / max {d[-1]:.1f} ms')
+    for what, count in (('not flagged within 5 s', inj.not_flagged),
+                        ('not injected (flags never quiet)', inj.skipped),
+                        ('refused', len(inj.refused))):
+        if count:
+            text += f'; {count} {what}'
+    return text
+
+
+def _injection_cell(inj) -> str:
+    if inj is None or inj.error or not inj.latencies_ms:
+        return '-'
+    x = sorted(inj.latencies_ms)
+    return f'{x[len(x) // 2]:.1f} / {x[-1]:.1f} ({len(x)})'
+
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--domain-id', type=int, default=None)
     ap.add_argument('--groupings', nargs='+', choices=tuple(GROUPINGS), default=list(GROUPINGS),
                     help='groupings of the nodes into processes to measure (default: all)')
+    ap.add_argument('--injections', type=int, default=5,
+                    help='faults injected by service during each real-time run (default 5)')
     ap.add_argument('--costs-only', action='store_true',
                     help='print the per-message cost table only (a few seconds)')
     args = ap.parse_args(argv)
@@ -114,12 +185,12 @@ def main(argv: list[str] | None = None) -> int:
     if not failed:
         shutil.rmtree(tmp, ignore_errors=True)
     print('\n| grouping | lock-step, recorded (sim s / wall s) | lock-step, no recorder | '
-          'real-time deadlines met | FDI latency p50 / p99 (ms) | CPU s per simulated s '
-          '(lock-step, recorded, all processes) |')
-    print('|---|---|---|---|---|---|')
-    for g, ls, chain, hit, p50, p99, cpu in rows:
+          'real-time deadlines met | FDI latency p50 / p99 (ms) | injection -> flag, median '
+          '/ max (ms) (faults) | CPU s per simulated s (lock-step, recorded, all processes) |')
+    print('|---|---|---|---|---|---|---|')
+    for g, ls, chain, hit, p50, p99, cpu, inj in rows:
         print(f'| {g} | {ls:.2f} | {chain:.2f} | {hit:.3f} % | {p50:.2f} / {p99:.2f} | '
-              f'{cpu:.2f} |')
+              f'{inj} | {cpu:.2f} |')
     return 1 if failed else 0
 
 

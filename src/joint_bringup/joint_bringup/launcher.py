@@ -88,6 +88,14 @@ class RunSummary:
     budget: dict = field(default_factory=dict)
     #: the FDI's latency from each sample's stamp (real time): n, p50_ms, p99_ms, max_ms
     fdi_latency: dict = field(default_factory=dict)
+    #: wall time of the run itself [s]: the plant's tick 0 to its last period (``wall_s``
+    #: adds the end: the readers' acknowledgements of the last samples)
+    run_s: float = 0.0
+
+    @property
+    def factor(self) -> float:
+        """Simulated seconds per wall second of the run (tick 0 to the last period)."""
+        return self.sim_s / self.run_s if self.run_s > 0 else 0.0
 
     def node_log(self, node: str) -> Path:
         """The log file of the process that ran ``node`` (KeyError: no process ran it)."""
@@ -422,6 +430,7 @@ def _summary(procs: list[Proc], graph: Graph, wall_s: float, cpu: dict) -> RunSu
     plant_line = ''
     misses = 0
     sim_s = 0.0
+    run_s = 0.0
     for line in plant.log.read_text(errors='replace').splitlines():
         m = _PLANT.match(line.strip())
         if m:
@@ -430,6 +439,7 @@ def _summary(procs: list[Proc], graph: Graph, wall_s: float, cpu: dict) -> RunSu
             misses = int(kv.get('misses', 0))
             sim_s = int(kv.get('periods', 0)) / load_params(graph.params_file).controller.rate_hz
             wall_s = float(kv.get('wall_s', wall_s))
+            run_s = float(kv.get('run_s', wall_s))
     cpu[plant.name] = _plant_cpu(plant.log)      # the plant's process (and its container's)
     budget, latency = {}, {}
     for p in procs:
@@ -446,7 +456,7 @@ def _summary(procs: list[Proc], graph: Graph, wall_s: float, cpu: dict) -> RunSu
                       recorded=recorded, exit_codes={p.name: p.exit_code for p in procs},
                       killed=[p.name for p in procs if p.killed], cpu_s=cpu,
                       logs={p.name: p.log for p in procs}, budget=budget,
-                      fdi_latency=latency)
+                      fdi_latency=latency, run_s=run_s)
 
 
 def _plant_cpu(log: Path) -> float:
@@ -458,9 +468,9 @@ def _plant_cpu(log: Path) -> float:
 
 def print_summary(s: RunSummary) -> None:
     """Human-readable summary of a run."""
-    print(f'mode {s.mode}: {s.sim_s:.3f} s simulated in {s.wall_s:.3f} s wall '
-          f'({s.sim_s / s.wall_s if s.wall_s else 0.0:.2f}x real time), deadline misses '
-          f'{s.misses}')
+    print(f'mode {s.mode}: {s.sim_s:.3f} s simulated in {s.run_s:.3f} s wall '
+          f'({s.factor:.2f}x real time), deadline misses {s.misses}; end of run '
+          f'(acknowledgements) {max(s.wall_s - s.run_s, 0.0):.3f} s')
     if s.mode == 'realtime':
         words = s.plant_line.split()
         periods = int(dict(zip(words[::2], words[1::2])).get('periods', 0))

@@ -46,14 +46,24 @@ from joint_msgs_py.names import (
 FASTDDS_PROFILES = str(Path(__file__).with_name('config') / 'fastdds_profiles.xml')
 
 
-def use_fastdds_profiles(env: dict | None = None) -> str:
-    """Point ``FASTDDS_DEFAULT_PROFILES_FILE`` at :data:`FASTDDS_PROFILES` if unset.
+#: the environment variables that name a Fast DDS XML profile file: Fast DDS 2.x (Jazzy's)
+#: reads the first only, Fast DDS 3.x (Kilted on) the second
+FASTDDS_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
-    ``env`` defaults to this process's environment; a file it names already is kept.
-    Returns the file in force.
+
+def use_fastdds_profiles(env: dict | None = None) -> str:
+    """Point Fast DDS at :data:`FASTDDS_PROFILES` unless the environment names a profile file.
+
+    A file named in either of :data:`FASTDDS_PROFILE_VARIABLES` is kept, and named in the
+    other as well, so that both Fast DDS generations read the same file.  ``env`` defaults
+    to this process's environment.  Returns the file in force.
     """
     env = os.environ if env is None else env
-    return env.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', FASTDDS_PROFILES)
+    chosen = next((env[v] for v in FASTDDS_PROFILE_VARIABLES if env.get(v)), FASTDDS_PROFILES)
+    for var in FASTDDS_PROFILE_VARIABLES:
+        if not env.get(var):
+            env[var] = chosen
+    return chosen
 
 
 # ----------------------------------------------------------------------------- QoS
@@ -108,7 +118,8 @@ __all__ = ['ACTION_NONE', 'ACTION_SAFE_STOP', 'ACTION_TOLERATE_MOTOR_ENCODER', '
            'TOPIC_PLANT_STATUS', 'TOPIC_READY', 'TOPIC_RUN_PARAMETERS', 'TOPIC_SENSOR_FRAME',
            'TOPIC_TRUE_SIGNALS', 'TOPIC_TYPES', 'QOS_CLOCK', 'QOS_COMMAND', 'QOS_FAULTS',
            'QOS_FDI_ACTION', 'QOS_LATCHED', 'QOS_READY_READER', 'QOS_STREAM', 'TOPIC_QOS',
-           'recorder_qos', 'FASTDDS_PROFILES', 'use_fastdds_profiles',
+           'recorder_qos', 'FASTDDS_PROFILES', 'FASTDDS_PROFILE_VARIABLES',
+           'use_fastdds_profiles',
            'InterfaceError', 'msg_class', 'time_msg', 'stamp_ns', 'restamp', 'fill_joint_state',
            'clock_msg', 'named_vector_msg', 'named_vector_values', 'set_duty_trace',
            'duty_trace_values', 'joint_state_msg', 'joint_state_fields', 'vector3_msg',

@@ -220,6 +220,22 @@ def add_deadline(node: Node, callback: Callable[[int], int | None], first_ns: in
     return True
 
 
+def add_round_end(node: Node, callback: Callable[[], None]) -> bool:
+    """Call ``callback()`` after every round in which ``node``'s executor took stream messages.
+
+    A node that queues what its stream callbacks receive can evaluate the queue there, in
+    one batch (the FDI: one compiled loop over every sample a round released).  Only a
+    :class:`StreamExecutor` runs these; returns False if ``node`` is not spun by one (then
+    evaluate in the callback itself).
+    """
+    ref = getattr(node, '_joint_stream_executor', None)
+    executor = ref() if ref is not None else None
+    if executor is None:
+        return False
+    executor.add_round_end(node, callback)
+    return True
+
+
 class StreamExecutor(SingleThreadedExecutor):
     """A single-threaded executor for 1 kHz nodes: streams in batches, deadlines on time.
 
@@ -234,6 +250,8 @@ class StreamExecutor(SingleThreadedExecutor):
       SingleThreadedExecutor machinery, every ``OTHERS_PERIOD_S`` when a cheap non-blocking
       wait on those entities finds one ready, and every ``REFRESH_NS`` regardless (at once, if
       the executor has no streams and no deadlines).
+    - **Round ends** (:func:`add_round_end`): called after every round that took messages,
+      so that a node can work on its batch once.
     - **Polled streams**: a node with a ``stream_period_s`` attribute > 0 (the recorder) has
       its streams emptied every that many seconds instead of waited on: no wait per message,
       taken ``POLL_SLICE`` messages per spin so that the other nodes' streams and deadlines
@@ -247,6 +265,7 @@ class StreamExecutor(SingleThreadedExecutor):
         self._others_due = 0
         self._streams: list = []
         self._deadlines: list[tuple[int, int, Callable]] = []
+        self._round_end: list[tuple[Node, Callable[[], None]]] = []
         self._seq = 0
         self._wait_set = None
         self._sig = -1
@@ -319,12 +338,17 @@ class StreamExecutor(SingleThreadedExecutor):
             group.claimed = False
         node._joint_stream_executor = None
         self._wait_set = None
+        self._round_end = [(n, cb) for n, cb in self._round_end if n is not node]
         super().remove_node(node)
 
     def add_deadline(self, callback: Callable[[int], int | None], first_ns: int) -> None:
         """See :func:`add_deadline`."""
         self._seq += 1
         heapq.heappush(self._deadlines, (int(first_ns), self._seq, callback))
+
+    def add_round_end(self, node: Node, callback: Callable[[], None]) -> None:
+        """See :func:`add_round_end`."""
+        self._round_end.append((node, callback))
 
     def _stream_subs(self) -> list:
         out = []
@@ -493,6 +517,14 @@ class StreamExecutor(SingleThreadedExecutor):
                     sub.callback(taken[0])
                     t_cb += time.perf_counter() - t1
             active = subs if still and (limit is None or n < limit) else None
+        if n:
+            for _node, callback in self._round_end:
+                if budget is None:
+                    callback()
+                else:
+                    t1 = time.perf_counter()
+                    callback()
+                    t_cb += time.perf_counter() - t1
         if budget is not None:
             total = time.perf_counter() - t0
             budget['take'] += total - t_cb

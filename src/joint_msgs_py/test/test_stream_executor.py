@@ -10,7 +10,7 @@ from std_msgs.msg import Header
 from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
 from joint_msgs_py.node_tools import (
-    POLL_SLICE, StreamExecutor, StreamGroup, add_deadline, stream_subscription,
+    POLL_SLICE, StreamExecutor, StreamGroup, add_deadline, add_round_end, stream_subscription,
 )
 from joint_msgs_py.testing.ros import private_context, spin_until
 
@@ -54,6 +54,33 @@ def test_streams_are_taken_in_turn_one_message_of_each(context):
     # round robin: a sample's messages stay together although one topic queued first
     assert [f for _, f in got] == [x for i in range(5) for x in (f'a{i}', f'b{i}')]
     assert ex.taken == 10
+    ex.shutdown()
+    writer.destroy_node()
+    reader.destroy_node()
+
+
+def test_a_round_end_sees_the_whole_round_and_only_rounds_that_took_messages(context):
+    """add_round_end: called once after every round that took messages, with all of them."""
+    got, ends = [], []
+    writer, reader, pubs = _pair(context, 'ends', ['/stream_e1', '/stream_e2'], got)
+    assert add_round_end(reader, lambda: None) is False         # no StreamExecutor yet
+    ex = StreamExecutor(context=context)
+    ex.add_node(reader)
+    assert add_round_end(reader, lambda: ends.append(len(got)))
+    for i in range(4):
+        pubs['/stream_e1'].publish(codec.header_bytes(i, f'x{i}'))
+        pubs['/stream_e2'].publish(codec.header_bytes(i, f'y{i}'))
+    time.sleep(0.2)                         # all eight queued before the first round
+    assert spin_until(ex, lambda: len(got) == 8, 5.0)
+    assert ends == [8]                      # one round took them all, then one call
+    for _ in range(5):
+        ex.spin_once(timeout_sec=0.01)      # rounds without messages: no call
+    assert ends == [8]
+    pubs['/stream_e1'].publish(codec.header_bytes(9, 'z'))
+    assert spin_until(ex, lambda: len(ends) == 2, 5.0)
+    assert ends == [8, 9]
+    ex.remove_node(reader)                  # removed with its node
+    assert ex._round_end == []
     ex.shutdown()
     writer.destroy_node()
     reader.destroy_node()

@@ -46,7 +46,7 @@ from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
 from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
 from joint_msgs_py.node_tools import (
-    Component, ReadyAnnouncer, declare_observers, run_many, stream_subscription,
+    Component, ReadyAnnouncer, add_round_end, declare_observers, run_many, stream_subscription,
 )
 
 DRAIN_IDLE_S = 0.3      # at exit: stop taking messages after this long without one [s]
@@ -143,6 +143,9 @@ class FdiNode(Node):
         self.create_subscription(itf.DiagnosticArray, itf.TOPIC_PLANT_STATUS, self._on_plant,
                                  itf.QOS_STREAM)
         self.last_rx = 0.0
+        self._batched: bool | None = None
+        self.batches = 0
+        self.batch_max = 0
         self.cpu0: float | None = None
         self.cpu1 = 0.0
 
@@ -153,11 +156,22 @@ class FdiNode(Node):
             self.cpu0 = time.process_time()
             self.ready.stop_repeating()
         try:
-            outs = self.live.push_cdr(topic, data, recv)
+            self.live.accept_cdr(topic, data, recv)
         except MalformedMessage as err:
             self.get_logger().warning(f'message skipped: {err}', throttle_duration_sec=1.0)
             return
-        if outs:
+        if self._batched is None:
+            # under a StreamExecutor the samples of a round are evaluated at its end, in one
+            # batch (a graph faster than real time, or a stall, is caught up at the batch cost)
+            self._batched = add_round_end(self, self._evaluate)
+        if not self._batched:
+            self._evaluate()
+
+    def _evaluate(self) -> None:
+        if self.live.pending:
+            outs = self.live.evaluate()
+            self.batches += 1
+            self.batch_max = max(self.batch_max, len(outs))
             self._publish(outs)
 
     def _on_plant(self, msg) -> None:
@@ -186,7 +200,7 @@ class FdiNode(Node):
                 self._send(self.pub_verdict, itf.fdi_verdict_msg(o.stamp_ns, o.verdict, flagged,
                                                                  members(o.verdict)))
             if o.diag_due:
-                diag = self.live.diagnostics(o.t)
+                diag = self.live.diagnostics(o.t, o)
                 for g, statuses in diag.items():
                     self._send(self.pub_diag[g], itf.diagnostics_msg(o.stamp_ns, statuses))
                 self._send(self.pub_all, itf.diagnostics_msg(
@@ -222,7 +236,8 @@ class FdiNode(Node):
               f'p99_ms={lat["p99_ms"]:.3f} max_ms={lat["max_ms"]:.3f} '
               f'cpu_s={time.process_time():.3f} run_cpu_s={run_cpu:.3f} '
               f'malformed={sum(self.live.malformed.values())} ' + ' '.join(
-                  f'{e}={sum(c[e] for c in comm.values())}' for e in COMM_EVENTS), flush=True)
+                  f'{e}={sum(c[e] for c in comm.values())}' for e in COMM_EVENTS)
+              + f' batches={self.batches} batch_max={self.batch_max}', flush=True)
         if self.stamp_latency:
             x = np.frombuffer(self.stamp_latency, dtype=np.float64) * 1e3
             print(f'fdi: stamp_latency n={x.size} p50_ms={np.percentile(x, 50):.3f} '

@@ -8,6 +8,14 @@ through :func:`joint_fdi.online.topic_decoding.decode` into the
 Aligner -> core chain in bag order, so on the same message sequence both give bit-identical
 residuals.
 
+Samples can be evaluated one by one (:meth:`LiveFdi.push`: decode, align, evaluate) or in
+batches: :meth:`LiveFdi.accept` decodes and aligns a message and queues the samples it
+released, :meth:`LiveFdi.evaluate` evaluates everything queued in one call of the compiled loop
+(:meth:`FdiCore.run`, whose state carries on from call to call) and builds the outputs with
+array operations.  Both give the same outputs, bit for bit; a node that has fallen behind (a
+lock-step graph faster than real time, a stall) catches up at the batch cost, about a quarter
+of the cost per sample.
+
 Per released sample it produces a :class:`LiveOutput`: the residual vector (NaN where not
 evaluated), the flags, one flag per method (any residual of the method flagged) plus a
 ``communication`` flag (an expected signal group was missing or non-finite in the sample), the
@@ -83,6 +91,10 @@ class LiveOutput:
     code: NDArray[np.int8]                  # communication code per group (COMM_*)
     recv_wall_s: float | None = None        # wall time of the message that released it [s]
     thresholds: NDArray[np.float64] | None = None   # the thresholds applied to this sample
+    #: with ``diag_due``: per residual the plant time of its newest flag up to this sample,
+    #: and per group of its newest missing / non-finite sample [s] (the diagnostics' input)
+    last_flag_s: NDArray[np.float64] | None = None
+    last_bad_s: NDArray[np.float64] | None = None
 
 
 def _percentile_ms(x: NDArray[np.float64], q: float) -> float:
@@ -193,6 +205,8 @@ class LiveFdi:
         self._levels: tuple | None = None
         self._diag_slot: int | None = None
         self.samples = 0
+        #: released samples waiting for :meth:`evaluate`, with their receive wall times
+        self._pending: list[tuple[Sample, float | None]] = []
         self._latency = array('d')
         decoders = Decoders()
         self._cdr = {t: decoders.for_type(FDI_INPUT_TOPICS[t]) for t in topics}
@@ -203,7 +217,23 @@ class LiveFdi:
 
         ``recv_wall_s`` is the wall time [s] the message was received (for the latency figures).
         Raises :class:`MalformedMessage` (after counting it) for a message without the graph's
-        layout; the FDI state is unchanged then.
+        layout; the FDI state is unchanged then.  Samples queued by :meth:`accept` before are
+        evaluated first.
+        """
+        self.accept(topic, msg, recv_wall_s)
+        return self.evaluate()
+
+    def push_cdr(self, topic: str, data: bytes, recv_wall_s: float | None = None
+                 ) -> list[LiveOutput]:
+        """As :meth:`push`, for the serialized message (a raw subscription's bytes)."""
+        self.accept_cdr(topic, data, recv_wall_s)
+        return self.evaluate()
+
+    def accept(self, topic: str, msg, recv_wall_s: float | None = None) -> int:
+        """Decode and align one message; queue the samples it released for :meth:`evaluate`.
+
+        Returns how many samples are queued now.  Raises :class:`MalformedMessage` as
+        :meth:`push` does.
         """
         if topic not in self.malformed:
             raise LiveError(f'{topic} is not one of this FDI\'s input topics')
@@ -213,18 +243,17 @@ class LiveFdi:
                 OverflowError) as err:
             self.malformed[topic] += 1
             raise MalformedMessage(f'{topic}: {err}') from err
-        samples: list[Sample] = []
         try:
             for g, stamp, values in items:
-                samples.extend(self.aligner.push(g, stamp, values))
+                for sample in self.aligner.push(g, stamp, values):
+                    self._pending.append((sample, recv_wall_s))
         except AlignError as err:               # not from a message the decoder accepted
             self.malformed[topic] += 1
             raise MalformedMessage(f'{topic}: {err}') from err
-        return [self._step(s, recv_wall_s) for s in samples]
+        return len(self._pending)
 
-    def push_cdr(self, topic: str, data: bytes, recv_wall_s: float | None = None
-                 ) -> list[LiveOutput]:
-        """As :meth:`push`, for the serialized message (a raw subscription's bytes).
+    def accept_cdr(self, topic: str, data: bytes, recv_wall_s: float | None = None) -> int:
+        """As :meth:`accept`, for the serialized message (a raw subscription's bytes).
 
         Decoded with :mod:`joint_msgs_py.codec` into a view with the message's fields, so both
         paths see the same values; bytes that do not decode are a malformed message.
@@ -238,11 +267,24 @@ class LiveFdi:
         except InterfaceError as err:
             self.malformed[topic] += 1
             raise MalformedMessage(f'{topic}: {err}') from err
-        return self.push(topic, msg, recv_wall_s)
+        return self.accept(topic, msg, recv_wall_s)
+
+    @property
+    def pending(self) -> int:
+        """Samples released by the aligner and not yet evaluated."""
+        return len(self._pending)
+
+    def evaluate(self) -> list[LiveOutput]:
+        """Evaluate every queued sample (one compiled loop for several); their outputs."""
+        pending, self._pending = self._pending, []
+        if len(pending) > 1 and self._batchable(pending):
+            return self._batch(pending)
+        return [self._step(s, recv) for s, recv in pending]
 
     def flush(self) -> list[LiveOutput]:
-        """Evaluate every sample still waiting in the aligner (end of the stream)."""
-        return [self._step(s, None) for s in self.aligner.flush()]
+        """Evaluate every sample still queued or waiting in the aligner (end of the stream)."""
+        self._pending.extend((s, None) for s in self.aligner.flush())
+        return self.evaluate()
 
     def _step(self, s: Sample, recv_wall_s: float | None) -> LiveOutput:
         r, f, verdict = self.core.step(s.t, s.u, s.valid, trace=s.trace, code=s.code)
@@ -266,11 +308,91 @@ class LiveFdi:
                          levels_changed=levels_changed, diag_due=due, code=s.code,
                          recv_wall_s=recv_wall_s,
                          thresholds=self.core.last_thresholds)
+        if due:
+            out.last_flag_s = self._last_flag.copy()
+            out.last_bad_s = self._last_bad.copy()
         self._verdict = verdict
         self._levels = levels
         self.last = out
         self.samples += 1
         return out
+
+    def _batchable(self, pending: list) -> bool:
+        """Whether the compiled loop sees these samples' duty traces as :meth:`_step` does.
+
+        A step uses a trace of the right width even with a non-finite value in it; the loop
+        takes such a row for no trace.  Such a batch (a corrupted drive message) goes sample
+        by sample.
+        """
+        width = self.core.n_trace
+        return all(s.trace is None or s.trace.shape != (width,) or np.isfinite(s.trace).all()
+                   for s, _ in pending)
+
+    def _batch(self, pending: list) -> list[LiveOutput]:
+        """:meth:`_step` for several samples at once: one compiled loop, array bookkeeping."""
+        samples = [s for s, _ in pending]
+        n = len(samples)
+        k = np.fromiter((s.k for s in samples), np.int64, n)
+        t = np.fromiter((s.t for s in samples), np.float64, n)
+        u = np.stack([s.u for s in samples])
+        valid = np.stack([s.valid for s in samples])
+        code = np.stack([s.code for s in samples])
+        trace = None
+        width = self.core.n_trace
+        if width and any(s.trace is not None for s in samples):
+            trace = np.full((n, width), np.nan)
+            for i, s in enumerate(samples):
+                if s.trace is not None and s.trace.shape == (width,):
+                    trace[i] = s.trace
+        core = self.core
+        out = core.run(t, u, valid, trace, code)
+        core.last_thresholds = out.applied[-1].copy()
+        core.last_tolerance = out.tolerance[-1].copy()
+        core.last_used_trace = bool(out.used_trace[-1])
+        r, f = out.residuals, out.flags
+        # the newest flag per residual and the newest bad sample per group, up to each sample
+        last_flag = np.maximum(np.maximum.accumulate(np.where(f, t[:, None], -np.inf), axis=0),
+                               self._last_flag)
+        ce = code[:, self._expected]
+        bad = (ce == COMM_MISSING) | (ce == COMM_NONFINITE)
+        last_bad = np.empty((n, len(GROUP_NAMES)))
+        last_bad[:] = self._last_bad
+        last_bad[:, self._expected] = np.maximum(
+            np.maximum.accumulate(np.where(bad, t[:, None], -np.inf), axis=0),
+            self._last_bad[self._expected])
+        m = self._members
+        flagged = f @ m.T > 0.0
+        warn = (((t[:, None] - last_flag) <= RECENT_S) | np.isnan(r)) @ m.T > 0.0
+        comm_bad = bad.any(axis=1)
+        comm_warn = ((t[:, None] - last_bad[:, self._expected]) <= RECENT_S).any(axis=1)
+        levels = np.column_stack([np.where(flagged, ERROR, np.where(warn, WARN, OK)),
+                                  np.where(comm_bad, ERROR, np.where(comm_warn, WARN, OK))])
+        mflags = np.column_stack([flagged, comm_bad]).astype(np.float64)
+        stamp_ns = k * self.period_ns
+        slots = (stamp_ns // _DIAG_PERIOD_NS).tolist()
+        outs = []
+        for i, lv in enumerate(levels.tolist()):
+            lv = tuple(lv)
+            verdict = out.verdict[i]
+            levels_changed = lv != self._levels
+            due = levels_changed or slots[i] != self._diag_slot
+            self._diag_slot = slots[i]
+            o = LiveOutput(k=int(k[i]), stamp_ns=int(stamp_ns[i]), t=float(t[i]),
+                           residuals=r[i], flags=f[i], method_flags=mflags[i], verdict=verdict,
+                           verdict_changed=verdict != self._verdict, levels=lv,
+                           levels_changed=levels_changed, diag_due=due, code=samples[i].code,
+                           recv_wall_s=pending[i][1], thresholds=out.applied[i])
+            if due:
+                o.last_flag_s = last_flag[i].copy()
+                o.last_bad_s = last_bad[i].copy()
+            self._verdict = verdict
+            self._levels = lv
+            outs.append(o)
+        self._last_flag = last_flag[-1].copy()
+        self._last_bad = last_bad[-1].copy()
+        self.last = outs[-1]
+        self.samples += n
+        return outs
 
     def _sample_levels(self, t: float, r, f, comm_bad: bool) -> tuple:
         m = self._members
@@ -307,13 +429,19 @@ class LiveFdi:
             counts['malformed'] = self.malformed[self._group_topic[g]]
         return out
 
-    def diagnostics(self, t: float | None = None) -> dict:
+    def diagnostics(self, t: float | None = None, output: LiveOutput | None = None) -> dict:
         """Status lists per diagnostic group at plant time ``t`` [s] (default: newest sample).
 
-        Returns ``{group: [(name, level, message, {key (unit): value}), ...]}``; the first status
-        of each group is its summary (the worst level of the others).
+        ``output``: the sample the statuses are for (one with ``diag_due``; default the newest),
+        so that a batch's diagnostics say what they said sample by sample.  The communication
+        counts are those at the call.  Returns ``{group: [(name, level, message,
+        {key (unit): value}), ...]}``; the first status of each group is its summary (the worst
+        level of the others).
         """
-        last = self.last
+        last = self.last if output is None else output
+        last_flag, last_bad = self._last_flag, self._last_bad
+        if output is not None and output.last_flag_s is not None:
+            last_flag, last_bad = output.last_flag_s, output.last_bad_s
         if t is None:
             t = last.t if last is not None else 0.0
         r = last.residuals if last is not None else np.full(N_RES, np.nan)
@@ -325,7 +453,7 @@ class LiveFdi:
             for i in idx:
                 thr = float(last.thresholds[i] if last is not None else self.thresholds[i])
                 statuses.append(residual_status(method, RESIDUALS[i], float(r[i]), bool(f[i]),
-                                                thr, t - self._last_flag[i], missing))
+                                                thr, t - last_flag[i], missing))
             out[method] = [summary_status(method, statuses)] + statuses
         statuses = []
         counts = self.comm_counts()
@@ -338,7 +466,7 @@ class LiveFdi:
             self._event_totals[g] = total
             if code is not None and code[gi] in (COMM_MISSING, COMM_NONFINITE):
                 level, text = ERROR, 'missing or non-finite now'
-            elif t - self._last_bad[gi] <= RECENT_S:
+            elif t - last_bad[gi] <= RECENT_S:
                 level, text = WARN, f'missing or non-finite within the last {RECENT_S:g} s'
             elif t - self._last_event[g] <= RECENT_S:
                 level, text = WARN, 'late, delayed, duplicate, out-of-order or malformed ' \

@@ -249,3 +249,87 @@ def test_the_isolation_status_names_the_set():
     assert d['suspects'] == ['mechanics', 'torque_sensor']
     assert itf.fdi_verdict_values(msg) == (5, 'mechanics|torque_sensor', ['obs_tau_ext'])
     assert yaml.safe_load(itf.fdi_verdict_msg(5, '', []).data)['suspects'] == []
+
+
+def _outputs_equal(a, b) -> None:
+    assert [o.k for o in a] == [o.k for o in b]
+    assert_array_equal(np.stack([o.residuals for o in a]), np.stack([o.residuals for o in b]))
+    assert_array_equal(np.stack([o.thresholds for o in a]), np.stack([o.thresholds for o in b]))
+    assert_array_equal(np.stack([o.flags for o in a]), np.stack([o.flags for o in b]))
+    assert_array_equal(np.stack([o.method_flags for o in a]),
+                       np.stack([o.method_flags for o in b]))
+    for x, y in zip(a, b):
+        assert (x.verdict, x.verdict_changed, x.levels, x.levels_changed, x.diag_due,
+                x.recv_wall_s) == (y.verdict, y.verdict_changed, y.levels, y.levels_changed,
+                                   y.diag_due, y.recv_wall_s), x.k
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_batches_equal_samples_one_by_one(sim, seed):
+    """accept + evaluate in batches of any size = push per message, bit for bit: residuals,
+    thresholds, flags, method flags, verdicts, levels, the diagnostics' timing and content."""
+    thr = Thresholds.load().values.copy()
+    i = RESIDUAL_INDEX['lim_tau_j']
+    thr[i] = float(np.percentile(np.abs(sim.measured['tau_j'][400:]), 90))   # flags often
+    stream = _stream(sim)
+    # communication faults: drops of one topic, a NaN reading, a late message
+    stream = [(t, m) for t, m in stream if not (
+        t == itf.TOPIC_BUS_VOLTAGE and 300 <= itf.stamp_ns(m.header.stamp) // 10**6 < 310)]
+    nan = itf.sensor_msgs_of(700_000_000, *([math.nan] * 9))[itf.TOPIC_LINE_CURRENTS]
+    stream = [(t, nan if t == itf.TOPIC_LINE_CURRENTS and
+               itf.stamp_ns(m.header.stamp) == 700_000_000 else m) for t, m in stream]
+    one = LiveFdi(load_fdi_params(), Thresholds(values=thr))
+    ref, ref_diag = [], []
+    for j, (topic, msg) in enumerate(stream):
+        for o in one.push(topic, msg, float(j)):
+            ref.append(o)
+            if o.diag_due:
+                ref_diag.append(one.diagnostics(o.t, o))
+    ref.extend(one.flush())
+    batched = LiveFdi(load_fdi_params(), Thresholds(values=thr))
+    rng = np.random.default_rng(seed)
+    outs, diags, sizes = [], [], []
+    j = 0
+    while j < len(stream):
+        n = int(rng.integers(1, 400))
+        for jj in range(j, min(j + n, len(stream))):
+            batched.accept(*stream[jj], float(jj))
+        j += n
+        sizes.append(batched.pending)
+        got = batched.evaluate()
+        outs.extend(got)
+        diags.extend(batched.diagnostics(o.t, o) for o in got if o.diag_due)
+    outs.extend(batched.flush())
+    assert max(sizes) > 20 and batched.pending == 0
+    assert any(o.flags[i] for o in ref) and any(o.method_flags[-1] for o in ref)
+    _outputs_equal(ref, outs)
+    # the diagnostics of each due sample are those it had one by one, but for the
+    # communication counts: those at the call, which a batch has seen further
+    assert len(diags) == len(ref_diag)
+    for got, want in zip(diags, ref_diag):
+        assert {g: v for g, v in got.items() if g != 'communication'} == \
+            {g: v for g, v in want.items() if g != 'communication'}
+        for x, y in zip(got['communication'], want['communication']):
+            assert x[:3] == y[:3]
+            assert all(x[3][key] >= y[3][key] for key in y[3])
+    assert_array_equal(batched._last_flag, one._last_flag)
+    assert_array_equal(batched._last_bad, one._last_bad)
+
+
+def test_a_batch_with_a_broken_duty_trace_goes_sample_by_sample(sim):
+    """A duty trace with NaN inside: the step uses it, the compiled loop would not; the batch
+    falls back to steps and the outputs stay those of push."""
+    stream = _stream(sim)[:7 * 200]
+    k_bad = 150
+    for t, m in stream:
+        if t == itf.TOPIC_DRIVE_STATE and itf.stamp_ns(m.header.stamp) == k_bad * 10**6:
+            trace = np.asarray(itf.duty_trace_values(m), dtype=np.float64)
+            assert trace.size, 'the graph carries a duty trace'
+            trace[0, 0] = math.nan
+            itf.set_duty_trace(m, trace)
+    ref = _run(LiveFdi(load_fdi_params(), Thresholds.load()), stream)
+    live = LiveFdi(load_fdi_params(), Thresholds.load())
+    for topic, msg in stream:
+        live.accept(topic, msg, 0.0)
+    assert not live._batchable(live._pending)
+    _outputs_equal(ref, live.evaluate() + live.flush())

@@ -1,15 +1,18 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS participant profile of the joint graph's nodes (joint_msgs_py.interface.
-  FASTDDS_PROFILES; every node sets FASTDDS_DEFAULT_PROFILES_FILE to it unless the
-  environment names another).
+  Fast DDS profile of the joint graph's nodes (joint_msgs_py.interface.FASTDDS_PROFILES).
+  Every node names it in FASTRTPS_DEFAULT_PROFILES_FILE (the variable Jazzy's Fast DDS 2.x
+  reads) and FASTDDS_DEFAULT_PROFILES_FILE (Fast DDS 3.x) unless the environment names a file.
 
-  The shared-memory transport's defaults (a 0.5 MB segment, 512 descriptors per port) overflow
-  at 1 kHz: about 25 topics reach the recorder's port per period, and a reader process that
-  the 2-core machine deschedules for a few tens of ms loses samples at the transport.
-  Reliable QoS repairs them, but only after a heartbeat, so the FDI saw them as late and
-  missing (measured: 4,163 of 5,000 samples of a 5 s run with a slow reader).  A deeper port
-  and a larger segment absorb such stalls.  UDPv4 stays for discovery and other hosts.
+  - Shared memory: the defaults (a 0.5 MB segment, 512 descriptors per port) are small for
+    1 kHz, where about 25 messages per period reach the recorder's port and a reader process
+    the 2-core machine deschedules for tens of ms must not lose samples at the transport
+    (reliable QoS repairs them only after a heartbeat).  UDPv4 stays for discovery and other
+    hosts.
+  - Writers: a heartbeat every 100 ms instead of every 3 s.  A reliable writer learns that its
+    readers have every sample only from their answer to a heartbeat: with 3 s, the plant's
+    end of run waited about 2 s for acknowledgements (measured: a 5 s lock-step run with one
+    remote reader, 2.1 s of its 3.3 s), and a lost sample waited as long for its repair.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -34,5 +37,13 @@
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <data_writer profile_name="joint_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod>
+          <sec>0</sec>
+          <nanosec>100000000</nanosec>
+        </heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>

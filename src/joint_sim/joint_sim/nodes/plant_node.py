@@ -56,6 +56,9 @@ from joint_sim.stepping import Period, PlantStepper, SteppingError, make_schedul
 
 #: at the end: how long the plant waits for its readers' acknowledgements at most [s]
 ACK_WAIT_S = 10.0
+#: after the last period, per mode: how long the plant waits before it checks its readers'
+#: acknowledgements [s]
+LINGER_S = {'lockstep': 0.05, 'realtime': 0.5}
 
 
 class PlantNode(Node):
@@ -123,6 +126,8 @@ class PlantNode(Node):
         self.finished_pending = False
         self.exit_code = 0
         self.wall0 = 0.0
+        #: wall time [s, perf_counter] at which the last period was done (0: not yet)
+        self.wall_end = 0.0
         self.counts: dict[str, int] = {}
         self.ready_nodes: set[str] = set()
         # the hot messages as CDR templates (joint_msgs_py.codec): stamp and values patched
@@ -352,15 +357,17 @@ class PlantNode(Node):
         if self.finished_pending:
             return
         self.finished_pending = True
+        self.wall_end = time.perf_counter()
         self.sched.stop()
         if self.watchdog is not None:
             self.watchdog.cancel()
         self._publish(itf.TOPIC_PLANT_STATUS, self._status(self.k * self.period_ns))
-        # linger so that reliable readers (recorder) receive the last samples, then check the
-        # acknowledgements every 50 ms
+        # linger a little (in real time a reader may still be a tick behind), then check the
+        # acknowledgements every 50 ms: a reliable reader that has every sample says so at the
+        # next heartbeat (100 ms, joint_msgs_py's Fast DDS profile)
         self.acks_since: float | None = None
-        self.linger = self.create_timer(0.3 if self.mode == 'lockstep' else 1.0,
-                                        self._start_acks, clock=steady_clock())
+        self.linger = self.create_timer(LINGER_S[self.mode], self._start_acks,
+                                        clock=steady_clock())
 
     def _start_acks(self) -> None:
         self.linger.cancel()
@@ -391,10 +398,14 @@ class PlantNode(Node):
 
     def close(self) -> None:
         """Print the run's figures and the published counts (read by the launcher)."""
-        wall = time.perf_counter() - self.wall0 if self.wall0 else 0.0
+        now = time.perf_counter()
+        wall = now - self.wall0 if self.wall0 else 0.0
+        # the run itself (tick 0 to the last period) and its end (linger, acknowledgements)
+        run = (self.wall_end or now) - self.wall0 if self.wall0 else 0.0
         print(f'plant: mode {self.mode} periods {self.k} misses {self.misses} late_ticks '
               f'{self.sched.late_ticks} max_lateness_s {self.sched.max_lateness_s:.6f} '
-              f'wall_s {wall:.3f} cpu_s {time.process_time():.3f} pace_waits {self.pace_waits}'
+              f'wall_s {wall:.3f} run_s {run:.3f} end_s {wall - run:.3f} '
+              f'cpu_s {time.process_time():.3f} pace_waits {self.pace_waits}'
               f' pace_stalled {int(self.pace_stalled)} sched '
               f'{self.sched_report.replace(" ", "_")}{self._executor_figures()}', flush=True)
         for topic, n in sorted(self.counts.items()):
