@@ -480,6 +480,45 @@ def frame_bytes(t_ns: int, counts: dict) -> bytes:
     return header_bytes(t_ns, frame_text(counts))
 
 
+def diagnostics_bytes(t_ns: int, statuses, hardware_id: str = 'joint',
+                      padding: list | None = None) -> bytes:
+    """:func:`joint_msgs_py.conversions.diagnostics_msg` as CDR bytes, without its objects.
+
+    ``statuses``: ``(name, level, message, {key: value})`` tuples (values as ``str(value)``).
+    ``serialize_message`` of the built message took 9 ms for the FDI's eight diagnostic
+    messages (every 100 ms: a stall of the FDI each time); this writes the bytes directly.
+    ``padding``, if given, receives the ``[start, end)`` ranges of the alignment gaps.
+    """
+    w = _Writer()
+    w.header(t_ns, '')
+    w.pack('I', 4, len(statuses))
+    buf, pack, gaps = w.buf, struct.pack, w.padding
+    hw = hardware_id.encode() + b'\x00'
+
+    def u32(n: int) -> None:                        # 4-aligned, as every length is
+        rem = (len(buf) - 4) % 4
+        if rem:
+            gaps.append((len(buf), len(buf) + 4 - rem))
+            buf.extend(bytes(4 - rem))
+        buf.extend(pack('<I', n))
+
+    def text(raw: bytes) -> None:
+        u32(len(raw))
+        buf.extend(raw)
+    for name, level, message, values in statuses:
+        buf.append(int(level) & 0xFF)
+        text(name.encode() + b'\x00')
+        text(message.encode() + b'\x00')
+        text(hw)
+        u32(len(values))
+        for key, value in values.items():
+            text(key.encode() + b'\x00')
+            text(str(value).encode() + b'\x00')
+    if padding is not None:
+        padding.extend(w.padding)
+    return bytes(buf)
+
+
 def clock_template() -> Template:
     """Template of a ``rosgraph_msgs/Clock``."""
     w = _Writer()
@@ -523,6 +562,7 @@ class SensorEncoder:
 
 
 __all__ = ['BatteryStateView', 'BatteryTemplate', 'CODEC_TYPES', 'ClockView', 'Decoders',
+           'diagnostics_bytes',
            'HeaderView', 'JointStateDecoder', 'JointStateView', 'LAYOUT_CACHE', 'SensorEncoder',
            'Stamp', 'Template', 'Vector3StampedView', 'Vector3View', 'clock_template',
            'decode_battery_state', 'decode_clock', 'decode_header', 'decode_vector3_stamped',

@@ -160,3 +160,20 @@ def test_a_template_refuses_a_wrong_length_and_a_negative_stamp():
         tpl.encode(-1)
     with pytest.raises(itf.InterfaceError, match='not a codec type'):
         codec.Decoders().decode('std_msgs/msg/String', b'')
+
+
+@pytest.mark.parametrize('n_status', [0, 1, 5])
+def test_diagnostics_serialize_as_rclpy_does(n_status):
+    """diagnostics_bytes = serialize_message(diagnostics_msg(...)): names of every length
+    (each alignment), levels 0-2, values of every type, an empty status and key list."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    statuses = []
+    for i in range(n_status):
+        values = {f'k{"x" * j} (-)': v for j, v in enumerate([1, 2.5, 'txt', True][:i])}
+        statuses.append((f'joint_fdi/{"n" * i}', i % 3, 'm' * (2 * i + 1), values))
+    statuses.append(('é unicode', 1, '', {'ü (m)': 'ø'}))
+    padding: list = []
+    ours = codec.diagnostics_bytes(T_NS, statuses, padding=padding)
+    ref = cv.diagnostics_msg(T_NS, statuses)
+    _same_defined_bytes(ours, serialize_message(ref), padding)
+    assert deserialize_message(ours, DiagnosticArray) == ref

@@ -183,6 +183,13 @@ class FdiCore:
             self.propagation.step(scratch, np.zeros(N_IN), np.zeros(N_GROUPS, dtype=np.uint8),
                                   self._no_trace, 0, self._r, self._tol)
             self.propagation.reset()
+        # the compiled loops of :meth:`run` too: the live FDI evaluates a backlog in batches,
+        # and a cold cache would compile them at the first one, seconds into a run
+        n = 2
+        self.run(np.arange(n) * self.params.processing.sample_period_s, np.zeros((n, N_IN)),
+                 np.zeros((n, N_GROUPS), dtype=np.uint8))
+        self.reset()
+        self._tol[:] = 0.0
 
     def _propagation(self, mode: float) -> TolerancePropagation | None:
         if self.tolerances is None or not self.tolerances.entries:

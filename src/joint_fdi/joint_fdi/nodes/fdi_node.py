@@ -201,9 +201,10 @@ class FdiNode(Node):
                                                                  members(o.verdict)))
             if o.diag_due:
                 diag = self.live.diagnostics(o.t, o)
+                # as bytes (codec): serialize_message of the eight messages took 9 ms
                 for g, statuses in diag.items():
-                    self._send(self.pub_diag[g], itf.diagnostics_msg(o.stamp_ns, statuses))
-                self._send(self.pub_all, itf.diagnostics_msg(
+                    self._send(self.pub_diag[g], codec.diagnostics_bytes(o.stamp_ns, statuses))
+                self._send(self.pub_all, codec.diagnostics_bytes(
                     o.stamp_ns, [isolation_status(o.verdict)]
                     + [s for g in DIAGNOSTIC_GROUPS for s in diag[g]]))
         now = time.perf_counter()
