@@ -9,7 +9,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -167,18 +166,21 @@ def test_inject_list_remove_clear(manager):
 
 
 def test_graph_injection_through_the_service_lands_in_the_bag(tmp_path):
+    # the start lies far enough into the run for the client's discovery: the lock-step graph
+    # runs at about 2.5x, and a start in the past is refused
+    DURATION_S, START_S = 8.0, 6.0
     from joint_bringup.launcher import run_graph
     from joint_sim.bagdata import faults_from_bag, result_from_bag
     domain = _domain(1)
     bag = tmp_path / 'run'
     box = {}
     worker = threading.Thread(target=lambda: box.setdefault('summary', run_graph(
-        2.5, 'lockstep', bag=bag, domain_id=domain)))
+        DURATION_S, 'lockstep', bag=bag, domain_id=domain)))
     worker.start()
     client = Client(domain)
     try:
         resp = client.inject([_param('kind', 'sensor_offset'), _param('target', 'q'),
-                              _param('magnitude', 0.05), _param('start_s', 2.0),
+                              _param('magnitude', 0.05), _param('start_s', START_S),
                               _param('id', 'live_offset')])
         assert all(r.successful for r in resp.results), [r.reason for r in resp.results]
     finally:
@@ -187,10 +189,9 @@ def test_graph_injection_through_the_service_lands_in_the_bag(tmp_path):
     summary = box['summary']
     assert summary.lost == {} and all(c == 0 for c in summary.exit_codes.values())
     truth = faults_from_bag(bag)[-1][1]
-    assert truth.ids() == ['live_offset'] and truth.faults[0].start_s == 2.0
+    assert truth.ids() == ['live_offset'] and truth.faults[0].start_s == START_S
     res = result_from_bag(bag)
     err = res.measured['q'] - res.true['q']
-    k = int(2.0 * 1000)
+    k = int(START_S * 1000)
     assert np.max(np.abs(err[:k])) < 1e-3
     np.testing.assert_allclose(err[k:], 0.05, atol=1e-3)
-    assert time.time() > 0

@@ -212,8 +212,7 @@ def add_deadline(node: Node, callback: Callable[[int], int | None], first_ns: in
     to stop.  Only a :class:`StreamExecutor` runs deadlines (it sleeps in its wait until the
     earliest one); returns False if ``node`` is not spun by one (then use a timer).
     """
-    ref = getattr(node, '_joint_stream_executor', None)
-    executor = ref() if ref is not None else None
+    executor = _stream_executor(node)
     if executor is None:
         return False
     executor.add_deadline(callback, first_ns)
@@ -228,12 +227,17 @@ def add_round_end(node: Node, callback: Callable[[], None]) -> bool:
     :class:`StreamExecutor` runs these; returns False if ``node`` is not spun by one (then
     evaluate in the callback itself).
     """
-    ref = getattr(node, '_joint_stream_executor', None)
-    executor = ref() if ref is not None else None
+    executor = _stream_executor(node)
     if executor is None:
         return False
     executor.add_round_end(node, callback)
     return True
+
+
+def _stream_executor(node: Node):
+    """The StreamExecutor spinning ``node`` (None: none does)."""
+    ref = getattr(node, '_joint_stream_executor', None)
+    return ref() if ref is not None else None
 
 
 class StreamExecutor(SingleThreadedExecutor):
