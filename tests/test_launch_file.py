@@ -152,3 +152,24 @@ def test_the_plant_is_paced_by_the_fdi_with_the_reaction_in_lock_step(descriptio
     for p in plants:
         params = {k: v for d in p.kwargs['parameters'] if isinstance(d, dict) for k, v in d.items()}
         assert params['pace_topic'].value(cfg) == topic
+
+
+def test_the_default_bag_is_a_folder_no_other_run_uses(description):
+    """Two launches must not meet "folder exists" (the recorder would end and the graph
+    wait for it): the default bag names this process and is not there yet."""
+    import os
+    bag = Path(_defaults(description)['bag'])
+    assert bag.parent.name == 'bags' and bag.name.endswith(f'_{os.getpid()}_launch')
+    assert not bag.exists()
+
+
+@pytest.mark.parametrize('grouping', sorted(GROUPINGS))
+def test_any_process_that_ends_ends_the_launch(description, grouping):
+    """The plant's end ends the run; a helper that ends first (a recorder refusing its folder,
+    an FDI refusing its parameters) ends it too, instead of leaving the plant waiting."""
+    handlers = [a for a in description.args[0] if type(a).__name__ == 'RegisterEventHandler']
+    targets = [h.args[0].kwargs['target_action'] for h in handlers]
+    started = _started(description, grouping=grouping, record='true', reaction='true')
+    assert started and all(any(p is t for t in targets) for p in started)
+    assert all(type(h.args[0].kwargs['on_exit'][0].kwargs['event']).__name__ == 'Shutdown'
+               for h in handlers)

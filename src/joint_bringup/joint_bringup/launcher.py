@@ -24,6 +24,7 @@ import time
 from joint_msgs_py.names import (
     NODE_CONTROLLER, NODE_FAULTS, NODE_FDI, NODE_SENSORS, NODE_SUPERVISOR, TOPIC_FDI_FLAGS,
 )
+from joint_msgs_py.bag import new_bag_path
 from joint_msgs_py.interface import use_fastdds_profiles
 from joint_sim.params import ParameterError, default_params_path, load_params
 
@@ -524,8 +525,7 @@ def main(argv: list[str] | None = None) -> int:
                     'sensors and controller in one joint_container; the lock-step default), '
                     'loop_recorder (the recorder with them; the real-time default)')
     args = ap.parse_args(argv)
-    bag = None if args.no_record else (
-        args.bag or f'bags/{time.strftime("%Y%m%d_%H%M%S")}_{args.mode}')
+    bag = None if args.no_record else (args.bag or str(new_bag_path(args.mode)))
     try:
         summary = run_graph(args.duration, args.mode, args.params, bag, args.domain_id,
                             clock_every=args.clock_every, faults=not args.no_faults,

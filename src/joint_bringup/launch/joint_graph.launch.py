@@ -27,6 +27,7 @@ from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 from joint_msgs_py import names
+from joint_msgs_py.bag.layout import new_bag_path
 
 
 def generate_launch_description():
@@ -72,23 +73,7 @@ def generate_launch_description():
                          condition=with_recorder,
                          parameters=common + [{**plant_params, 'reaction': reaction,
                                                **recorder_params}])
-    return LaunchDescription([
-        DeclareLaunchArgument('params_file', default_value=params),
-        DeclareLaunchArgument('mode', default_value='lockstep',
-                              description="'lockstep' or 'realtime'"),
-        DeclareLaunchArgument('duration_s', default_value='3.0'),
-        DeclareLaunchArgument('record', default_value='true'),
-        DeclareLaunchArgument('observers', default_value='1',
-                              description='monitor nodes every publisher waits for (recorder)'),
-        DeclareLaunchArgument('bag', default_value='bags/launch_run'),
-        DeclareLaunchArgument('scenario_file', default_value='',
-                              description='fault scenario YAML ("" = none)'),
-        DeclareLaunchArgument('reaction', default_value='false',
-                              description='fault management: supervisor + controller reaction'),
-        DeclareLaunchArgument('grouping', default_value='loop',
-                              description="'loop': plant, sensors and controller in one process; "
-                              "'loop_recorder': the recorder with them; 'separate': every node "
-                              'its own'),
+    helpers = [
         Node(package='joint_faults', executable='fault_manager', name=names.NODE_FAULTS,
              output='screen', parameters=[{'observers': observers,
                                            'scenario_file': LaunchConfiguration(
@@ -108,13 +93,35 @@ def generate_launch_description():
              parameters=[{'observers': observers}]),
         Node(package='joint_sim', executable='controller', name=names.NODE_CONTROLLER,
              output='screen', parameters=common + [{'reaction': reaction}], condition=separate),
+    ]
+    return LaunchDescription([
+        DeclareLaunchArgument('params_file', default_value=params),
+        DeclareLaunchArgument('mode', default_value='lockstep',
+                              description="'lockstep' or 'realtime'"),
+        DeclareLaunchArgument('duration_s', default_value='3.0'),
+        DeclareLaunchArgument('record', default_value='true'),
+        DeclareLaunchArgument('observers', default_value='1',
+                              description='monitor nodes every publisher waits for (recorder)'),
+        # a folder no other run uses (a second launch must not meet "folder exists")
+        DeclareLaunchArgument('bag', default_value=str(new_bag_path('launch')),
+                              description='bag folder (default: bags/<date>_<time>_<pid>_'
+                              'launch)'),
+        DeclareLaunchArgument('scenario_file', default_value='',
+                              description='fault scenario YAML ("" = none)'),
+        DeclareLaunchArgument('reaction', default_value='false',
+                              description='fault management: supervisor + controller reaction'),
+        DeclareLaunchArgument('grouping', default_value='loop',
+                              description="'loop': plant, sensors and controller in one process; "
+                              "'loop_recorder': the recorder with them; 'separate': every node "
+                              'its own'),
+        *helpers,
         plant,
         loop,
         loop_recorder,
-        RegisterEventHandler(OnProcessExit(target_action=plant,
-                                           on_exit=[EmitEvent(event=Shutdown())])),
-        RegisterEventHandler(OnProcessExit(target_action=loop,
-                                           on_exit=[EmitEvent(event=Shutdown())])),
-        RegisterEventHandler(OnProcessExit(target_action=loop_recorder,
-                                           on_exit=[EmitEvent(event=Shutdown())])),
+        # the run ends with the plant; and a process the graph cannot run without that ends
+        # first (a recorder refusing its folder, an FDI refusing its parameters) ends the
+        # launch at once instead of leaving the plant waiting for it
+        *[RegisterEventHandler(OnProcessExit(target_action=action,
+                                             on_exit=[EmitEvent(event=Shutdown())]))
+          for action in (plant, loop, loop_recorder, *helpers)],
     ])

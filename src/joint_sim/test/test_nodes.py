@@ -67,10 +67,35 @@ def test_plant_takes_its_name_and_parameter_overrides(ctx):
     ('command_timeout_s', 0.0, 'command_timeout_s must be > 0 s'),
     ('clock_every_periods', 0, 'clock_every_periods must be >= 1'),
     ('duration_s', -1.0, 'duration_s must be >= 0 s'),
+    ('start_timeout_s', -1.0, 'start_timeout_s must be >= 0 s'),
 ])
 def test_plant_refuses_bad_parameters(ctx, name, value, message):
     with pytest.raises(ParameterError, match=message):
         PlantNode(context=ctx, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_a_plant_whose_graph_does_not_come_up_ends_the_run_loudly(ctx, capfd):
+    """A node the plant waits for never announces itself (it ended, or was never started):
+    after start_timeout_s the plant says what is missing and finishes with exit code 1, so
+    the launch ends instead of waiting for ever; the timeout is fixed for the run."""
+    plant = PlantNode(context=ctx, node_name='plant_alone', parameter_overrides=[
+        Parameter('start_timeout_s', value=0.3), Parameter('wait_for', value=['nobody'])])
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(plant)
+    try:
+        result = plant.set_parameters([Parameter('start_timeout_s', value=10.0)])[0]
+        assert not result.successful and plant.start_timeout_s == 0.3
+        end = time.monotonic() + GRAPH_TIMEOUT_S
+        while not plant.finished and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert plant.finished and not plant.started and plant.exit_code == 1
+        assert plant.k == 0
+        err = capfd.readouterr().err
+        assert 'did not come up within start_timeout_s = 0.3 s' in err
+        assert f'still missing: nobody on {names.TOPIC_READY}' in err
+    finally:
+        ex.remove_node(plant)
+        plant.destroy_node()
 
 
 def test_sensors_and_controller_take_their_name(ctx):

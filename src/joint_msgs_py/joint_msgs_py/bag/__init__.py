@@ -8,7 +8,8 @@ Modules:
   truncated files up to the break, sqlite3 and split bags through rosbags' AnyReader; its
   chunks as :class:`RawChunk` for vectorized readers) and :func:`read_messages`;
 - :mod:`~joint_msgs_py.bag.layout`: the bag folder, metadata.yaml, :func:`bag_info`,
-  :func:`read_params` and :func:`mcap_is_complete`, the one completeness check;
+  :func:`read_params`, :func:`new_bag_path` (a run's default folder) and
+  :func:`mcap_is_complete`, the one completeness check;
 - :mod:`~joint_msgs_py.bag.chunks`: MCAP chunks and records (CRC check, message indexes);
 - :mod:`~joint_msgs_py.bag.reindex`: :func:`reindex` and the ``bag_reindex`` console script;
 - :mod:`~joint_msgs_py.bag.definitions`, :mod:`~joint_msgs_py.bag.qos`: message definitions,
@@ -16,7 +17,9 @@ Modules:
 """
 from joint_msgs_py.bag.chunks import MESSAGE_DATA_OFFSET, ChunkInfo, RawChunk
 from joint_msgs_py.bag.definitions import Decoder, message_definition
-from joint_msgs_py.bag.layout import BagError, BagInfo, bag_info, mcap_is_complete, read_params
+from joint_msgs_py.bag.layout import (
+    BagError, BagInfo, bag_info, mcap_is_complete, new_bag_path, read_params,
+)
 from joint_msgs_py.bag.qos import qos_profiles
 from joint_msgs_py.bag.reader import BagMessage, BagReader, ChannelInfo, read_messages
 from joint_msgs_py.bag.reindex import ReindexResult, main, reindex
@@ -26,5 +29,6 @@ reindex_main = main
 
 __all__ = ['MESSAGE_DATA_OFFSET', 'BagError', 'BagInfo', 'BagMessage', 'BagReader', 'BagWriter',
            'ChannelInfo', 'ChunkInfo', 'Decoder', 'RawChunk', 'ReindexResult', 'bag_info',
-           'main', 'mcap_is_complete', 'message_definition', 'qos_profiles', 'read_messages',
+           'main', 'mcap_is_complete', 'message_definition', 'new_bag_path', 'qos_profiles',
+           'read_messages',
            'read_params', 'reindex', 'reindex_main']

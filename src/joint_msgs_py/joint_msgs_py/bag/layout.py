@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import os
 from pathlib import Path
+import time
 from typing import Any
 
 from rosbags.rosbag2 import Reader, ReaderError
@@ -17,7 +18,7 @@ import yaml
 
 __all__ = ['BAG_VERSION', 'MCAP_MAGIC', 'PARAMS_FILE', 'BagError', 'BagInfo', 'BagLocation',
            'bag_info', 'find_mcap', 'load_metadata', 'locate_bag', 'mcap_is_complete',
-           'read_metadata', 'read_params', 'require_folder']
+           'new_bag_path', 'read_metadata', 'read_params', 'require_folder']
 
 BAG_VERSION = 9
 STORAGE_ID = 'mcap'
@@ -42,6 +43,23 @@ class BagError(RuntimeError):
         super().__init__(message)
         self.partial = partial
         self.messages_read = messages_read
+
+
+def new_bag_path(tag: str, root: str | os.PathLike[str] = 'bags', now: float | None = None,
+                 pid: int | None = None) -> Path:
+    """A bag folder no other run uses: ``<root>/<YYYYmmdd_HHMMSS>_<pid>_<tag>``.
+
+    The process id keeps two runs started in the same second apart (two launches, a run and
+    a test); a folder of that name that exists already (a reused process id) gets ``_2``,
+    ``_3``, ...  Nothing is created: the recorder makes the folder.
+    """
+    stamp = time.strftime('%Y%m%d_%H%M%S', time.localtime(now))
+    base = Path(root) / f'{stamp}_{os.getpid() if pid is None else pid}_{tag}'
+    path, n = base, 1
+    while path.exists():
+        n += 1
+        path = base.with_name(f'{base.name}_{n}')
+    return path
 
 
 def mcap_is_complete(file: Path) -> bool:

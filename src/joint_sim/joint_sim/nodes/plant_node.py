@@ -59,6 +59,9 @@ ACK_WAIT_S = 10.0
 #: after the last period, per mode: how long the plant waits before it checks its readers'
 #: acknowledgements [s]
 LINGER_S = {'lockstep': 0.05, 'realtime': 0.5}
+#: default of ``start_timeout_s``: long enough for a cold numba cache (the first start after
+#: an install compiles every kernel), short enough that a graph that cannot start ends [s]
+START_TIMEOUT_S = 300.0
 
 
 class PlantNode(Node):
@@ -97,6 +100,13 @@ class PlantNode(Node):
             'cpu_affinity', Parameter.Type.INTEGER_ARRAY, ro(
                 description='real time: the CPUs the stepping thread may run on ([] = any)',
                 read_only=True)).value or [])
+        self.start_timeout_s = float(self.declare_parameter('start_timeout_s', START_TIMEOUT_S, ro(
+            description='wall time to wait for the graph (the awaited nodes, the readers, the '
+                        'command\'s publisher, the fault schedule) before the plant gives up: '
+                        'it says what is missing and ends the run with exit code 1 [s]; 0: no '
+                        'limit', read_only=True)).value)
+        if not (0.0 <= self.start_timeout_s < float('inf')):
+            raise ParameterError(f'start_timeout_s must be >= 0 s, got {self.start_timeout_s}')
         if not 0 <= self.rt_priority <= 99:
             raise ParameterError(f'rt_priority must be 0..99, got {self.rt_priority}')
         self.sched_report = 'normal (lock-step)'
@@ -117,6 +127,7 @@ class PlantNode(Node):
             self.get_logger().info('plant drawn from the parameter spread: ' + ', '.join(
                 f'{k} {v:.4g}' for k, v in self.spread.items()))
         self._build_io()
+        self.start_wait0 = time.perf_counter()
         self.start_timer = self.create_timer(0.01, self._try_start, clock=steady_clock())
 
     def _build_io(self) -> None:
@@ -205,6 +216,18 @@ class PlantNode(Node):
             return
         missing = self._waiting_for()
         if missing:
+            waited = time.perf_counter() - self.start_wait0
+            if 0.0 < self.start_timeout_s < waited:
+                # a node the graph cannot run without is not there (it ended, or never came):
+                # end the run loudly instead of waiting for ever
+                self.get_logger().error(
+                    f'the graph did not come up within start_timeout_s = '
+                    f'{self.start_timeout_s:g} s; still missing: ' + ', '.join(missing)
+                    + '; ending the run')
+                self.start_timer.cancel()
+                self.exit_code = 1
+                self.finished = True
+                return
             self.get_logger().info('waiting for ' + ', '.join(missing),
                                    throttle_duration_sec=2.0)
             return
