@@ -2,7 +2,7 @@
 
 Examples::
 
-    faults inject kind=sensor_offset target=q magnitude=0.02 start_s=0.5 duration_s=1.0
+    faults inject kind=sensor_offset target=q magnitude=0.02 start_in_s=0.5 duration_s=1.0
     faults inject kind=adc_bit_stuck target=i1 aux.bit=10 aux.level=1
     faults load scenario.yaml [--replace]
     faults list | faults remove sensor_offset_1 | faults clear

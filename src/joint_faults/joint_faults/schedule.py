@@ -140,12 +140,62 @@ class Schedule:
 
     @classmethod
     def load(cls, path: str | Path, base: Schedule | None = None) -> Schedule:
-        """Read a scenario file (YAML: ``faults: [{kind: ..., target: ..., ...}, ...]``)."""
+        """Read a scenario file (YAML: ``faults: [{kind: ..., target: ..., ...}, ...]``).
+
+        A relative path is found as :func:`find_scenario` does (also from another directory
+        than the workspace's).
+        """
         try:
-            text = Path(path).read_text()
+            text = find_scenario(path).read_text()
         except OSError as err:
             raise FaultError('scenario', f'cannot read {path}: {err}') from None
         return cls.from_yaml(text, base)
+
+
+PACKAGE = 'joint_faults'
+
+
+def _package_roots() -> list[Path]:
+    """Where this package's files lie: its installed share (colcon), then its source folder."""
+    roots = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        roots.append(Path(get_package_share_directory(PACKAGE)))
+    except (ImportError, LookupError, ValueError):
+        pass                                # no ament index (a venv without colcon)
+    src = Path(__file__).resolve().parents[1]
+    if (src / 'scenarios').is_dir():
+        roots.append(src)
+    return roots
+
+
+def find_scenario(path: str | Path, cwd: str | Path | None = None) -> Path:
+    """The scenario file ``path`` names, wherever the caller was started from.
+
+    An absolute path is taken as it is.  A relative one is looked up from ``cwd`` (default:
+    the current directory), then in the package's installed share and its source folder --
+    as given, without a leading ``.../joint_faults/`` (the README's
+    ``src/joint_faults/scenarios/example.yaml``), and as ``scenarios/<name>``.  Raises
+    :class:`FaultError` naming every place looked in.
+    """
+    p = Path(path)
+    if p.is_absolute():
+        if p.is_file():
+            return p
+        raise FaultError('path', f'cannot read {p}: no such file')
+    tried = [Path(cwd or Path.cwd()) / p]
+    parts = p.parts
+    tails = [p]
+    if PACKAGE in parts:
+        tails.append(Path(*parts[parts.index(PACKAGE) + 1:]))
+    tails.append(Path('scenarios') / p.name)
+    for root in _package_roots():
+        tried += [root / t for t in tails if str(t) not in ('', '.')]
+    for cand in tried:
+        if cand.is_file():
+            return cand
+    raise FaultError('path', f'cannot read {path}: no such file; looked in ' +
+                     ', '.join(str(c) for c in dict.fromkeys(tried)))
 
 
 def intervals(spec: FaultSpec, t_end: float) -> list[tuple[float, float]]:

@@ -703,6 +703,9 @@ def run_many(components: Sequence[Component], argv: list[str] | None = None, *,
     if not components:
         raise ValueError('run_many needs at least one component')
     prog = prog or components[0].prog
+    if _asks_for_help(sys.argv if argv is None else argv):
+        print(_usage(prog, components))
+        return 0
     stop: list[int] = []
     previous = {sig: signal.signal(sig, lambda signum, _frame: stop.append(signum))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -744,6 +747,28 @@ def run_many(components: Sequence[Component], argv: list[str] | None = None, *,
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         gc.enable()
+
+
+def _asks_for_help(argv: Sequence[str]) -> bool:
+    """``-h`` / ``--help`` among the program's own arguments (before ``--ros-args``)."""
+    own = list(argv[1:])
+    if '--ros-args' in own:
+        own = own[:own.index('--ros-args')]
+    return '-h' in own or '--help' in own
+
+
+def _usage(prog: str, components: Sequence[Component]) -> str:
+    """What ``<node executable> --help`` prints: the ROS arguments and what each node does."""
+    lines = [f'usage: {prog} [--ros-args [--params-file FILE] [-p NAME:=VALUE] '
+             '[-r FROM:=TO] ...]', '']
+    for comp in components:
+        doc = (sys.modules.get(getattr(comp.make_node, '__module__', '')) or comp).__doc__ or ''
+        lines.append(doc.strip().split('\n\n')[0] if doc.strip() else comp.prog)
+        lines.append('')
+    lines.append('A ROS 2 node: its parameters, with types, units and which are read-only, are '
+                 'listed by `ros2 param describe <node> <name>` while it runs, and in its '
+                 "package's README.")
+    return '\n'.join(lines)
 
 
 def _exit_code(nodes: Sequence[Node]) -> int:

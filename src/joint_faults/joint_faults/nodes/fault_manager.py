@@ -16,7 +16,8 @@ Services (common_interfaces types only, names in ``joint_msgs_py.interface``):
 The schedule is published latched on ``/joint/faults/active`` after every change (the plant and
 sensor nodes apply it; the recorder stores it: the bag's ground truth).  Times are plant (sim)
 time -- the newest /clock message, read only when a request comes (no per-period callback):
-``start_s`` defaults to now; a start in the past is refused, so a run stays reproducible.
+``start_s`` defaults to now; a start in the past is refused, so a run stays reproducible;
+``start_in_s`` instead gives the start from now (what a call typed into a running graph wants).
 """
 from __future__ import annotations
 
@@ -43,6 +44,8 @@ from joint_msgs_py.node_tools import Component, ReadyAnnouncer, declare_observer
 
 #: a start this far before "now" is still taken as "now" (one control period of slack)
 PAST_TOLERANCE_S = 1e-3
+#: a request's start relative to the plant's now [s] (instead of ``start_s``)
+START_IN = 'start_in_s'
 
 
 def parameter_value(p) -> object:
@@ -90,9 +93,12 @@ class FaultManager(Node):
             except FaultError as err:
                 raise FaultError('scenario_file', f'{scenario}: {err}') from None
         self.pub = self.create_publisher(String, itf.TOPIC_FAULTS, itf.QOS_FAULTS)
-        # /clock on a node no executor spins: depth 1, read only when a request needs "now"
+        # /clock on a node no executor spins: depth 1, read only when a request needs "now";
+        # deaf to the process's --ros-args, so that a launch's name= (-r __node:=...) does not
+        # rename it to this node's name too (two nodes of one name in `ros2 node list`)
         self._taps = Node(f'{self.get_name()}_clock', context=self.context,
-                          start_parameter_services=False, enable_rosout=False)
+                          start_parameter_services=False, enable_rosout=False,
+                          use_global_arguments=False)
         self._clock_sub = self._taps.create_subscription(
             Clock, itf.TOPIC_CLOCK, lambda _: None, QoSProfile(
                 depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE))
@@ -136,8 +142,23 @@ class FaultManager(Node):
                                       'reference joint limits')
 
     def _validated(self, fields: dict):
-        """FaultSpec from request fields, checked against the schedule (raises FaultError)."""
+        """FaultSpec from request fields, checked against the schedule (raises FaultError).
+
+        ``start_in_s`` (a request's own field, not a scenario's): the start that many seconds
+        of plant time from now, so that a call typed into a running graph never lies in the
+        past.
+        """
         now = self.now_s()
+        if START_IN in fields:
+            fields = dict(fields)
+            delay = fields.pop(START_IN)
+            if 'start_s' in fields:
+                raise FaultError(START_IN, 'give start_s (plant time) or start_in_s (from now), '
+                                 'not both')
+            if isinstance(delay, bool) or not isinstance(delay, (int, float)) or \
+                    not (math.isfinite(delay) and delay >= 0.0):
+                raise FaultError(START_IN, f'must be a number of seconds >= 0, got {delay!r}')
+            fields['start_s'] = now + float(delay)
         start = fields.get('start_s')
         if start is not None and isinstance(start, (int, float)) and not isinstance(
                 start, bool) and math.isfinite(start) and start < now - PAST_TOLERANCE_S:
@@ -171,13 +192,13 @@ class FaultManager(Node):
                 continue
             if name.startswith('aux.'):
                 fields.setdefault('aux', {})[name[4:]] = value
-            elif name in FIELDS and name != 'aux':
+            elif (name in FIELDS and name != 'aux') or name == START_IN:
                 if name in fields:
                     raise FaultError(name, 'given twice')
                 fields[name] = value
             else:
                 raise FaultError(name or '(unnamed)', f'unknown field (known: '
-                                 f'{", ".join(FIELDS)}, aux.<name>, or "fault")')
+                                 f'{", ".join(FIELDS)}, {START_IN}, aux.<name>, or "fault")')
             origin[name] = i
         if fields.get('duration_s') == -1.0:
             fields['duration_s'] = None     # ros2 CLI friendly "permanent"
