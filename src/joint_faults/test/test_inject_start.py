@@ -46,6 +46,7 @@ def test_start_in_s_starts_from_the_plants_now(manager):
     ({'start_in_s': -0.5}, 'start_in_s: must be a number of seconds >= 0'),
     ({'start_in_s': 'soon'}, 'start_in_s: must be a number of seconds >= 0'),
     ({'start_s': 1.0}, 'lies in the past'),
+    ({'duration_s': -1.0}, 'duration_s'),     # refused, as the README says (not "permanent")
 ])
 def test_bad_starts_are_refused_and_change_nothing(manager, fields, reason):
     before = manager.schedule.to_yaml()

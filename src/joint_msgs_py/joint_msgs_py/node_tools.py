@@ -49,9 +49,13 @@ def steady_clock() -> Clock:
 
 
 def declare(node: Node, name: str, default, description: str):
-    """Declare a node parameter with its description (unit in brackets) and return its value."""
+    """Declare a node parameter with its description (unit in brackets) and return its value.
+
+    Read-only: the nodes read these once, when they are built, so a change at run time
+    (``ros2 param set``) would say "successful" and do nothing; it is refused instead.
+    """
     return node.declare_parameter(name, default, ParameterDescriptor(
-        name=name, description=description)).value
+        name=name, description=description, read_only=True)).value
 
 
 def declare_observers(node: Node) -> int:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import sys
 
-from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.node import Node
@@ -82,7 +82,9 @@ class FaultManager(Node):
     def __init__(self, *, context: Context | None = None, node_name: str = itf.NODE_FAULTS,
                  parameter_overrides: list[Parameter] | None = None) -> None:
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
-        scenario = self.declare_parameter('scenario_file', '').value
+        scenario = self.declare_parameter('scenario_file', '', ParameterDescriptor(
+            description='fault scenario YAML loaded at start ("" = none; later ones: the load '
+                        'service)', read_only=True)).value
         self.limits = DEFAULT_LIMITS
         self.schedule = Schedule()
         if scenario:
@@ -200,8 +202,6 @@ class FaultManager(Node):
                 raise FaultError(name or '(unnamed)', f'unknown field (known: '
                                  f'{", ".join(FIELDS)}, {START_IN}, aux.<name>, or "fault")')
             origin[name] = i
-        if fields.get('duration_s') == -1.0:
-            fields['duration_s'] = None     # ros2 CLI friendly "permanent"
         return fields
 
     def _inject(self, request, response):

@@ -88,12 +88,14 @@ class PlayNode(Node):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         self.rate = self.declare_parameter('rate', float(rate), ParameterDescriptor(
             description='playback speed factor [-]: 1.0 real time, 0 as fast as possible',
+            read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e4)])).value
         self.observers = declare_observers(self)
         self.wait_for = set(self.declare_parameter('wait_for', Parameter.Type.STRING_ARRAY,
                                                    ParameterDescriptor(
                                                        description='nodes that must announce '
-                                                       '/joint/ready first')).value or [])
+                                                       '/joint/ready first',
+                                                       read_only=True)).value or [])
         self.pubs = {t: self.create_publisher(itf.msg_class(ty), t, itf.TOPIC_QOS.get(
             t, itf.QOS_STREAM)) for t, ty in types.items()}
         self.counts = {t: 0 for t in types}
