@@ -766,8 +766,9 @@ def _usage(prog: str, components: Sequence[Component]) -> str:
     lines = [f'usage: {prog} [--ros-args [--params-file FILE] [-p NAME:=VALUE] '
              '[-r FROM:=TO] ...]', '']
     for comp in components:
-        doc = (sys.modules.get(getattr(comp.make_node, '__module__', '')) or comp).__doc__ or ''
-        lines.append(doc.strip().split('\n\n')[0] if doc.strip() else comp.prog)
+        module = sys.modules.get(getattr(comp.make_node, '__module__', ''))
+        doc = ((module.__doc__ if module is not None else '') or '').strip()
+        lines.append(doc.split('\n\n')[0] if doc else comp.prog)
         lines.append('')
     lines.append('A ROS 2 node: its parameters, with types, units and which are read-only, are '
                  'listed by `ros2 param describe <node> <name>` while it runs, and in its '
