@@ -71,7 +71,8 @@ def _grouping(g: str, args, tmp: Path) -> tuple:
     print(f'[lockstep, {g}, no recorder] {chain.factor:.2f} sim s per '
           'wall s (with the FDI and the fault service)')
     print_budget(f'lockstep, {g}, no recorder', chain)
-    rt, inj = _realtime_with_injections(g, args, tmp)
+    rt, inj = run_with_injections(args.realtime_duration, 'realtime', tmp / f'realtime_{g}',
+                                  args.domain_id, g, args.injections)
     periods = int(round(rt.sim_s * 1000))
     hit = 1.0 - rt.misses / periods if periods else float('nan')
     lat = rt.fdi_latency or {'p50_ms': float('nan'), 'p99_ms': float('nan'),
@@ -87,12 +88,6 @@ def _grouping(g: str, args, tmp: Path) -> tuple:
     return (g, ls.factor, chain.factor, 100 * hit,
             lat['p50_ms'], lat['p99_ms'], sum(ls.cpu_s.values()) / ls.sim_s,
             _injection_cell(inj))
-
-
-def _realtime_with_injections(g: str, args, tmp: Path):
-    """The real-time run, with ``args.injections`` faults injected by service meanwhile."""
-    return run_with_injections(args.realtime_duration, 'realtime', tmp / f'realtime_{g}',
-                               args.domain_id, g, args.injections)
 
 
 def run_with_injections(duration_s: float, mode: str, bag: Path | None, domain_id: int | None,

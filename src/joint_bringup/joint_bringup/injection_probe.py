@@ -64,7 +64,7 @@ class InjectionProbe:
         self._lock = threading.Lock()
         #: while armed: (perf_counter, plant time [s]) of every flags message with a model flag
         self.flag_events: list[tuple[float, float]] = []
-        self.schedule_text = ''                   # the newest fault schedule (YAML)
+        self.starts: dict[str, float] = {}       # fault id -> start [s] in the newest schedule
         self.last_flag_t = -1.0                   # plant time of the newest model flag [s]
         self.newest_t = -1.0                      # plant time of the newest flags message [s]
         self.messages = 0
@@ -98,29 +98,21 @@ class InjectionProbe:
                     self.flag_events.append((now, t))
 
     def _on_schedule(self, msg) -> None:
+        """The latched schedule, parsed once per revision: each fault's start."""
+        from joint_faults.catalogue import FaultError
+        from joint_faults.schedule import Schedule
+        try:
+            starts = {f.id: f.start_s for f in Schedule.from_yaml(msg.data).faults}
+        except FaultError:
+            return
         with self._lock:
-            self.schedule_text = msg.data
+            self.starts = starts
 
     def _start_of(self, fault_id: str) -> float | None:
         """The start of ``fault_id`` once its schedule arrived (within 1 s), else None."""
-        end = time.perf_counter() + 1.0
-        while time.perf_counter() < end:
-            start = self._start_s(fault_id)
-            if start is not None:
-                return start
-            time.sleep(0.001)
-        return None
-
-    def _start_s(self, fault_id: str) -> float | None:
-        """The start [s, plant time] the fault service gave ``fault_id`` (None: not seen)."""
-        from joint_faults.schedule import Schedule
+        self._wait(lambda: fault_id in self.starts, 1.0)
         with self._lock:
-            text = self.schedule_text
-        try:
-            specs = Schedule.from_yaml(text).faults if text else ()
-        except ValueError:
-            return None
-        return next((f.start_s for f in specs if f.id == fault_id), None)
+            return self.starts.get(fault_id)
 
     def _call(self, client, request, timeout_s: float = 5.0):
         if not client.wait_for_service(timeout_sec=timeout_s):
