@@ -17,7 +17,7 @@ from rosbags.highlevel import AnyReader
 from joint_bringup.launcher import run_graph
 from joint_fdi.core.params import load_fdi_params
 from joint_fdi.core.recording import COMM_EVENTS
-from joint_fdi.core.signals import RESIDUAL_INDEX, RESIDUALS, labelled_name
+from joint_fdi.core.signals import RESIDUAL_INDEX, RESIDUAL_NAMES, RESIDUALS, labelled_name
 from joint_fdi.core.thresholds import TRACE_RESIDUALS, Thresholds
 from joint_fdi.online.live_pipeline import LiveFdi, MalformedMessage
 from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
@@ -137,14 +137,22 @@ def test_offline_replay_equals_online(graph_run):
     assert_array_equal(np.stack([o.residuals for o in outs]), np.stack([r[1] for r in recorded]))
     assert_array_equal(np.stack([o.flags for o in outs]), np.stack([r[3] for r in recorded]))
     assert np.isfinite(recorded[-1][1]).sum() > len(RESIDUALS) // 2
-    verdicts = [itf.fdi_verdict_values(m)[1] for t, m in msgs if t == itf.TOPIC_FDI_VERDICT]
-    changes = [o.verdict for o in outs if o.verdict_changed]
-    assert verdicts == changes
+    history = [itf.fdi_verdict_values(m) for t, m in msgs
+               if t == itf.TOPIC_FDI_VERDICT_HISTORY]
+    changes = [o for o in outs if o.verdict_changed]
+    assert [h[1] for h in history] == [o.verdict for o in changes]
+    assert [h[2] for h in history] == [[RESIDUAL_NAMES[i] for i in o.flags.nonzero()[0]]
+                                       for o in changes]
     import yaml
     for t, m in msgs:
-        if t == itf.TOPIC_FDI_VERDICT:
+        if t == itf.TOPIC_FDI_VERDICT_HISTORY:
             d = yaml.safe_load(m.data)
             assert d['suspects'] == [s for s in d['suspect'].split('|') if s]
+    # the state topic: one short line per change, the newest = the last change
+    states = [m.data for t, m in msgs if t == itf.TOPIC_FDI_VERDICT]
+    assert states and all('\n' not in s and len(s) < 128 for s in states)
+    last = itf.fdi_verdict_values(itf.String(data=states[-1]))
+    assert last == (history[-1][0], history[-1][1], len(history[-1][2]))
 
 
 def test_replay_command_equals_online(graph_run, tmp_path):
@@ -281,7 +289,8 @@ def _play_into_fdi(bag: Path, out: Path, expected: int) -> tuple[int, int, str, 
     got: list = []
     node.create_subscription(itf.JointState, itf.TOPIC_FDI_RESIDUALS, got.append,
                              itf.recorder_qos(itf.TOPIC_FDI_RESIDUALS))
-    others = (itf.TOPIC_FDI_FLAGS, itf.TOPIC_FDI_VERDICT, itf.TOPIC_DIAGNOSTICS,
+    others = (itf.TOPIC_FDI_FLAGS, itf.TOPIC_FDI_VERDICT, itf.TOPIC_FDI_VERDICT_HISTORY,
+              itf.TOPIC_DIAGNOSTICS,
               *itf.FDI_DIAGNOSTIC_TOPICS)
     for t in others:            # the FDI (observers:=1) waits for a reader on each output
         node.create_subscription(itf.msg_class(itf.TOPIC_TYPES[t]), t, lambda _: None,

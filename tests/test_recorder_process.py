@@ -18,6 +18,7 @@ import sys
 import textwrap
 import time
 
+from mcap.reader import make_reader
 import pytest
 import yaml
 
@@ -179,11 +180,19 @@ def _check_lossless(bag_path: Path, out: str, count: int) -> None:
     for topic in TOPICS:
         assert info.topics[topic][0] == itf.TOPIC_TYPES[topic]
     stamps = {t: [] for t in TOPICS}
-    for topic, _, msg in bag.read_messages(bag_path, TOPICS):
+    for topic, log_ns, msg in bag.read_messages(bag_path, TOPICS):
         assert msg.__msgtype__ == itf.TOPIC_TYPES[topic]
         stamp = msg.clock if topic == itf.TOPIC_CLOCK else msg.header.stamp
         stamps[topic].append(stamp.sec * 10**9 + stamp.nanosec)
+        if stamps[topic][-1]:                       # log time = sample time (0: unset stamp)
+            assert log_ns == stamps[topic][-1], (topic, log_ns, stamps[topic][-1])
     assert all(stamps[t] == list(range(count)) for t in TOPICS)       # each sample, in order
+    with bag.mcap_file(bag_path).open('rb') as f:   # zstd; publish time = log time; sequence
+        reader = make_reader(f)
+        assert {c.compression for c in reader.get_summary().chunk_indexes} <= {'zstd', ''}
+        assert 'zstd' in {c.compression for c in reader.get_summary().chunk_indexes}
+        seqs = [m.sequence for _s, _c, m in reader.iter_messages() if m.publish_time == m.log_time]
+    assert len(seqs) == info.message_count and len(set(seqs)) == len(seqs)
     summary = yaml.safe_load((bag_path / 'record_summary.yaml').read_text())
     assert {t: summary['topics'][t] for t in expected} == expected
     assert summary['duration_s'] == pytest.approx(info.duration_s)
@@ -200,6 +209,13 @@ def test_sigint_records_every_message(procs: Procs, tmp_path: Path) -> None:
 def test_sigterm_records_every_message(procs: Procs, tmp_path: Path) -> None:
     bag_path, out, _ = _record(procs, tmp_path, signal.SIGTERM, 1000)
     _check_lossless(bag_path, out, 1000)
+
+
+def test_bad_compression_is_refused_with_the_reason(procs: Procs, tmp_path: Path) -> None:
+    proc = procs.start(*_recorder_cmd(tmp_path / 'c', '-p', 'compression:=lz5'))
+    _, err = proc.communicate(timeout=START_TIMEOUT_S)
+    assert proc.returncode == 2 and "compression must be one of zstd, none, got 'lz5'" in err
+    assert 'Traceback' not in err and not (tmp_path / 'c').exists()
 
 
 def test_refuses_a_non_empty_bag_folder(procs: Procs, tmp_path: Path) -> None:

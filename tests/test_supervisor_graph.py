@@ -63,13 +63,16 @@ def test_graph_with_supervisor_runs_lossless(graph_run):
                                        'plant': 0}
     assert summary.killed == [] and summary.lost == {} and summary.misses == 0
     assert summary.published[itf.TOPIC_FDI_ACTION] >= 2        # the initial none + tolerate
+    assert summary.published[itf.TOPIC_FDI_ACTION_HISTORY] == \
+        summary.published[itf.TOPIC_FDI_ACTION]
     assert summary.published[itf.TOPIC_COMMAND] == int(DURATION * 1000)
 
 
 def test_motor_encoder_fault_switches_the_controller_to_the_estimate(graph_run):
     summary, bag, _ = graph_run
-    msgs = _bag_messages(bag, {itf.TOPIC_FDI_ACTION, itf.TOPIC_DIAGNOSTICS})
-    actions = [itf.fdi_action_values(m) for t, m in msgs if t == itf.TOPIC_FDI_ACTION]
+    msgs = _bag_messages(bag, {itf.TOPIC_FDI_ACTION_HISTORY, itf.TOPIC_DIAGNOSTICS})
+    actions = [itf.fdi_action_values(m) for t, m in msgs
+               if t == itf.TOPIC_FDI_ACTION_HISTORY]
     assert actions[0][1] == 'none'
     tol = [a for a in actions if a[1] == 'tolerate_motor_encoder']
     assert tol, actions

@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 import threading
 import time
 
+from joint_bringup.graph_probe import GraphProbe
 from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import StreamExecutor, stream_subscription
+from joint_msgs_py.node_tools import stream_subscription
 
 #: the fault injected (the README's example)
 FAULT = '{kind: sensor_offset, target: q, magnitude: 0.02}'
@@ -43,20 +44,13 @@ class InjectionResult:
     error: str = ''
 
 
-class InjectionProbe:
+class InjectionProbe(GraphProbe):
     """Inject faults into the graph of ``domain_id`` and time the FDI's flags."""
 
     def __init__(self, domain_id: int) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.node import Node
         from rcl_interfaces.srv import SetParameters
         from std_srvs.srv import Trigger
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node('joint_injection_probe', context=self.context,
-                         start_parameter_services=False, enable_rosout=False)
+        super().__init__(domain_id, 'joint_injection_probe')
         self.inject_cli = self.node.create_client(SetParameters, itf.SERVICE_FAULT_INJECT)
         self.clear_cli = self.node.create_client(Trigger, itf.SERVICE_FAULT_CLEAR)
         self._srv = (SetParameters, Trigger)
@@ -73,16 +67,8 @@ class InjectionProbe:
                             itf.TOPIC_FDI_FLAGS, self._on_flags,
                             itf.recorder_qos(itf.TOPIC_FDI_FLAGS))
         self.node.create_subscription(itf.String, itf.TOPIC_FAULTS, self._on_schedule,
-                                      itf.QOS_FAULTS)
-        self.executor = StreamExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set() and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
+                                      itf.QOS_LATCHED)
+        self.start()
 
     def _on_flags(self, data: bytes) -> None:
         now = time.perf_counter()
@@ -179,10 +165,3 @@ class InjectionProbe:
                 self._armed = False
             self._call(self.clear_cli, trigger.Request())
         return out
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)

@@ -25,6 +25,7 @@ from joint_msgs_py.names import (
     NODE_CONTROLLER, NODE_FAULTS, NODE_FDI, NODE_SENSORS, NODE_SUPERVISOR, TOPIC_FDI_FLAGS,
 )
 from joint_msgs_py.bag import new_bag_path
+from joint_msgs_py.bag.writer import COMPRESSIONS
 from joint_msgs_py.interface import use_fastdds_profiles
 from joint_sim.params import ParameterError, default_params_path, load_params
 
@@ -44,6 +45,8 @@ DEFAULT_GROUPING = 'loop'
 #: real time: the recorder beside the loop, so that the FDI has a core of its own and keeps
 #: up (graph_benchmark: FDI latency p99 of tens of ms instead of tens of seconds behind)
 REALTIME_GROUPING = 'loop_recorder'
+#: the recorder's chunk compressions (its ``compression`` parameter)
+BAG_COMPRESSIONS = tuple(COMPRESSIONS)
 _COUNT = re.compile(r'^(published|recorded) (\S+) (\d+)$')
 _PLANT = re.compile(r'^plant: (.*)$')
 
@@ -177,8 +180,10 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
               scenario: str | Path | None = None, fdi: bool = True,
               reaction: bool = False, reactions_file: str | Path | None = None,
               spread_seed: int = -1, commissioning: str | Path | None = None,
-              grouping: str | None = None) -> RunSummary:
+              grouping: str | None = None, bag_compression: str = 'zstd') -> RunSummary:
     """Run the graph once; ``bag=None`` runs without the recorder.
+
+    ``bag_compression``: the recorder's chunk compression (``zstd`` or ``none``).
 
     ``grouping`` (:data:`GROUPINGS`): which nodes share a process (``separate``: each its own;
     default :data:`DEFAULT_GROUPING` in lock-step, :data:`REALTIME_GROUPING` in real time).
@@ -204,6 +209,9 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
         raise LaunchError(f'grouping must be one of {", ".join(GROUPINGS)}, got {grouping!r}')
     pfile = str(params_file or default_params_path())
     load_params(pfile)                          # fail early with the field name
+    if bag_compression not in BAG_COMPRESSIONS:
+        raise LaunchError(f'bag_compression must be one of {", ".join(BAG_COMPRESSIONS)}, got '
+                          f'{bag_compression!r}')
     bag_path = Path(bag) if bag is not None else None
     if bag_path is not None and bag_path.exists() and any(bag_path.iterdir()):
         raise LaunchError(f'bag folder {bag_path} exists and is not empty')
@@ -222,7 +230,7 @@ def run_graph(duration_s: float, mode: str = 'lockstep', params_file: str | None
     graph = Graph(duration_s, mode, pfile, bag_path, clock_every, faults, scenario, fdi,
                   reaction, reactions_file, spread_seed,
                   str(Path(commissioning).resolve()) if commissioning is not None else '',
-                  grouping)
+                  grouping, bag_compression)
     env = _environment(domain_id)
     limit = timeout_s if timeout_s is not None else \
         (60.0 + duration_s * (30.0 if mode == 'lockstep' else 1.5))
@@ -292,6 +300,7 @@ class Graph:
     spread_seed: int = -1
     commissioning: str = ''
     grouping: str = 'separate'
+    bag_compression: str = 'zstd'
 
     def commands(self) -> list[tuple[str, list[str]]]:
         """``(name, argv)`` of every process in start order; the plant's is the last one.
@@ -319,7 +328,8 @@ class Graph:
         if self.bag is not None:
             out.append(('recorder', _script('recorder') + [
                 '--ros-args', '-p', f'bag_path:={self.bag}', '-p',
-                f'params_file:={self.params_file}']))
+                f'params_file:={self.params_file}', '-p',
+                f'compression:={self.bag_compression}']))
         if self.fdi:
             # its times come from the message stamps (no /clock); its own parameter files
             out.append(('fdi', _script('fdi') + ['--ros-args', *observers] + (
@@ -502,6 +512,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--params', help='ROS 2 parameter YAML (default: the reference joint)')
     ap.add_argument('--bag', help='bag folder (default: bags/<date>_<time>_<mode>)')
     ap.add_argument('--no-record', action='store_true', help='run without the recorder')
+    ap.add_argument('--bag-compression', choices=BAG_COMPRESSIONS, default='zstd',
+                    help='chunk compression of the bag (default zstd, about 4x smaller)')
     ap.add_argument('--no-plots', action='store_true', help='do not write the figures')
     ap.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: 100 + pid %% 100)')
     ap.add_argument('--clock-every', type=int, default=1,
@@ -532,7 +544,7 @@ def main(argv: list[str] | None = None) -> int:
                             scenario=args.scenario, fdi=not args.no_fdi,
                             reaction=args.reaction == 'on', reactions_file=args.reactions,
                             spread_seed=args.spread_seed, commissioning=args.commissioning,
-                            grouping=args.grouping)
+                            grouping=args.grouping, bag_compression=args.bag_compression)
     except (LaunchError, ParameterError) as err:
         print(f'run_graph: {err}', file=sys.stderr)
         return 1

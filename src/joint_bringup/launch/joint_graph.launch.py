@@ -47,7 +47,8 @@ def generate_launch_description():
     separate = IfCondition(PythonExpression(["'", grouping, "' == 'separate'"]))
     recorder_alone = IfCondition(PythonExpression(["'", record, "' == 'true' and '", grouping,
                                                    "' != 'loop_recorder'"]))
-    recorder_params = {'bag_path': LaunchConfiguration('bag'), 'params_file': params_file}
+    recorder_params = {'bag_path': LaunchConfiguration('bag'), 'params_file': params_file,
+                       'compression': LaunchConfiguration('bag_compression')}
     common = [params_file, {'observers': observers}]
     # with the reaction the plant is paced by the FDI (lock-step: the action's plant time must
     # not depend on the machine's load); a string even when empty ('' = no pacing)
@@ -106,6 +107,8 @@ def generate_launch_description():
         DeclareLaunchArgument('bag', default_value=str(new_bag_path('launch')),
                               description='bag folder (default: bags/<date>_<time>_<pid>_'
                               'launch)'),
+        DeclareLaunchArgument('bag_compression', default_value='zstd',
+                              description="chunk compression of the bag: 'zstd' or 'none'"),
         DeclareLaunchArgument('scenario_file', default_value='',
                               description='fault scenario YAML ("" = none)'),
         DeclareLaunchArgument('reaction', default_value='false',

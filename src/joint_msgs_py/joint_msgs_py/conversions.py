@@ -375,12 +375,31 @@ def fdi_verdict_msg(t_ns: int, suspect: str, flagged: Sequence[str],
                                       sort_keys=False))
 
 
-def fdi_verdict_values(msg: String) -> tuple[int, str, list]:
-    """``(stamp_ns, suspect, flagged)`` of a verdict message."""
+def fdi_verdict_state_msg(t_ns: int, suspect: str, n_flagged: int) -> String:
+    """The verdict now (the latched state topic): one short YAML flow line.
+
+    ``{stamp_ns: ..., suspect: ..., flagged: <count>}``: what ``ros2 topic echo --once`` shows
+    without ``--full-length`` (its limit is 128 characters); the ranked suspects and the
+    flagged residuals are on the history topic (:func:`fdi_verdict_msg`).
+    """
+    import yaml
+    return String(data=yaml.safe_dump(
+        {'stamp_ns': int(t_ns), 'suspect': suspect, 'flagged': int(n_flagged)},
+        default_flow_style=True, sort_keys=False, width=1 << 16).strip())
+
+
+def fdi_verdict_values(msg: String) -> tuple[int, str, list | int]:
+    """``(stamp_ns, suspect, flagged)`` of a verdict message (history or state).
+
+    ``flagged`` is the list of flagged residuals of a history message and their count in a
+    state message.
+    """
     import yaml
     try:
         d = yaml.safe_load(msg.data)
-        return int(d['stamp_ns']), str(d['suspect'] or ''), list(d['flagged'] or [])
+        flagged = d['flagged']
+        flagged = int(flagged) if isinstance(flagged, int) else list(flagged or [])
+        return int(d['stamp_ns']), str(d['suspect'] or ''), flagged
     except (yaml.YAMLError, KeyError, TypeError, ValueError) as err:
         raise InterfaceError(f'not an FDI verdict: {msg.data[:80]!r}') from err
 

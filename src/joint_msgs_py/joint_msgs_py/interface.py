@@ -22,8 +22,9 @@ from joint_msgs_py.conversions import (
     InterfaceError, bus_voltage_msg, cdr_stamp_ns, clock_msg, command_drive_enabled, command_msg,
     command_off_msg,
     command_reference, command_value, diagnostics_msg, duty_trace_values, fdi_action_msg,
-    fdi_action_values, fdi_residuals_msg, fdi_residuals_values, fdi_verdict_msg, fdi_verdict_values,
-    fill_joint_state, fill_sensor_msg, frame_counts, frame_msg, joint_state_fields, joint_state_msg,
+    fdi_action_values, fdi_residuals_msg, fdi_residuals_values, fdi_verdict_msg,
+    fdi_verdict_state_msg, fdi_verdict_values, fill_joint_state, fill_sensor_msg, frame_counts,
+    frame_msg, joint_state_fields, joint_state_msg,
     msg_class, named_vector_msg, named_vector_values, parameters_msg, restamp, sensor_msgs_of,
     sensor_values, set_duty_trace, stamp_ns, status_msg, time_msg, vector3_msg, vector3_values,
 )
@@ -33,9 +34,11 @@ from joint_msgs_py.names import (
     JOINT_MOTOR, NODE_CONTROLLER, NODE_FAULTS, NODE_FDI, NODE_PLANT, NODE_PLAY, NODE_RECORDER,
     NODE_SENSORS, NODE_SUPERVISOR, NS_PER_S, QOS_RECORDER_DEPTH, SENSOR_TOPIC_NAMES, SENSOR_TOPICS,
     SERVICE_FAULT_CLEAR, SERVICE_FAULT_INJECT, SERVICE_FAULT_LIST, SERVICE_FAULT_LOAD,
-    SERVICE_FAULT_REMOVE, STREAM_DEPTH, TOPIC_BUS_VOLTAGE, TOPIC_CLOCK, TOPIC_COMMAND,
-    TOPIC_DIAGNOSTICS, TOPIC_DRIVE_STATE, TOPIC_FAULTS, TOPIC_FDI_ACTION, TOPIC_FDI_DIAGNOSTICS,
-    TOPIC_FDI_FLAGS, TOPIC_FDI_RESIDUALS, TOPIC_FDI_VERDICT, TOPIC_JOINT_TORQUE,
+    SERVICE_FAULT_REMOVE, STATE_HISTORY, STREAM_DEPTH, TOPIC_BUS_VOLTAGE, TOPIC_CLOCK,
+    TOPIC_COMMAND,
+    TOPIC_DIAGNOSTICS, TOPIC_DRIVE_STATE, TOPIC_FAULTS, TOPIC_FAULTS_HISTORY, TOPIC_FDI_ACTION,
+    TOPIC_FDI_ACTION_HISTORY, TOPIC_FDI_DIAGNOSTICS, TOPIC_FDI_FLAGS, TOPIC_FDI_RESIDUALS,
+    TOPIC_FDI_VERDICT, TOPIC_FDI_VERDICT_HISTORY, TOPIC_JOINT_TORQUE,
     TOPIC_LINE_CURRENTS, TOPIC_LINK_ENCODER, TOPIC_MOTOR_ENCODER, TOPIC_PLANT_STATUS, TOPIC_READY,
     TOPIC_RUN_PARAMETERS, TOPIC_SENSOR_FRAME, TOPIC_TRUE_SIGNALS, TOPIC_TYPES,
 )
@@ -77,26 +80,29 @@ def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
 QOS_STREAM = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
 #: commands of the controller
 QOS_COMMAND = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
-#: latched state: late joiners get the last value (run parameters, fault sets)
+#: latched state: late joiners get the last value (run parameters, the fault schedule, the
+#: verdict, the action: the state topics of names.STATE_HISTORY)
 QOS_LATCHED = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 #: a reader of /joint/ready: every node of the graph announces itself there, repeatedly, and a
 #: KEEP_LAST history is shared by all writers of the topic (one instance: String has no key),
 #: so with depth 1 one node's announcement can always overwrite another's before the reader
 #: takes it (seen with the whole graph in one executor); the depth keeps every node's
 QOS_READY_READER = _reliable(64, DurabilityPolicy.TRANSIENT_LOCAL)
-#: the fault schedule: latched with its history, so a late joiner (the recorder) gets every
-#: change made before it matched, not only the last one
-QOS_FAULTS = _reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
+#: the history topic of a latched state (names.STATE_HISTORY): latched with HISTORY_DEPTH
+#: changes, so a reader gets every change, also one made before it matched; a reliable
+#: KEEP_LAST writer of depth 1 could drop a change that a slow reader has not acknowledged
+#: when the next one comes (a verdict can change at consecutive samples)
+HISTORY_DEPTH = 1000
+QOS_HISTORY = _reliable(HISTORY_DEPTH, DurabilityPolicy.TRANSIENT_LOCAL)
 #: /clock as rclpy's time source expects it
 QOS_CLOCK = _reliable(STREAM_DEPTH, DurabilityPolicy.VOLATILE)
-#: the fault-management action: latched with its history (every change reaches a late joiner)
-QOS_FDI_ACTION = _reliable(100, DurabilityPolicy.TRANSIENT_LOCAL)
 
 #: the QoS every publisher of a topic offers
 TOPIC_QOS = {t: QOS_STREAM for t in TOPIC_TYPES}
 TOPIC_QOS.update({TOPIC_CLOCK: QOS_CLOCK, TOPIC_RUN_PARAMETERS: QOS_LATCHED,
-                  TOPIC_READY: QOS_LATCHED, TOPIC_FAULTS: QOS_FAULTS,
-                  TOPIC_COMMAND: QOS_COMMAND, TOPIC_FDI_ACTION: QOS_FDI_ACTION})
+                  TOPIC_READY: QOS_LATCHED, TOPIC_COMMAND: QOS_COMMAND})
+TOPIC_QOS.update({t: QOS_LATCHED for t in STATE_HISTORY})
+TOPIC_QOS.update({h: QOS_HISTORY for h in STATE_HISTORY.values()})
 
 
 def recorder_qos(topic: str) -> QoSProfile:
@@ -112,12 +118,14 @@ __all__ = ['ACTION_NONE', 'ACTION_SAFE_STOP', 'ACTION_TOLERATE_MOTOR_ENCODER', '
            'SENSOR_TOPIC_NAMES', 'SERVICE_FAULT_CLEAR', 'SERVICE_FAULT_INJECT',
            'SERVICE_FAULT_LIST', 'SERVICE_FAULT_LOAD', 'SERVICE_FAULT_REMOVE', 'STREAM_DEPTH',
            'TOPIC_BUS_VOLTAGE', 'TOPIC_CLOCK', 'TOPIC_COMMAND', 'TOPIC_DIAGNOSTICS',
-           'TOPIC_DRIVE_STATE', 'TOPIC_FAULTS', 'TOPIC_FDI_ACTION', 'TOPIC_FDI_DIAGNOSTICS',
-           'TOPIC_FDI_FLAGS', 'TOPIC_FDI_RESIDUALS', 'TOPIC_FDI_VERDICT', 'TOPIC_JOINT_TORQUE',
+           'TOPIC_DRIVE_STATE', 'TOPIC_FAULTS', 'TOPIC_FAULTS_HISTORY', 'TOPIC_FDI_ACTION',
+           'TOPIC_FDI_ACTION_HISTORY', 'TOPIC_FDI_DIAGNOSTICS', 'TOPIC_FDI_FLAGS',
+           'TOPIC_FDI_RESIDUALS', 'TOPIC_FDI_VERDICT', 'TOPIC_FDI_VERDICT_HISTORY',
+           'TOPIC_JOINT_TORQUE', 'STATE_HISTORY',
            'TOPIC_LINE_CURRENTS', 'TOPIC_LINK_ENCODER', 'TOPIC_MOTOR_ENCODER',
            'TOPIC_PLANT_STATUS', 'TOPIC_READY', 'TOPIC_RUN_PARAMETERS', 'TOPIC_SENSOR_FRAME',
-           'TOPIC_TRUE_SIGNALS', 'TOPIC_TYPES', 'QOS_CLOCK', 'QOS_COMMAND', 'QOS_FAULTS',
-           'QOS_FDI_ACTION', 'QOS_LATCHED', 'QOS_READY_READER', 'QOS_STREAM', 'TOPIC_QOS',
+           'TOPIC_TRUE_SIGNALS', 'TOPIC_TYPES', 'QOS_CLOCK', 'QOS_COMMAND', 'HISTORY_DEPTH',
+           'QOS_HISTORY', 'QOS_LATCHED', 'QOS_READY_READER', 'QOS_STREAM', 'TOPIC_QOS',
            'recorder_qos', 'FASTDDS_PROFILES', 'FASTDDS_PROFILE_VARIABLES',
            'use_fastdds_profiles',
            'InterfaceError', 'msg_class', 'time_msg', 'stamp_ns', 'restamp', 'fill_joint_state',
@@ -127,6 +135,7 @@ __all__ = ['ACTION_NONE', 'ACTION_SAFE_STOP', 'ACTION_TOLERATE_MOTOR_ENCODER', '
            'command_reference', 'sensor_msgs_of', 'fill_sensor_msg', 'frame_msg', 'frame_bytes',
            'frame_counts',
            'sensor_values', 'status_msg', 'fdi_residuals_msg', 'fdi_residuals_values',
-           'fdi_verdict_msg', 'fdi_verdict_values', 'diagnostics_msg', 'command_off_msg',
+           'fdi_verdict_msg', 'fdi_verdict_state_msg', 'fdi_verdict_values', 'diagnostics_msg',
+           'command_off_msg',
            'command_drive_enabled', 'fdi_action_msg', 'fdi_action_values', 'parameters_msg',
            'Clock', 'DiagnosticArray', 'Header', 'JointState', 'String']

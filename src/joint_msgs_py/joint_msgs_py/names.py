@@ -30,6 +30,8 @@ TOPIC_SENSOR_FRAME = '/joint/sensors/frame'          # std_msgs/Header
 TOPIC_COMMAND = '/joint/command'    # JointState motor: effort tau_m,des; link: q_d, dq_d, ddq_d
 # fault injection (joint_faults): the schedule of injected faults, the ground truth of a run
 TOPIC_FAULTS = '/joint/faults/active'                # std_msgs/String (YAML), latched
+#: every revision of the schedule (the ground truth of a run; see HISTORY_SUFFIX)
+TOPIC_FAULTS_HISTORY = TOPIC_FAULTS + '/history'
 SERVICE_FAULT_INJECT = '/joint/faults/inject'        # rcl_interfaces/srv/SetParameters
 SERVICE_FAULT_REMOVE = '/joint/faults/remove'        # rcl_interfaces/srv/SetParameters (id)
 SERVICE_FAULT_LOAD = '/joint/faults/load'            # rcl_interfaces/srv/SetParameters (path|yaml)
@@ -41,7 +43,10 @@ SERVICE_FAULT_LIST = '/joint/faults/list'            # std_srvs/srv/Trigger (YAM
 # velocity = threshold, effort = flag (1.0 / 0.0)
 TOPIC_FDI_RESIDUALS = '/joint/fdi/residuals'
 TOPIC_FDI_FLAGS = '/joint/fdi/flags'           # named vector: a flag per method + comm (1 / 0)
-TOPIC_FDI_VERDICT = '/joint/fdi/verdict'       # std_msgs/String YAML: stamp_ns, suspect, flagged
+# the verdict now: std_msgs/String, one short YAML line {stamp_ns, suspect, flagged: count};
+# every change with the ranked suspects and the flagged residuals on its history topic
+TOPIC_FDI_VERDICT = '/joint/fdi/verdict'
+TOPIC_FDI_VERDICT_HISTORY = TOPIC_FDI_VERDICT + '/history'
 TOPIC_FDI_DIAGNOSTICS = '/joint/fdi/diagnostics'  # prefix: /joint/fdi/diagnostics/<group>
 TOPIC_DIAGNOSTICS = '/diagnostics'             # diagnostic_msgs/DiagnosticArray (ROS standard)
 #: the FDI's diagnostic group of the communication (missing, late, malformed messages)
@@ -53,6 +58,14 @@ FDI_DIAGNOSTIC_TOPICS = tuple(f'{TOPIC_FDI_DIAGNOSTICS}/{g}' for g in FDI_DIAGNO
 # fault management (joint_fdi supervisor): the reaction to the verdict, which the controller
 # carries out; std_msgs/String YAML: stamp_ns, action, verdict, since_ns, safe-stop values
 TOPIC_FDI_ACTION = '/joint/fdi/action'
+TOPIC_FDI_ACTION_HISTORY = TOPIC_FDI_ACTION + '/history'
+#: latched state topics give the current state (depth 1: a late joiner, ``ros2 topic echo
+#: --once`` say, gets the state now); each has a history topic ``<topic>/history`` (latched
+#: with a deep history) with every change, for readers that need them all (the recorder, the
+#: supervisor, the evaluation)
+HISTORY_SUFFIX = '/history'
+STATE_HISTORY = {TOPIC_FAULTS: TOPIC_FAULTS_HISTORY, TOPIC_FDI_VERDICT: TOPIC_FDI_VERDICT_HISTORY,
+                 TOPIC_FDI_ACTION: TOPIC_FDI_ACTION_HISTORY}
 
 SENSOR_TOPICS = (TOPIC_MOTOR_ENCODER, TOPIC_LINK_ENCODER, TOPIC_JOINT_TORQUE,
                  TOPIC_LINE_CURRENTS, TOPIC_BUS_VOLTAGE)
@@ -82,6 +95,7 @@ TOPIC_TYPES = {
     **{t: 'diagnostic_msgs/msg/DiagnosticArray' for t in FDI_DIAGNOSTIC_TOPICS},
     TOPIC_FDI_ACTION: 'std_msgs/msg/String',
 }
+TOPIC_TYPES.update({h: TOPIC_TYPES[t] for t, h in STATE_HISTORY.items()})
 
 # ----------------------------------------------------------------------------- fault management
 #: the fault-management actions (joint_fdi.online.fault_management carries the policy,

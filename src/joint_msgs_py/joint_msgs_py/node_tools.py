@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 import gc
 import heapq
+import inspect
 import os
 import signal
 import sys
@@ -35,7 +36,9 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from joint_msgs_py.interface import QOS_LATCHED, TOPIC_READY, use_fastdds_profiles
+from joint_msgs_py.interface import (
+    QOS_HISTORY, QOS_LATCHED, STATE_HISTORY, TOPIC_READY, use_fastdds_profiles,
+)
 
 #: period of repeating the /joint/ready announcement until the run starts [s]
 REPEAT_S = 0.25
@@ -56,6 +59,17 @@ def declare(node: Node, name: str, default, description: str):
     """
     return node.declare_parameter(name, default, ParameterDescriptor(
         name=name, description=description, read_only=True)).value
+
+
+def state_publishers(node: Node, msg_type, topic: str):
+    """``(state, history)``: the publishers of the latched state ``topic`` and of its history.
+
+    The state topic (``QOS_LATCHED``, depth 1) gives a late joiner the state now; the history
+    topic (:data:`joint_msgs_py.names.STATE_HISTORY`, ``QOS_HISTORY``) every change.  Publish
+    each change on both, the history first.
+    """
+    return (node.create_publisher(msg_type, topic, QOS_LATCHED),
+            node.create_publisher(msg_type, STATE_HISTORY[topic], QOS_HISTORY))
 
 
 def declare_observers(node: Node) -> int:
@@ -147,6 +161,32 @@ def _call_timers(timers: list, ready: set) -> None:
         t.callback()
 
 
+def _serve_services(services: list, ready: set) -> bool:
+    """Answer the ready services' requests as the generic machinery would, without its round.
+
+    The parameter services (``ros2 param ...``) and the fault services: take the request, call
+    the callback, send the response -- about what a service call costs, where the generic round
+    rebuilds a wait set of every entity (~20 ms in a container of four nodes).  A coroutine
+    callback is left to the generic round: returns True when there is one.
+    """
+    generic = False
+    for srv in services:
+        if srv.handle.pointer not in ready:
+            continue
+        if inspect.iscoroutinefunction(srv.callback):
+            generic = True
+            continue
+        try:
+            with srv.handle:
+                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+        except InvalidHandle:
+            continue
+        if header is None:
+            continue
+        srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+    return generic
+
+
 #: how often a StreamExecutor serves the nodes' other entities (timers, services, parameters,
 #: plain subscriptions) while its streams keep it busy or it waits on them [s]; what must
 #: reach a node at once (commands, fault schedules, actions) is a stream
@@ -157,8 +197,11 @@ STREAM_BURST = 256
 POLL_SLICE = 16
 #: ... and a slice is taken only when the next deadline is at least this far [ns]
 SLICE_SLACK_NS = 300_000
-#: a round of the other entities waits until the next deadline is at least this far [ns]
+#: a round of the other entities waits until the next deadline is at least this far [ns] ...
 OTHERS_SLACK_NS = 600_000
+#: ... or until it has been held off this long (a loop that never has the slack would starve
+#: the parameter services: `ros2 param list` took 28 s on the real-time graph) [ns]
+OTHERS_STARVE_NS = 100_000_000
 #: set (to anything but "" or "0") in a node's environment: its StreamExecutor keeps the time
 #: budget (waiting, taking, publishing, computing, the other entities) and prints it at the end
 BUDGET_ENV = 'JOINT_GRAPH_BUDGET'
@@ -256,8 +299,11 @@ class StreamExecutor(SingleThreadedExecutor):
       ends at the earliest, so a periodic loop does not drift.  They run before the streams.
     - **Everything else** (timers, services, parameters, plain subscriptions): the generic
       SingleThreadedExecutor machinery, every ``OTHERS_PERIOD_S`` when a cheap non-blocking
-      wait on those entities finds one ready, and every ``REFRESH_NS`` regardless (at once, if
-      the executor has no streams and no deadlines).
+      wait on those entities finds one ready, and every ``GENERIC_NS`` regardless (at once, if
+      the executor has no streams and no deadlines) -- with ``OTHERS_SLACK_NS`` to spare
+      before the next deadline.  Services (parameters, faults) and timers are served straight
+      from the cheap wait, and also without that slack once it has been missing for
+      ``OTHERS_STARVE_NS``.
     - **Round ends** (:func:`add_round_end`): called after every round that took messages,
       so that a node can work on its batch once.
     - **Polled streams**: a node with a ``stream_period_s`` attribute > 0 (the recorder) has
@@ -271,6 +317,7 @@ class StreamExecutor(SingleThreadedExecutor):
         super().__init__(context=context)
         self._others_ns = int(others_period_s * 1e9)
         self._others_due = 0
+        self._others_ran = 0
         self._streams: list = []
         self._deadlines: list[tuple[int, int, Callable]] = []
         self._round_end: list[tuple[Node, Callable[[], None]]] = []
@@ -379,24 +426,13 @@ class StreamExecutor(SingleThreadedExecutor):
                 self._collect_if_due()
             super().spin_once(timeout_sec)
             return
-        if now >= self._others_due and self._slack(OTHERS_SLACK_NS):
-            budget = self.budget
-            t_others = time.perf_counter() if budget is not None else 0.0
-            if now >= self._refresh_due:
-                # the entity lists again (new timers, services), and the collector if due
-                self._refresh_due = now + REFRESH_NS
-                self._others_stale = True
-                self._collect_if_due()
-            if now >= self._generic_due:
-                # the generic round regardless (QoS events are not in the cheap check)
-                self._generic_due = now + GENERIC_NS
-                self._spin_others()
-            elif self._others_ready():
-                self._spin_others()
-            self._others_due = time.monotonic_ns() + self._others_ns
-            if budget is not None:
-                budget['others'] += time.perf_counter() - t_others
+        if now >= self._others_due:
+            self._serve_others(now)
         end = self._others_due
+        if end <= now:
+            # overdue for want of slack: the next chance is after the next deadline's work
+            # (waiting with no timeout until then would spin a core)
+            end = now + self._others_ns
         if self._deadlines:
             end = min(end, self._deadlines[0][0])
         if timeout_sec is not None and timeout_sec >= 0:
@@ -423,6 +459,34 @@ class StreamExecutor(SingleThreadedExecutor):
             limit = POLL_SLICE if self._deadlines else None
             n = self._take(polled, None, limit)
             self._poll_pending = limit is not None and n >= limit
+
+    def _serve_others(self, now: int) -> None:
+        """The other entities' round, when due: with slack, or held off too long."""
+        slack = self._slack(OTHERS_SLACK_NS)
+        if not slack and now - self._others_ran < OTHERS_STARVE_NS:
+            return
+        budget = self.budget
+        t_others = time.perf_counter() if budget is not None else 0.0
+        if not slack:
+            # held off too long (a loop without the slack): the services and timers only,
+            # answered directly (cheap); the generic round waits for slack
+            self._others_ready()
+        else:
+            if now >= self._refresh_due:
+                # the entity lists again (new timers, services), and the collector if due
+                self._refresh_due = now + REFRESH_NS
+                self._others_stale = True
+                self._collect_if_due()
+            if now >= self._generic_due:
+                # the generic round regardless (QoS events are not in the cheap check)
+                self._generic_due = now + GENERIC_NS
+                self._spin_others()
+            elif self._others_ready():
+                self._spin_others()
+        self._others_ran = now
+        self._others_due = time.monotonic_ns() + self._others_ns
+        if budget is not None:
+            budget['others'] += time.perf_counter() - t_others
 
     def _slack_for_poll(self, now: int) -> bool:
         """Slack for a slice of the polled streams, or a backlog older than two poll periods.
@@ -561,7 +625,9 @@ class StreamExecutor(SingleThreadedExecutor):
         ``REFRESH_NS``): the generic machinery, which rebuilds its wait set with every QoS
         event handler of every publisher, runs only when it has work, and every
         ``GENERIC_NS`` regardless.  (A QoS event alone -- an incompatible QoS, say -- waits for
-        that round; a timer created since the last refresh for the next refresh.)
+        that round; a timer created since the last refresh for the next refresh.)  Ready
+        services are answered here (:func:`_serve_services`), and ready timers called when
+        nothing else is ready (:func:`_call_timers`).
         """
         if self._others_stale:
             nodes = self.get_nodes()
@@ -592,8 +658,8 @@ class StreamExecutor(SingleThreadedExecutor):
             _add_entered(guards, ws.add_guard_condition, entered)
             with self._context.handle:
                 ws.wait(0)
-            ready = any(ws.get_ready_entities(kind) for kind in (
-                'subscription', 'service', 'client'))
+            ready = any(ws.get_ready_entities(kind) for kind in ('subscription', 'client'))
+            ready_services = set(ws.get_ready_entities('service'))
             ready_timers = set(ws.get_ready_entities('timer'))
             ready_guards = set(ws.get_ready_entities('guard_condition'))
         finally:
@@ -603,6 +669,8 @@ class StreamExecutor(SingleThreadedExecutor):
             if g.handle.pointer in ready_guards:
                 g._executor_triggered = True    # as the generic wait does: auto-taken
                 ready = True
+        if ready_services:
+            ready = _serve_services(services, ready_services) or ready
         if ready_timers and not ready:
             _call_timers(timers, ready_timers)
             return False

@@ -10,7 +10,8 @@ from std_msgs.msg import Header
 from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
 from joint_msgs_py.node_tools import (
-    POLL_SLICE, StreamExecutor, StreamGroup, add_deadline, add_round_end, stream_subscription,
+    OTHERS_SLACK_NS, POLL_SLICE, StreamExecutor, StreamGroup, add_deadline, add_round_end,
+    stream_subscription,
 )
 from joint_msgs_py.testing.ros import private_context, spin_until
 
@@ -200,3 +201,78 @@ def test_the_collector_runs_in_the_executor_while_automatic_collection_is_off(co
         gc.enable()
         ex.shutdown()
         node.destroy_node()
+
+
+def _busy_loop(node, ex, period_ns: int, busy_ns: int, calls: list) -> None:
+    """A deadline every ``period_ns`` that works ``busy_ns`` of it: never OTHERS_SLACK_NS left."""
+    t0 = time.monotonic_ns() + period_ns
+
+    def tick(now_ns):
+        calls.append(now_ns)
+        end = time.monotonic_ns() + busy_ns
+        while time.monotonic_ns() < end:
+            pass
+        return t0 + len(calls) * period_ns
+    assert add_deadline(node, tick, t0)
+
+
+def test_parameter_services_are_answered_beside_a_loop_without_slack(context):
+    """The `ros2 param list` of a real-time loop: answered although the slack never comes.
+
+    The loop's deadline callback leaves 0.4 ms of each 1 ms period, less than the
+    OTHERS_SLACK_NS a round of the other entities waits for; held off OTHERS_STARVE_NS, the
+    services are answered anyway, straight from the cheap wait (without the generic round).
+    """
+    from rcl_interfaces.srv import GetParameters, ListParameters
+    assert OTHERS_SLACK_NS > 400_000
+    node = Node('busy_loop', context=context, parameter_overrides=[])
+    node.declare_parameter('gain', 2.5)
+    ex = StreamExecutor(context=context)
+    ex.add_node(node)
+    calls = []
+    _busy_loop(node, ex, 1_000_000, 600_000, calls)
+    client_node = Node('param_client', context=context)
+    cex = SingleThreadedExecutor(context=context)
+    cex.add_node(client_node)
+    lister = client_node.create_client(ListParameters, '/busy_loop/list_parameters')
+    getter = client_node.create_client(GetParameters, '/busy_loop/get_parameters')
+    assert lister.wait_for_service(timeout_sec=5.0) and getter.wait_for_service(timeout_sec=5.0)
+    spin_until(ex, lambda: False, 0.2)      # the loop under way, its start's slack long gone
+    before = len(calls)
+    listed = lister.call_async(ListParameters.Request())
+    got = getter.call_async(GetParameters.Request(names=['gain']))
+
+    def answered():
+        cex.spin_once(timeout_sec=0)
+        return listed.done() and got.done()
+    assert spin_until(ex, answered, 10.0)
+    assert 'gain' in listed.result().result.names
+    assert got.result().values[0].double_value == 2.5
+    assert before > 100 and len(calls) > before     # the loop ran on beside the services
+    ex.shutdown()
+    cex.shutdown()
+    client_node.destroy_node()
+    node.destroy_node()
+
+
+def test_a_loop_without_slack_does_not_spin_between_its_deadlines(context):
+    """Other entities due but no slack: the executor waits for the next deadline.
+
+    Counted, not timed: about one spin_once call per deadline (the wait sleeps until it).  A
+    wait with no timeout came back at once and polled until the deadline: about four calls
+    per period here, more on a faster machine.
+    """
+    node = Node('no_spin', context=context)
+    ex = StreamExecutor(context=context)
+    ex.add_node(node)
+    calls = []
+    _busy_loop(node, ex, 2_000_000, 1_500_000, calls)
+    spins = 0
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+        spins += 1
+    assert len(calls) > 20
+    assert spins < 2 * len(calls), (spins, len(calls))
+    ex.shutdown()
+    node.destroy_node()

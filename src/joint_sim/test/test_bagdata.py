@@ -11,7 +11,7 @@ from rclpy.serialization import serialize_message
 import yaml
 
 from joint_msgs_py import interface as itf
-from joint_msgs_py.bag import BagWriter
+from joint_msgs_py.bag import BagWriter, mcap_file
 from joint_sim.bagdata import BagDataError, faults_from_bag, result_from_bag
 from joint_sim.controller import COMMAND_NAMES
 from joint_sim.params import load_params, to_dict
@@ -82,8 +82,8 @@ def test_bad_bags_raise_bag_data_errors(run, tmp_path) -> None:
         result_from_bag(tmp_path / 'nope')
     cut = tmp_path / 'cut'
     shutil.copytree(bag, cut)
-    data = (cut / 'run.mcap').read_bytes()
-    (cut / 'run.mcap').write_bytes(data[:len(data) // 2])
+    data = mcap_file(cut).read_bytes()
+    mcap_file(cut).write_bytes(data[:len(data) // 2])
     with pytest.raises(BagDataError, match='truncated MCAP.*bag_reindex'):
         result_from_bag(cut)
     with pytest.raises(BagDataError, match='truncated MCAP'):

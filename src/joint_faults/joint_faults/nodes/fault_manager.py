@@ -13,8 +13,9 @@ Services (common_interfaces types only, names in ``joint_msgs_py.interface``):
 - ``/joint/faults/clear`` and ``/joint/faults/list`` (std_srvs/srv/Trigger): ``list`` returns the
   schedule as YAML in ``message``.
 
-The schedule is published latched on ``/joint/faults/active`` after every change (the plant and
-sensor nodes apply it; the recorder stores it: the bag's ground truth).  Times are plant (sim)
+The schedule is published latched on ``/joint/faults/active`` after every change (depth 1: the
+schedule now, which the plant and sensor nodes apply) and on ``/joint/faults/active/history``
+(every revision; the recorder stores it: the bag's ground truth).  Times are plant (sim)
 time -- the newest /clock message, read only when a request comes (no per-period callback):
 ``start_s`` defaults to now; a start in the past is refused, so a run stays reproducible;
 ``start_in_s`` instead gives the start from now (what a call typed into a running graph wants).
@@ -40,7 +41,9 @@ from joint_faults.catalogue import (
 )
 from joint_faults.schedule import Schedule
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import Component, ReadyAnnouncer, declare_observers, run_many
+from joint_msgs_py.node_tools import (
+    Component, ReadyAnnouncer, declare_observers, run_many, state_publishers,
+)
 
 #: a start this far before "now" is still taken as "now" (one control period of slack)
 PAST_TOLERANCE_S = 1e-3
@@ -94,7 +97,8 @@ class FaultManager(Node):
                     check_limits(spec, self.limits)
             except FaultError as err:
                 raise FaultError('scenario_file', f'{scenario}: {err}') from None
-        self.pub = self.create_publisher(String, itf.TOPIC_FAULTS, itf.QOS_FAULTS)
+        # the schedule now (latched, depth 1) and every revision (its history topic)
+        self.pub, self.pub_history = state_publishers(self, String, itf.TOPIC_FAULTS)
         # /clock on a node no executor spins: depth 1, read only when a request needs "now";
         # deaf to the process's --ros-args, so that a launch's name= (-r __node:=...) does not
         # rename it to this node's name too (two nodes of one name in `ros2 node list`)
@@ -117,7 +121,8 @@ class FaultManager(Node):
         self.published = 0
         self._publish()
         # ready once the plant and the sensors (and the observers) get the schedule
-        self.ready = ReadyAnnouncer(self, [(self.pub, 2)], declare_observers(self))
+        self.ready = ReadyAnnouncer(self, [(self.pub, 2), (self.pub_history, 0)],
+                                    declare_observers(self))
 
     # ------------------------------------------------------------------ helpers
     def now_s(self) -> float:
@@ -132,7 +137,9 @@ class FaultManager(Node):
         return self._now_ns * 1e-9
 
     def _publish(self) -> None:
-        self.pub.publish(String(data=self.schedule.to_yaml()))
+        msg = String(data=self.schedule.to_yaml())
+        self.pub_history.publish(msg)
+        self.pub.publish(msg)
         self.published += 1
 
     def _on_params(self, msg: String) -> None:
@@ -317,7 +324,8 @@ class FaultManager(Node):
         """Print the figures and the published count (read by the launcher)."""
         print(f'fault_manager: {self.requests} requests, {self.refused} refused, '
               f'{len(self.schedule.faults)} fault(s) scheduled', flush=True)
-        print(f'published {itf.TOPIC_FAULTS} {self.published}', flush=True)
+        for topic in (itf.TOPIC_FAULTS, itf.TOPIC_FAULTS_HISTORY):
+            print(f'published {topic} {self.published}', flush=True)
 
 
 #: the node as a component (``joint_container fault_manager`` runs it beside others)

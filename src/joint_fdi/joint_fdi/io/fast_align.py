@@ -3,6 +3,13 @@
 :func:`align_sorted` gives what :class:`joint_fdi.core.alignment.Aligner` releases when the
 messages are pushed in stamp order (as :func:`joint_fdi.io.sources.read_source` does); the
 vectorized graph-bag path (:mod:`joint_fdi.io.fast_bag`) uses it.
+
+The end of a recording is not a communication loss: :func:`end_slot` finds where a recording
+ended (or was cut) -- the earliest last slot of the groups that ran into the last alignment
+window -- and both offline bag paths drop what lies after it, the partial samples the cut left,
+before the alignment (:func:`trim_to_end` for :mod:`joint_fdi.io.fast_bag`, the same rule in
+:func:`joint_fdi.io.sources.read_source` before it pushes to the Aligner).  A group whose
+messages stop earlier than that window before the end keeps its missing samples (a real loss).
 """
 from __future__ import annotations
 
@@ -14,7 +21,46 @@ import numpy as np
 from joint_fdi.core.recording import COMM_EVENTS, COMM_MISSING, COMM_NONFINITE, COMM_OK
 from joint_fdi.core.signals import G_SW, GROUP_INPUTS, GROUP_NAMES, N_GROUPS, N_IN
 
-__all__ = ['align_sorted']
+__all__ = ['align_sorted', 'end_slot', 'slot_of', 'trim_to_end']
+
+
+def slot_of(stamp_ns, period_ns: int):
+    """The sample slot ``k`` of a stamp (ns; an int or an int64 array): the nearest grid point."""
+    return (stamp_ns + period_ns // 2) // period_ns
+
+
+def end_slot(last_slots: Iterable[int], window: int) -> int | None:
+    """The last slot of a recording whose groups' last messages are in ``last_slots``.
+
+    The groups whose last slot is within ``window`` slots (the alignment window) of the newest
+    one ran to the end of the recording; it ends at the earliest of their last slots.  None if
+    there is no group.
+    """
+    last = [int(k) for k in last_slots]
+    if not last:
+        return None
+    newest = max(last)
+    return min(k for k in last if k >= newest - window)
+
+
+def trim_to_end(period_ns: int, window: int, expected: Iterable[int],
+                events: Iterable[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> list:
+    """``events`` (as :func:`align_sorted` takes them) without the messages after the end.
+
+    The end is :func:`end_slot` of the ``expected`` groups' last slots; other groups' events
+    pass unchanged (the alignment ignores them).
+    """
+    evs = [(int(g), np.asarray(s, np.int64), o, v) for g, s, o, v in events]
+    wanted = set(int(g) for g in expected)
+    end = end_slot([slot_of(s, period_ns).max() for g, s, _o, _v in evs
+                    if g in wanted and len(s)], window)
+    if end is None:
+        return evs
+    out = []
+    for g, s, o, v in evs:
+        keep = slot_of(s, period_ns) <= end
+        out.append((g, s[keep], np.asarray(o)[keep], np.asarray(v)[keep]))
+    return out
 
 
 @dataclass

@@ -21,6 +21,9 @@ does the same in numpy and gives a bit-identical :class:`joint_fdi.core.recordin
    other topic is decoded message by message (the normal path, per topic).
 3. **Alignment** (:func:`joint_fdi.io.fast_align.align_sorted`): on stamp-sorted input the
    Aligner reduces to a join by slot, computed with array operations (see its docstring).
+   Messages after the recording's end (a cut bag: :func:`joint_fdi.io.fast_align.end_slot`)
+   are left out first, as the normal path does: the end of a recording is not a
+   communication loss.
 
 Whenever something is not as expected (not a complete indexed MCAP, a CRC or index mismatch, a
 message that does not decode, a verification mismatch) :func:`read_graph_bag` returns ``None``
@@ -42,7 +45,7 @@ from joint_fdi.core.signals import (
     G_CMD, G_I, G_IQ, G_Q, G_SW, G_THM, G_TJ, G_UDC, GROUP_INPUTS, GROUP_NAMES,
 )
 from joint_fdi.io.cdr_layout import LayoutError, cdr_layout
-from joint_fdi.io.fast_align import align_sorted
+from joint_fdi.io.fast_align import align_sorted, trim_to_end
 from joint_fdi.online import topic_decoding as fdi_topics
 from joint_msgs_py import interface as itf
 from joint_msgs_py.bag import MESSAGE_DATA_OFFSET, BagError, BagReader, RawChunk
@@ -455,6 +458,8 @@ def _read(reader: BagReader, in_topics: list, groups: tuple, params: Any, keep_r
     events = _events(tops, ranks, decoder, malformed)
     probe = Aligner(period_s=params.processing.sample_period_s,
                     window_s=params.processing.align_window_s, expected=groups)
+    # the recording's end (a cut bag) is not a communication loss
+    events = trim_to_end(probe.period_ns, probe.window, probe.expected, events)
     out = align_sorted(probe.period_ns, probe.window, sorted(probe.expected), events)
     rec = Recording(t=out['t'], u=out['u'], valid=out['valid'], groups=groups, source=source,
                     comm=out['counts'], comm_code=out['code'],

@@ -10,6 +10,11 @@
   ``/joint/fdi/flags`` (one per sample: limits, estimation, observers, parity, communication),
   ``/joint/fdi/verdict`` (on change) and ``/diagnostics`` (every ``DIAG_PERIOD_S`` of recording
   time, with the levels of :mod:`joint_fdi.online.live_pipeline`).
+
+Every message's log time is its sample time, as the recorder writes it: the header stamp of a
+stamped input (:class:`joint_msgs_py.bag.SampleTimes`; an input without one keeps its recorded
+log time) and the sample's stamp for the FDI's outputs.  The messages are written in log-time
+order (ties: inputs first, in bag order), so the bag's chunks follow one another in time.
 """
 from __future__ import annotations
 
@@ -31,6 +36,7 @@ from joint_fdi.online.live_pipeline import (
 )
 from joint_fdi.online.topic_decoding import DRIVE_FIELDS
 from joint_msgs_py import interface as itf
+from joint_msgs_py.bag import SampleTimes
 
 #: the residuals' labels (name with unit) in the residual messages
 LABELS = tuple(labelled_name(r) for r in RESIDUALS)
@@ -122,21 +128,28 @@ def _input_messages(rec: Recording, j: int, t_ns: int) -> list:
 
 
 class _TopicWriter:
-    """Messages into an open bag, each topic added on its first message; counts them."""
+    """Messages for a bag, kept until :meth:`write_to` writes them in log-time order."""
 
-    def __init__(self, bag) -> None:
-        self.bag = bag
-        self.known: set = set()
-        self.written = 0
+    def __init__(self) -> None:
+        self.items: list[tuple[int, int, str, bytes, str | None]] = []
+
+    @property
+    def written(self) -> int:
+        return len(self.items)
 
     def put(self, topic: str, t_ns: int, raw: bytes, msgtype: str | None = None) -> None:
-        """Write one serialized message at log time ``t_ns`` (ns)."""
-        if topic not in self.known:
-            self.bag.add_topic(topic, msgtype or itf.TOPIC_TYPES[topic], itf.TOPIC_QOS[topic]
-                               if topic in itf.TOPIC_QOS else None)
-            self.known.add(topic)
-        self.bag.write(topic, t_ns, raw)
-        self.written += 1
+        """Keep one serialized message of log time ``t_ns`` (ns)."""
+        self.items.append((int(t_ns), len(self.items), topic, raw, msgtype))
+
+    def write_to(self, bag) -> None:
+        """Write every message in log-time order, each topic added on its first message."""
+        known: set = set()
+        for t_ns, _n, topic, raw, msgtype in sorted(self.items, key=lambda m: (m[0], m[1])):
+            if topic not in known:
+                bag.add_topic(topic, msgtype or itf.TOPIC_TYPES[topic], itf.TOPIC_QOS[topic]
+                              if topic in itf.TOPIC_QOS else None)
+                known.add(topic)
+            bag.write(topic, t_ns, raw)
 
 
 def method_flags(rec: Recording, out: FdiOutput) -> NDArray[np.float64]:
@@ -150,8 +163,12 @@ def method_flags(rec: Recording, out: FdiOutput) -> NDArray[np.float64]:
 def _write_inputs(w: _TopicWriter, data: SourceData, stamps: list[int], serialize) -> None:
     """A graph bag's messages unchanged; else the inputs as the graph's topics."""
     if data.kind == 'graph':
+        times, known = SampleTimes(), set()
         for m in data.raw:
-            w.put(m.topic, m.log_time_ns, m.raw, m.msgtype)
+            if m.topic not in known:
+                times.add_topic(m.topic, m.msgtype)
+                known.add(m.topic)
+            w.put(m.topic, times.log_time(m.topic, m.raw, m.log_time_ns), m.raw, m.msgtype)
         return
     for j, t_ns in enumerate(stamps):
         for topic, msg in _input_messages(data.recording, j, t_ns):
@@ -176,8 +193,11 @@ def _write_fdi(w: _TopicWriter, rec: Recording, out: FdiOutput, thr: NDArray[np.
         w.put(itf.TOPIC_FDI_FLAGS, t_ns, serialize(itf.restamp(flag_msg, t_ns)))
         if out.verdict[j] != prev_verdict:
             flagged = [RESIDUAL_NAMES[i] for i in np.flatnonzero(out.flags[j])]
-            w.put(itf.TOPIC_FDI_VERDICT, t_ns,
+            # as the node: every change on the history topic, the short state line beside it
+            w.put(itf.TOPIC_FDI_VERDICT_HISTORY, t_ns,
                   serialize(itf.fdi_verdict_msg(t_ns, out.verdict[j], flagged)))
+            w.put(itf.TOPIC_FDI_VERDICT, t_ns,
+                  serialize(itf.fdi_verdict_state_msg(t_ns, out.verdict[j], len(flagged))))
             prev_verdict = out.verdict[j]
         slot = t_ns // diag_ns
         if slot != prev_slot:
@@ -195,9 +215,10 @@ def write_output_bag(path: Path, data: SourceData, out: FdiOutput,
     rec = data.recording
     stamps = [int(s) for s in rec.extra['stamp_ns']]
     thr = np.asarray(thresholds.values, dtype=np.float64)
+    w = _TopicWriter()
+    _write_inputs(w, data, stamps, serialize_message)
+    if stamps:
+        _write_fdi(w, rec, out, thr, stamps, serialize_message)
     with BagWriter(path) as bag:
-        w = _TopicWriter(bag)
-        _write_inputs(w, data, stamps, serialize_message)
-        if stamps:
-            _write_fdi(w, rec, out, thr, stamps, serialize_message)
+        w.write_to(bag)
     return w.written

@@ -68,7 +68,7 @@ from joint_fdi.core.recording import COMM_MISSING, COMM_OK, Recording
 from joint_fdi.core.signals import GROUP_INPUTS, GROUP_NAMES, INPUT_NAMES
 from joint_fdi.io.csv_log import read_csv_columns
 from joint_fdi.io.errors import SourceError
-from joint_fdi.io.fast_align import align_sorted
+from joint_fdi.io.fast_align import align_sorted, end_slot, slot_of
 from joint_fdi.io.mapping import (
     VELOCITY_NAMES, ForeignDecoder, InputMap, SourceMapping, load_mapping,
 )
@@ -308,6 +308,7 @@ def _read_bag(path: Path, mapping: SourceMapping | None, params: FdiParams,
         pending, fit = _regrid(path, pending, period_s)
         timing = fit.timing
         col = _Collector(params, plan.groups, timing.period_s)
+    pending = _to_end(pending, col)
     for stamp, g, vals, topic, log_ns in pending:
         try:
             col.push(g, stamp, vals)
@@ -318,6 +319,23 @@ def _read_bag(path: Path, mapping: SourceMapping | None, params: FdiParams,
     if timing is None:
         timing = _graph_timing(rec, params)
     return SourceData(rec, plan.kind, raw, error, timing)
+
+
+def _to_end(pending: list, col: _Collector) -> list:
+    """``pending`` (stamp-sorted) without the messages after the recording's end.
+
+    The end of a recording (a cut bag) is not a communication loss: see
+    :func:`joint_fdi.io.fast_align.end_slot`, which :func:`align_sorted` applies too.
+    """
+    period, wanted = col.aligner.period_ns, {GROUP_NAMES.index(g) for g in col.groups}
+    last: dict[int, int] = {}
+    for stamp, g, _vals, _topic, _log in pending:
+        if g in wanted:
+            last[g] = max(last.get(g, stamp), stamp)
+    end = end_slot([slot_of(t, period) for t in last.values()], col.aligner.window)
+    if end is None:
+        return pending
+    return [item for item in pending if slot_of(item[0], period) <= end]
 
 
 def _fit(path: Path, t_s: np.ndarray, period_s: float | None, method: str) -> GridFit:

@@ -2,7 +2,8 @@
 
 Subscribes (deep, reliable) to the FDI input topics (``inputs``), runs
 :class:`joint_fdi.online.live_pipeline.LiveFdi` on every message and publishes, per released
-sample, the residual vector and the method flags, the verdict when it changes (latched) and,
+sample, the residual vector and the method flags, the verdict when it changes (latched: one
+short line on ``/joint/fdi/verdict``, the full change on ``/joint/fdi/verdict/history``) and,
 every 0.1 s of plant time and on every level change, the DiagnosticArrays of
 ``/joint/fdi/diagnostics/<group>`` and ``/diagnostics``. Dropped, late, duplicate and NaN
 messages are counted (communication diagnostics); a malformed message is logged (throttled),
@@ -46,7 +47,8 @@ from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
 from joint_msgs_py import codec
 from joint_msgs_py import interface as itf
 from joint_msgs_py.node_tools import (
-    Component, ReadyAnnouncer, add_round_end, declare_observers, run_many, stream_subscription,
+    Component, ReadyAnnouncer, add_round_end, declare_observers, run_many, state_publishers,
+    stream_subscription,
 )
 
 DRAIN_IDLE_S = 0.3      # at exit: stop taking messages after this long without one [s]
@@ -111,14 +113,16 @@ class FdiNode(Node):
         pub = self.create_publisher
         self.pub_res = pub(itf.JointState, itf.TOPIC_FDI_RESIDUALS, itf.QOS_STREAM)
         self.pub_flags = pub(itf.JointState, itf.TOPIC_FDI_FLAGS, itf.QOS_STREAM)
-        # latched with its history (as the fault schedule): a verdict that changes quickly must
-        # not overwrite changes a slow reader (the recorder) has not acknowledged yet
-        self.pub_verdict = pub(itf.String, itf.TOPIC_FDI_VERDICT, itf.QOS_FAULTS)
+        # the verdict now (latched, depth 1, one short line) and every change (its history
+        # topic: a verdict that changes quickly must not overwrite changes a slow reader, the
+        # recorder or the supervisor, has not acknowledged yet)
+        self.pub_verdict, self.pub_verdict_history = state_publishers(
+            self, itf.String, itf.TOPIC_FDI_VERDICT)
         self.pub_diag = {g: pub(itf.DiagnosticArray, f'{itf.TOPIC_FDI_DIAGNOSTICS}/{g}',
                                 itf.QOS_STREAM) for g in DIAGNOSTIC_GROUPS}
         self.pub_all = pub(itf.DiagnosticArray, itf.TOPIC_DIAGNOSTICS, itf.QOS_STREAM)
-        self.pubs = [self.pub_res, self.pub_flags, self.pub_verdict, *self.pub_diag.values(),
-                     self.pub_all]
+        self.pubs = [self.pub_res, self.pub_flags, self.pub_verdict, self.pub_verdict_history,
+                     *self.pub_diag.values(), self.pub_all]
         self.counts = {p.topic_name: 0 for p in self.pubs}
         # the per-sample outputs as CDR templates (joint_msgs_py.codec; the layouts of
         # fdi_residuals_msg and named_vector_msg)
@@ -197,8 +201,10 @@ class FdiNode(Node):
                                                              position=o.method_flags))
             if o.verdict_changed:
                 flagged = [RESIDUAL_NAMES[i] for i in o.flags.nonzero()[0]]
-                self._send(self.pub_verdict, itf.fdi_verdict_msg(o.stamp_ns, o.verdict, flagged,
-                                                                 members(o.verdict)))
+                self._send(self.pub_verdict_history, itf.fdi_verdict_msg(
+                    o.stamp_ns, o.verdict, flagged, members(o.verdict)))
+                self._send(self.pub_verdict, itf.fdi_verdict_state_msg(
+                    o.stamp_ns, o.verdict, len(flagged)))
             if o.diag_due:
                 diag = self.live.diagnostics(o.t, o)
                 # as bytes (codec): serialize_message of the eight messages took 9 ms

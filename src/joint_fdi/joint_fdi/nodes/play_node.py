@@ -3,13 +3,16 @@
     play <bag> [--rate 1.0] [--topics T ...] [--ros-args -p observers:=1 -p wait_for:=[joint_fdi]]
 
 Every message goes out unchanged (the recorded CDR bytes) with the topic's QoS of
-:mod:`joint_msgs_py.interface`, ordered by and at its header stamp (log time for messages
-without a header; ties in bag order) relative to the first one, divided by ``rate`` (1.0 = real
-time, 0 = as fast as possible). Before the first message the node waits until each publisher is
-matched by ``observers`` readers and the nodes of ``wait_for`` have announced themselves on
-/joint/ready, so nothing is lost; then a steady timer publishes every message that is due.  At
-the end it waits (bounded) for the acks and prints ``published <topic> <n>`` lines and a
-``play:`` line.  A missing or unreadable bag exits with 2, readers that never come with 1.
+:mod:`joint_msgs_py.interface`, in sample-time order and at its sample time -- the header stamp
+(a Clock's ``clock``), else its log time (messages without a stamp; ties in bag order) --
+relative to the first one, divided by ``rate`` (1.0 = real time, 0 = as fast as possible). The
+recorder writes that sample time as the log time, so the order is the bag's log-time order;
+older bags, whose log times were the recorder's take times, play in the same sample order.
+Before the first message the node waits until each publisher is matched by ``observers`` readers
+and the nodes of ``wait_for`` have announced themselves on /joint/ready, so nothing is lost;
+then a steady timer publishes every message that is due. At the end it waits (bounded) for the
+acks and prints ``published <topic> <n>`` lines and a ``play:`` line. A missing or unreadable
+bag exits with 2, readers that never come with 1.
 """
 from __future__ import annotations
 
@@ -26,12 +29,13 @@ from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
 from joint_msgs_py import interface as itf
-from joint_msgs_py.bag import BagError, BagReader
+from joint_msgs_py.bag import BagError, BagReader, SampleTimes
 from joint_msgs_py.node_tools import declare_observers, run, steady_clock
 
 #: never replayed by default: the live FDI's outputs and the start-up handshake
 NOT_REPLAYED = (itf.TOPIC_READY, itf.TOPIC_DIAGNOSTICS, itf.TOPIC_FDI_RESIDUALS,
-                itf.TOPIC_FDI_FLAGS, itf.TOPIC_FDI_VERDICT, *itf.FDI_DIAGNOSTIC_TOPICS)
+                itf.TOPIC_FDI_FLAGS, itf.TOPIC_FDI_VERDICT, itf.TOPIC_FDI_VERDICT_HISTORY,
+                *itf.FDI_DIAGNOSTIC_TOPICS)
 #: period of the publishing timer [s]: each tick publishes every message due by then
 TICK_S = 0.001
 #: messages published per tick at most (``rate`` 0), so that a stop request is seen in time
@@ -42,12 +46,6 @@ ACK_TIMEOUT_S = 10.0
 
 class PlayError(ValueError):
     """The bag cannot be played as asked (missing, unreadable, topic not in it)."""
-
-
-def _stamp_ns(msg: object, log_ns: int) -> int:
-    """Return the message's header (or /clock) stamp in ns, else its log time ``log_ns``."""
-    st = getattr(getattr(msg, 'header', None), 'stamp', None) or getattr(msg, 'clock', None)
-    return int(st.sec) * itf.NS_PER_S + int(st.nanosec) if st is not None else log_ns
 
 
 def load_bag(path: str, topics=None) -> tuple[list, dict]:
@@ -63,12 +61,15 @@ def load_bag(path: str, topics=None) -> tuple[list, dict]:
         lacking = [t for t in wanted if t not in have]
         if lacking:
             raise PlayError(f'{p}: no topic {lacking[0]} (has {", ".join(sorted(have))})')
-        items = [(_stamp_ns(m.msg, m.log_time_ns), m.topic, bytes(m.raw))
+        times = SampleTimes()
+        for topic in wanted:
+            times.add_topic(topic, have[topic])
+        items = [(times.log_time(m.topic, m.raw, m.log_time_ns), m.topic, bytes(m.raw))
                  for m in reader.messages(wanted)]
     except BagError as err:
         raise PlayError(f'{p}: cannot read the bag: {err}') from err
-    # by time, ties in bag order: the recorder takes its queues in turns, so after a stall
-    # its bag order can lag one topic behind the others; the graph sent them by stamp
+    # by sample time, ties in bag order (a bag of this recorder is in that order already; an
+    # older one, stamped at take time, can lag one topic behind the others after a stall)
     items.sort(key=lambda x: x[0])
     return items, {t: have[t] for t in wanted}
 

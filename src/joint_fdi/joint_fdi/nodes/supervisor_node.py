@@ -1,13 +1,14 @@
 """Supervisor node ``joint_supervisor``: the FDI verdict in, the fault-management action out.
 
 Runs :class:`joint_fdi.online.fault_management.Supervisor` (policy: ``reactions_file``, '' = the
-shipped ``config/fdi_reactions.yaml``) on the FDI's verdicts (``/joint/fdi/verdict``, latched,
-published on change).  Its time is the FDI's sample time: every FDI flags message
+shipped ``config/fdi_reactions.yaml``) on the FDI's verdicts (every change, from
+``/joint/fdi/verdict/history``).  Its time is the FDI's sample time: every FDI flags message
 (``/joint/fdi/flags``, one per evaluated sample) steps the supervisor at that sample's stamp with
 the newest verdict stamped at or before it, so a confirmation time is counted in plant time, as
 offline (:mod:`joint_fdi.evaluation.closed_loop`).  When the action changes (and once at the
-first sample) it publishes it latched on ``/joint/fdi/action`` (``stamp_ns``, ``action``,
-``verdict``, ``since_ns`` and the safe-stop values) -- the controller carries it out -- and a
+first sample) it publishes it latched on ``/joint/fdi/action`` (depth 1, the action now) and
+``/joint/fdi/action/history`` (every change): ``stamp_ns``, ``action``, ``verdict``,
+``since_ns`` and the safe-stop values -- the controller carries it out -- and a
 ``joint_fdi/supervisor`` status on ``/diagnostics`` (OK none, WARN warn / tolerate, ERROR safe
 stop), also every ``diagnostics_period_s`` of plant time.  At exit it prints ``published <topic>
 <n>`` and ``supervisor: action=.. verdict=.. changes=..``.
@@ -23,7 +24,9 @@ from rclpy.parameter import Parameter
 
 from joint_fdi.online.fault_management import ReactionError, Supervisor, load_policy
 from joint_msgs_py import interface as itf
-from joint_msgs_py.node_tools import Component, ReadyAnnouncer, declare_observers, run_many
+from joint_msgs_py.node_tools import (
+    Component, ReadyAnnouncer, declare_observers, run_many, state_publishers,
+)
 
 #: diagnostic level of each action (OK, WARN, WARN, ERROR)
 LEVELS = {itf.ACTION_NONE: 0, itf.ACTION_WARN: 1, itf.ACTION_TOLERATE_MOTOR_ENCODER: 1,
@@ -51,21 +54,27 @@ class SupervisorNode(Node):
         self.policy = load_policy(pfile or None)
         self.supervisor = Supervisor(self.policy)
         self.get_logger().info(f'reaction policy {self.policy.source}')
-        self.pub_action = self.create_publisher(itf.String, itf.TOPIC_FDI_ACTION,
-                                                itf.QOS_FDI_ACTION)
+        # the action now (latched, depth 1: the controller's) and every change (its history)
+        self.pub_action, self.pub_action_history = state_publishers(self, itf.String,
+                                                                    itf.TOPIC_FDI_ACTION)
         self.pub_diag = self.create_publisher(itf.DiagnosticArray, itf.TOPIC_DIAGNOSTICS,
                                               itf.QOS_STREAM)
-        self.counts = {itf.TOPIC_FDI_ACTION: 0, itf.TOPIC_DIAGNOSTICS: 0}
-        subs = [self.create_subscription(itf.String, itf.TOPIC_FDI_VERDICT, self._on_verdict,
-                                         itf.QOS_FAULTS),
+        self.counts = {itf.TOPIC_FDI_ACTION: 0, itf.TOPIC_FDI_ACTION_HISTORY: 0,
+                       itf.TOPIC_DIAGNOSTICS: 0}
+        # every verdict change, in order (the state topic could skip a short-lived one)
+        subs = [self.create_subscription(itf.String, itf.TOPIC_FDI_VERDICT_HISTORY,
+                                         self._on_verdict, itf.QOS_HISTORY),
                 self.create_subscription(itf.JointState, itf.TOPIC_FDI_FLAGS, self._on_flags,
                                          itf.recorder_qos(itf.TOPIC_FDI_FLAGS))]
         self.ready_nodes: set[str] = set()
         if self.wait_for:
             self.create_subscription(itf.String, itf.TOPIC_READY,
                                      lambda m: self.ready_nodes.add(m.data), itf.QOS_READY_READER)
-        # the controller reads the action; /diagnostics may have no reader but the recorder
-        self.ready = ReadyAnnouncer(self, [(self.pub_action, 1), (self.pub_diag, 0)], observers,
+        # the controller reads the action's history; /diagnostics may have no reader but the
+        # recorder
+        self.ready = ReadyAnnouncer(self, [(self.pub_action, 0),
+                                           (self.pub_action_history, 1), (self.pub_diag, 0)],
+                                    observers,
                                     subs, extra=lambda: self.wait_for <= self.ready_nodes)
         self._stamps: list[int] = []          # verdicts not yet in force, by stamp
         self._verdicts: list[str] = []
@@ -98,8 +107,10 @@ class SupervisorNode(Node):
         d = self.supervisor.decision
         if action != self.published_action:
             since = d.since_s if d.action != itf.ACTION_NONE else t_ns * 1e-9
-            self._send(self.pub_action, itf.fdi_action_msg(
-                t_ns, action, d.verdict, int(round(since * 1e9)), self.policy.safe_stop.values()))
+            msg = itf.fdi_action_msg(t_ns, action, d.verdict, int(round(since * 1e9)),
+                                     self.policy.safe_stop.values())
+            self._send(self.pub_action_history, msg)
+            self._send(self.pub_action, msg)
             if self.published_action is not None:
                 self.get_logger().info(f'action {action} at t = {t_ns * 1e-9:.3f} s '
                                        f'(verdict {d.verdict or "-"} since {since:.3f} s)')

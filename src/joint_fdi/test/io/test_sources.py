@@ -20,7 +20,7 @@ from joint_fdi.io import sources
 from joint_fdi.io.sources import SourceError, load_mapping, load_messages, load_recording
 from joint_fdi.online.topic_decoding import FDI_INPUT_TOPICS
 from joint_msgs_py import interface as itf
-from joint_msgs_py.bag import BagError, BagReader, BagWriter
+from joint_msgs_py.bag import BagError, BagReader, BagWriter, mcap_file
 from joint_sim.params import load_params
 from joint_sim.simulate import simulate
 
@@ -183,7 +183,7 @@ def test_graph_bag_gives_the_simulation_samples_and_residuals(run, graph_bag) ->
 
 
 def test_load_messages_yields_bag_order_and_the_mcap_file_path_works(graph_bag) -> None:
-    msgs = list(load_messages(graph_bag / 'run.mcap'))
+    msgs = list(load_messages(mcap_file(graph_bag)))
     assert len(msgs) == 7 * 2000
     times = [t for _, t, _ in msgs]
     assert times == sorted(times)
@@ -205,7 +205,7 @@ def test_bag_order_is_mcaps_log_time_order(tmp_path) -> None:
             msg = (itf.joint_state_msg(t_ns, 'link', position=float(k)) if k % 2
                    else itf.command_msg(t_ns, float(k)))
             w.write(topic, t_ns, serialize_message(msg))
-    with (path / 'shuffled.mcap').open('rb') as f:
+    with mcap_file(path).open('rb') as f:
         want = [(c.topic, m.log_time, m.data) for _, c, m in
                 make_reader(f).iter_messages(log_time_order=True)]
     got = [(m.topic, m.log_time_ns, m.raw) for m in BagReader(path).messages()]
@@ -329,8 +329,9 @@ def test_missing_recording_is_named(tmp_path) -> None:
 def cut_bag(src: Path, dst: Path, fraction: float) -> Path:
     """A copy of bag ``src`` whose .mcap is cut after ``fraction`` of its bytes."""
     dst.mkdir()
-    data = (src / f'{src.name}.mcap').read_bytes()
-    (dst / f'{src.name}.mcap').write_bytes(data[:int(len(data) * fraction)])
+    file = mcap_file(src)
+    data = file.read_bytes()
+    (dst / file.name).write_bytes(data[:int(len(data) * fraction)])
     (dst / 'metadata.yaml').write_text((src / 'metadata.yaml').read_text())
     return dst
 
@@ -345,7 +346,7 @@ def test_truncated_bag_raises_with_the_partial_recording(run, tmp_path) -> None:
             w.write(topic, t_ns, raw)
     cut = cut_bag(src, tmp_path / 'cut', 0.5)
     got = []
-    with pytest.raises(SourceError, match=r'cut/run\.mcap: truncated or corrupt MCAP: read '
+    with pytest.raises(SourceError, match=r'cut/run_0\.mcap: truncated or corrupt MCAP: read '
                                           r'\d+ messages') as info:
         for item in load_messages(cut):
             got.append(item)
@@ -363,17 +364,17 @@ def test_corrupt_bag_is_named(run, graph_bag, tmp_path) -> None:
     bad = tmp_path / 'bad'
     bad.mkdir()
     from mcap.reader import make_reader
-    with (graph_bag / 'run.mcap').open('rb') as f:
+    with mcap_file(graph_bag).open('rb') as f:
         chunks = make_reader(f).get_summary().chunk_indexes
     assert len(chunks) >= 3
-    data = bytearray((graph_bag / 'run.mcap').read_bytes())
+    data = bytearray(mcap_file(graph_bag).read_bytes())
     c = chunks[len(chunks) // 2]
     mid = c.chunk_start_offset + c.chunk_length // 2
     data[mid:mid + 64] = bytes(64)               # footer intact, a chunk's data broken (CRC)
-    (bad / 'run.mcap').write_bytes(bytes(data))
+    (bad / mcap_file(graph_bag).name).write_bytes(bytes(data))
     (bad / 'metadata.yaml').write_text((graph_bag / 'metadata.yaml').read_text())
     with pytest.raises(SourceError,
-                       match='bad/run.mcap: corrupt MCAP: reading failed after') as info:
+                       match=r'bad/run_0\.mcap: corrupt MCAP: reading failed after') as info:
         load_recording(bad)
     assert info.value.partial and 0 < info.value.recording.n < 2000
     garbage = tmp_path / 'garbage.mcap'

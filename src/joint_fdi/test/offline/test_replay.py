@@ -73,6 +73,7 @@ def test_graph_bag_replay_equals_the_core_on_the_simulation(run, graph_bag, tmp_
     assert list(topics[itf.TOPIC_FDI_FLAGS][0][1].name) == [
         'limits', 'estimation', 'observers', 'parity', 'change', 'signal', 'communication']
     assert len(topics[itf.TOPIC_FDI_VERDICT]) == 1                # '' from the start, no change
+    assert len(topics[itf.TOPIC_FDI_VERDICT_HISTORY]) == 1
     assert len(topics[itf.TOPIC_DIAGNOSTICS]) == 20               # 10 Hz over 2 s
     names = [s.name for s in topics[itf.TOPIC_DIAGNOSTICS][-1][1].status]
     assert 'joint_fdi/observers' in names and 'joint_fdi/communication/switching' in names
@@ -160,6 +161,11 @@ def test_a_q_offset_in_a_csv_log_is_detected_by_obs_q(run, tmp_path) -> None:
                       topics[itf.TOPIC_FDI_RESIDUALS]])
     assert flags[:1000].sum() == 0 and flags[1000:].mean() > 0.9
     assert len(topics[itf.TOPIC_FDI_VERDICT]) >= 2
+    # the state line and the history entry of every change agree
+    states = [itf.fdi_verdict_values(m) for _, m in topics[itf.TOPIC_FDI_VERDICT]]
+    history = [itf.fdi_verdict_values(m) for _, m in topics[itf.TOPIC_FDI_VERDICT_HISTORY]]
+    assert states == [(t, s, len(f)) for t, s, f in history]
+    assert [t * 1e-9 for t, _, _ in history] == [v['t_s'] for v in doc['verdicts']]
 
 
 def test_truncated_bag_writes_the_partial_output_and_exits_2(run, tmp_path, capsys) -> None:
@@ -219,3 +225,67 @@ def test_thresholds_come_from_the_file(run, graph_bag, tmp_path) -> None:
     assert ev and abs(ev[0].start_s - 0.3) < 0.01          # from the end of the warm-up
     msg = read_bag(tmp_path / 'out' / 'fdi')[itf.TOPIC_FDI_RESIDUALS][-1][1]
     assert msg.velocity[RESIDUAL_INDEX['obs_q']] == 1e-9
+
+
+def _comm_verdicts(result) -> list:
+    return [(t, v) for t, v in result.verdicts if 'comm' in str(v)]
+
+
+def _input_bag(path: Path, res, skip=lambda topic, k: False) -> Path:
+    """The FDI inputs of ``res`` as a graph bag of many chunks, ``skip``-ped messages left out."""
+    from joint_msgs_py.bag import BagWriter
+    full = ts.write_graph_bag(path.with_name(path.name + '_src'), res)
+    with BagWriter(path, chunk_bytes=64 * 1024) as w:
+        for topic, msgtype in ts.FDI_INPUT_TOPICS.items():
+            w.add_topic(topic, msgtype)
+        for topic, t_ns, raw in ts._raw(full, 7 * len(res.t)):
+            if not skip(topic, round(t_ns / 1e6)):
+                w.write(topic, t_ns, raw)
+    return path
+
+
+def test_the_end_of_a_cut_bag_is_not_a_communication_fault(run, tmp_path) -> None:
+    """A bag cut mid-chunk and reindexed ends in a partial sample: no comm verdict for it."""
+    from mcap.reader import make_reader
+
+    from joint_msgs_py.bag import mcap_file, reindex
+    res = run[0]
+    src = _input_bag(tmp_path / 'run', res)
+    with mcap_file(src).open('rb') as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    thr = tmp_path / 't.yaml'
+    ts.inf_thresholds().save(thr)
+    for j in (len(chunks) // 3, 2 * len(chunks) // 3):
+        c = chunks[j]
+        cut = tmp_path / f'cut{j}'
+        cut.mkdir()
+        data = mcap_file(src).read_bytes()[:c.chunk_start_offset + c.chunk_length // 2]
+        (cut / mcap_file(src).name).write_bytes(data)
+        (cut / 'metadata.yaml').write_text((src / 'metadata.yaml').read_text())
+        assert reindex(cut).repaired
+        result = replay(cut, thresholds=thr)
+        assert result.exit_code == 0
+        n = len(result.recording.t)
+        assert 0.9 * c.message_start_time * 1e-6 < n <= c.message_start_time * 1e-6 + 1
+        assert _comm_verdicts(result) == [], j
+        assert all(c['missing'] == 0 for c in result.recording.comm.values()), j
+
+
+def test_a_topic_that_stops_in_the_middle_is_still_a_communication_fault(run, tmp_path) -> None:
+    res = run[0]
+    n = len(res.t)
+    stop = n // 2
+    bag = _input_bag(tmp_path / 'stops', res,
+                     lambda topic, k: topic == itf.TOPIC_JOINT_TORQUE and k >= stop)
+    thr = tmp_path / 't.yaml'
+    ts.inf_thresholds().save(thr)
+    result = replay(bag, thresholds=thr)
+    assert len(result.recording.t) == n                     # the others ran to the end
+    assert result.recording.comm['joint_torque']['missing'] == n - stop
+    comm = _comm_verdicts(result)
+    assert comm and 'joint_torque' in str(comm[0][1]) and comm[0][0] >= stop * 1e-3
+    # ... and one that stops within the last alignment window is the recording's end
+    end = _input_bag(tmp_path / 'ends', res,
+                     lambda topic, k: topic == itf.TOPIC_JOINT_TORQUE and k >= n - 2)
+    result = replay(end, thresholds=thr)
+    assert len(result.recording.t) == n - 2 and _comm_verdicts(result) == []

@@ -74,16 +74,19 @@ class RawChunk:
 
 
 def chunk_data(chunk: Chunk) -> bytes:
-    """Uncompressed data of a chunk record; ValueError unless its size and CRC match."""
-    if chunk.compression == 'zstd':
-        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == 'lz4':
-        import lz4.frame
-        data = lz4.frame.decompress(chunk.data)
-    elif chunk.compression == '':
-        data = chunk.data
-    else:
-        raise ValueError(f'chunk compression {chunk.compression!r} is not supported')
+    """Uncompressed data of a chunk; ValueError unless it decompresses and size and CRC match."""
+    try:
+        if chunk.compression == 'zstd':
+            data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        elif chunk.compression == 'lz4':
+            import lz4.frame
+            data = lz4.frame.decompress(chunk.data)
+        elif chunk.compression == '':
+            data = chunk.data
+        else:
+            raise ValueError(f'chunk compression {chunk.compression!r} is not supported')
+    except (zstandard.ZstdError, RuntimeError) as err:    # lz4 raises RuntimeError
+        raise ValueError(f'chunk data does not decompress ({chunk.compression}: {err})') from err
     if len(data) != chunk.uncompressed_size:
         raise ValueError(f'chunk holds {len(data)} bytes, its header says '
                          f'{chunk.uncompressed_size}')

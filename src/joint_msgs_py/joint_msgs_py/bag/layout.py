@@ -1,7 +1,10 @@
 """A bag on disk: the rosbag2 folder, its metadata.yaml, its storage files, and completeness.
 
-A bag is a folder ``<name>/`` holding ``metadata.yaml`` and its storage file(s) (``<name>.mcap``
-or sqlite3 ``.db3``); the readers also take a bare ``.mcap`` file.  :func:`mcap_is_complete` is
+A bag is a folder ``<name>/`` holding ``metadata.yaml`` and its storage file(s): the writer names
+its file ``<name>_0.mcap`` (:func:`data_file_name`, rosbag2's name); the readers take whatever
+``relative_file_paths`` lists (older bags of this workspace: ``<name>.mcap``; other tools:
+anything, sqlite3 ``.db3`` too) and also a bare ``.mcap`` file.  :func:`mcap_file` is the one
+way to the ``.mcap`` file of a bag folder.  :func:`mcap_is_complete` is
 the one test of whether an MCAP file was closed by its writer (it ends in a footer record and
 the magic), used by every reader and by :func:`joint_msgs_py.bag.reindex`.
 """
@@ -17,7 +20,8 @@ from rosbags.rosbag2 import Reader, ReaderError
 import yaml
 
 __all__ = ['BAG_VERSION', 'MCAP_MAGIC', 'PARAMS_FILE', 'BagError', 'BagInfo', 'BagLocation',
-           'bag_info', 'find_mcap', 'load_metadata', 'locate_bag', 'mcap_is_complete',
+           'bag_info', 'data_file_name', 'find_mcap', 'load_metadata', 'locate_bag',
+           'mcap_file', 'mcap_is_complete',
            'new_bag_path', 'read_metadata', 'read_params', 'require_folder']
 
 BAG_VERSION = 9
@@ -43,6 +47,14 @@ class BagError(RuntimeError):
         super().__init__(message)
         self.partial = partial
         self.messages_read = messages_read
+
+
+def data_file_name(bag_name: str) -> str:
+    """The data file name a writer gives the bag folder ``bag_name``: ``<bag_name>_0.mcap``.
+
+    rosbag2's name for a bag's first file; ``ros2 bag reindex`` looks for ``<bag_name>_<n>.mcap``.
+    """
+    return f'{bag_name}_0.mcap'
 
 
 def new_bag_path(tag: str, root: str | os.PathLike[str] = 'bags', now: float | None = None,
@@ -165,6 +177,20 @@ def locate_bag(path: str | os.PathLike[str]) -> BagLocation:
 
 def _folder(folder: Path) -> BagLocation:
     return BagLocation(folder, tuple(storage_files(folder, read_metadata(folder))))
+
+
+def mcap_file(path: str | os.PathLike[str]) -> Path:
+    """The one ``.mcap`` file of a bag (a folder, or the file itself); :class:`BagError` if none.
+
+    From metadata.yaml when the folder has one (any name it lists), else the folder's only
+    ``.mcap`` file (a bag whose metadata.yaml was lost, or a folder holding one MCAP file).
+    """
+    location = locate_bag(path)
+    mcaps = [f for f in location.files if f.suffix == '.mcap']
+    if len(location.files) != 1 or not mcaps:
+        raise BagError(f'{path}: not a one-file MCAP bag (its files: '
+                       f'{[f.name for f in location.files]})')
+    return mcaps[0]
 
 
 def find_mcap(folder: Path) -> Path:

@@ -1,15 +1,28 @@
 """The crash-safe rosbag2 MCAP writer (no rclpy).
 
 A bag is a folder ``<name>/`` holding ``metadata.yaml`` (rosbag2 version 9, storage ``mcap``)
-and ``<name>.mcap`` (profile ``ros2``; one schema per type with encoding ``ros2msg`` and the full
-message definition; channels with message encoding ``cdr`` and ``offered_qos_profiles`` /
-``topic_type_hash`` metadata; chunk, message and metadata indexes; statistics; a ``rosbag2``
-metadata record) -- the layout ``ros2 bag info/play``, Foxglove and PlotJuggler open.  An optional
-``params.yaml`` holds the run's parameter file (rosbag2 tools ignore extra files).
+and ``<name>_0.mcap`` (rosbag2's name for the first file, the one ``ros2 bag reindex`` looks for;
+see :func:`joint_msgs_py.bag.layout.data_file_name`).  The MCAP file has profile ``ros2``; one
+schema per type with encoding ``ros2msg`` and the full message definition; channels with message
+encoding ``cdr`` and ``offered_qos_profiles`` / ``topic_type_hash`` metadata; zstd-compressed
+chunks (``compression='none'`` for plain ones; a chunk that zstd cannot make smaller, a lone
+tiny message, is stored plain), each in log-time order; message, chunk, attachment
+and metadata indexes; statistics (channels without messages left out, as rosbag2 does); a
+``rosbag2`` metadata record -- the layout ``ros2 bag info/play``, Foxglove and PlotJuggler open,
+and that ``pymcap-cli doctor`` passes without a finding.  An optional ``params.yaml`` holds the
+run's parameter file (rosbag2 tools ignore extra files); at close it is also attached to the
+MCAP file (attachment ``params.yaml``), so that a bare ``.mcap`` carries it.
+
+Times.  :meth:`BagWriter.write` takes the message's log time (the recorder gives its sample
+time, see :mod:`joint_msgs_py.bag.stamps`) and optionally a publish time (default: the log time);
+``sequence`` is the writer's arrival count, so the order in which the messages came is kept
+although each chunk is sorted by log time.
 
 Crash safety.  Messages are buffered in one open chunk that is written out whole and flushed to
 the OS (``file.flush``, no fsync) when it reaches ``chunk_bytes`` or is ``flush_interval_s`` old
-(checked on every write and by :meth:`BagWriter.flush_if_due`, against the writer's ``clock``).
+(checked on every write and by :meth:`BagWriter.flush_if_due`, against the writer's ``clock``;
+with a ``reorder_window_s`` a message may wait for the next chunk, never longer than
+``flush_interval_s`` after it came: see :class:`McapStream`).
 Schemas and channels go to the file as soon as a topic is added, and ``metadata.yaml`` is
 replaced atomically at open, on every new topic and at close.  A writer killed with SIGKILL
 therefore loses at most the open chunk (the last ``flush_interval_s``); the file it leaves has no
@@ -29,8 +42,8 @@ import zlib
 
 from mcap.data_stream import RecordBuilder
 from mcap.records import (
-    Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, MessageIndex, Metadata, MetadataIndex,
-    Schema, Statistics, SummaryOffset,
+    Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer, Header,
+    MessageIndex, Metadata, MetadataIndex, Schema, Statistics, SummaryOffset,
 )
 from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import dump_qos_v9
@@ -41,10 +54,11 @@ import zstandard
 from joint_msgs_py.bag.definitions import message_definition
 from joint_msgs_py.bag.layout import (
     BAG_VERSION, MCAP_MAGIC, METADATA_FILE, PARAMS_FILE, ROS_DISTRO, STORAGE_ID, BagError,
+    data_file_name,
 )
 from joint_msgs_py.bag.qos import qos_profiles, qos_yaml
 
-__all__ = ['DEFAULT_CHUNK_BYTES', 'DEFAULT_FLUSH_INTERVAL_S', 'BagWriter']
+__all__ = ['COMPRESSIONS', 'DEFAULT_CHUNK_BYTES', 'DEFAULT_FLUSH_INTERVAL_S', 'BagWriter']
 
 DEFAULT_CHUNK_BYTES = 768 * 1024      # rosbag2's MCAP default chunk size
 DEFAULT_FLUSH_INTERVAL_S = 0.25
@@ -52,29 +66,48 @@ _LIBRARY = 'joint_msgs_py.bag (mcap records)'
 _MSG_HEAD = struct.Struct('<BQHIQQ')  # opcode, record length, channel, sequence, log, publish
 _OP_MESSAGE = 0x05
 _compress = zstandard.ZstdCompressor().compress
+#: the chunk compressions a writer takes -> the MCAP name ('' = none)
+COMPRESSIONS = {'zstd': 'zstd', 'none': ''}
+PARAMS_MEDIA_TYPE = 'application/yaml'
 
 
 # ----------------------------------------------------------------------------- MCAP stream
 class McapStream:
-    """Chunked MCAP writer that writes each chunk whole and flushes it to the OS."""
+    """Chunked MCAP writer that writes each chunk whole, in log-time order, and flushes it.
+
+    Messages wait in the open chunk until it is ``flush_interval_s`` old (by ``clock``, from
+    the arrival of its oldest message) or ``chunk_bytes`` big; a chunk's records are then
+    sorted by log time (ties: arrival), so each chunk and its message indexes are in log-time
+    order.  With ``reorder_window_ns`` > 0 a due chunk keeps back the messages that came in
+    the last half interval *and* lie within ``reorder_window_ns`` of the newest log time, so
+    that a message that comes a little late (a slower publisher) still lands in log-time order
+    in the next chunk; no message waits longer than ``flush_interval_s`` (plus the caller's
+    polling), which is what a crash can lose.
+    """
 
     def __init__(self, file: BinaryIO, chunk_bytes: int, flush_interval_s: float,
-                 compression: str, clock: Callable[[], float] = time.monotonic) -> None:
+                 compression: str, clock: Callable[[], float] = time.monotonic,
+                 reorder_window_ns: int = 0) -> None:
         self._file = file
         self._clock = clock
         self._chunk_bytes = chunk_bytes
         self._interval_s = flush_interval_s
         self._compression = compression
+        self._window_ns = int(reorder_window_ns)
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.counts: dict[int, int] = {}
         self.t_min = self.t_max = 0
-        self._chunk = bytearray()
-        self._index: dict[int, list[tuple[int, int]]] = {}
-        self._t0 = self._t1 = 0
+        #: open chunk: (log time, arrival number, arrival time, channel id, message record)
+        self._pending: list[tuple[int, int, float, int, bytes]] = []
+        self._pending_bytes = 0
+        self._size_due = chunk_bytes
+        self._arrivals = 0
+        self._newest_ns = 0
         self._opened_at = 0.0
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
+        self._attachment_indexes: list[AttachmentIndex] = []
         file.write(MCAP_MAGIC)
         self._put(Header(profile='ros2', library=_LIBRARY))
 
@@ -97,47 +130,86 @@ class McapStream:
         self.counts.setdefault(channel.id, 0)
         self._put(channel)
 
-    def add_message(self, channel_id: int, t_ns: int, data: bytes) -> None:
+    def add_attachment(self, attachment: Attachment) -> None:
+        """Write an attachment record (outside the chunks) and remember its index."""
+        builder = RecordBuilder()
+        attachment.write(builder)
+        offset = self._put(attachment)
+        self._attachment_indexes.append(AttachmentIndex(
+            offset=offset, length=builder.count, log_time=attachment.log_time,
+            create_time=attachment.create_time, data_size=len(attachment.data),
+            name=attachment.name, media_type=attachment.media_type))
+
+    def add_message(self, channel_id: int, log_ns: int, data: bytes,
+                    publish_ns: int | None = None, sequence: int | None = None) -> None:
+        """Queue one message; ``sequence`` defaults to the arrival count (mod 2**32)."""
         # the record is built first, so that bad input raises before any state changes
-        record = _MSG_HEAD.pack(_OP_MESSAGE, 22 + len(data), channel_id, 0, t_ns, t_ns) + data
-        chunk = self._chunk
-        if not chunk:
-            self._opened_at = self._clock()
-            self._t0 = self._t1 = t_ns
-        elif t_ns < self._t0:
-            self._t0 = t_ns
-        elif t_ns > self._t1:
-            self._t1 = t_ns
-        self._index.setdefault(channel_id, []).append((t_ns, len(chunk)))
-        chunk += record
+        if channel_id not in self.counts:
+            raise KeyError(channel_id)
+        seq = self._arrivals & 0xFFFFFFFF if sequence is None else sequence
+        record = _MSG_HEAD.pack(_OP_MESSAGE, 22 + len(data), channel_id, seq, log_ns,
+                                log_ns if publish_ns is None else publish_ns) + data
+        now = self._clock()
+        if not self._pending:
+            self._opened_at = now
+        self._pending.append((log_ns, self._arrivals, now, channel_id, record))
+        self._arrivals += 1
+        self._pending_bytes += len(record)
+        self._newest_ns = max(self._newest_ns, log_ns)
         self.counts[channel_id] += 1
-        if (len(chunk) >= self._chunk_bytes
-                or self._clock() - self._opened_at >= self._interval_s):
-            self.flush()
+        if self._pending_bytes >= self._size_due or now - self._opened_at >= self._interval_s:
+            self.flush(hold=True)
 
     def flush_if_due(self) -> None:
-        if self._chunk and self._clock() - self._opened_at >= self._interval_s:
-            self.flush()
+        if self._pending and self._clock() - self._opened_at >= self._interval_s:
+            self.flush(hold=True)
 
-    def flush(self) -> None:
-        """Write the open chunk and its message indexes, then flush the file to the OS."""
-        if not self._chunk:
+    def flush(self, hold: bool = False) -> None:
+        """Write the open chunk and its message indexes, then flush the file to the OS.
+
+        With ``hold`` (a due chunk) the late-arrival window of the class docstring applies;
+        without it every queued message goes out.
+        """
+        if not self._pending:
             return
-        raw = bytes(self._chunk)
-        data = _compress(raw) if self._compression == 'zstd' else raw
-        t0, t1 = self._t0, self._t1
+        ready, held = self._pending, []
+        if hold and self._window_ns > 0:
+            cut_ns = self._newest_ns - self._window_ns
+            young = self._clock() - 0.5 * self._interval_s
+            ready = [m for m in self._pending if m[0] <= cut_ns or m[2] <= young]
+            if len(ready) < len(self._pending):
+                held = [m for m in self._pending if not (m[0] <= cut_ns or m[2] <= young)]
+        self._pending = held
+        self._pending_bytes = sum(len(m[4]) for m in held)
+        self._size_due = self._pending_bytes + self._chunk_bytes
+        self._opened_at = min(m[2] for m in held) if held else 0.0
+        if ready:
+            self._write_chunk(sorted(ready, key=lambda m: (m[0], m[1])))
+
+    def _write_chunk(self, items: list[tuple[int, int, float, int, bytes]]) -> None:
+        index: dict[int, list[tuple[int, int]]] = {}
+        pos = 0
+        for t_ns, _n, _at, cid, record in items:
+            index.setdefault(cid, []).append((t_ns, pos))
+            pos += len(record)
+        raw = b''.join(m[4] for m in items)
+        compression = self._compression
+        data = _compress(raw) if compression == 'zstd' else raw
+        if len(data) >= len(raw):       # a lone tiny message: zstd's frame makes it bigger
+            compression, data = '', raw
+        t0, t1 = items[0][0], items[-1][0]
         if self._chunk_indexes:
             self.t_min, self.t_max = min(self.t_min, t0), max(self.t_max, t1)
         else:
             self.t_min, self.t_max = t0, t1
         start = self._file.tell()
         builder = RecordBuilder()
-        Chunk(compression=self._compression, data=data, message_start_time=t0,
+        Chunk(compression=compression, data=data, message_start_time=t0,
               message_end_time=t1, uncompressed_crc=zlib.crc32(raw),
               uncompressed_size=len(raw)).write(builder)
         chunk_length = builder.count
         offsets = {}
-        for cid, entries in self._index.items():
+        for cid, entries in index.items():
             offsets[cid] = start + builder.count
             MessageIndex(channel_id=cid, records=entries).write(builder)
         index_length = builder.count - chunk_length
@@ -146,13 +218,15 @@ class McapStream:
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=t0, message_end_time=t1, chunk_start_offset=start,
             chunk_length=chunk_length, message_index_offsets=offsets,
-            message_index_length=index_length, compression=self._compression,
+            message_index_length=index_length, compression=compression,
             compressed_size=len(data), uncompressed_size=len(raw)))
-        self._chunk = bytearray()
-        self._index = {}
 
     def finish(self, rosbag2_metadata: str) -> None:
-        """Write the last chunk, the rosbag2 metadata record, summary and footer."""
+        """Write the last chunk, the rosbag2 metadata record, summary and footer.
+
+        The statistics count messages per channel for the channels that have any (as rosbag2
+        does: a channel without messages is left out of ``channel_message_counts``).
+        """
         self.flush()
         meta = Metadata(name='rosbag2', metadata={'serialized_metadata': rosbag2_metadata})
         offset = self._file.tell()
@@ -164,13 +238,15 @@ class McapStream:
         self._file.write(builder.end())
         summary_start = self._file.tell()
         stats = Statistics(
-            attachment_count=0, channel_count=len(self.channels),
-            channel_message_counts=dict(self.counts), chunk_count=len(self._chunk_indexes),
+            attachment_count=len(self._attachment_indexes), channel_count=len(self.channels),
+            channel_message_counts={cid: n for cid, n in self.counts.items() if n},
+            chunk_count=len(self._chunk_indexes),
             message_count=sum(self.counts.values()), message_end_time=self.t_max,
             message_start_time=self.t_min, metadata_count=len(self._metadata_indexes),
             schema_count=len(self.schemas))
         groups = [(0x03, list(self.schemas.values())), (0x04, list(self.channels.values())),
-                  (0x0B, [stats]), (0x08, self._chunk_indexes), (0x0D, self._metadata_indexes)]
+                  (0x0B, [stats]), (0x08, self._chunk_indexes),
+                  (0x0A, self._attachment_indexes), (0x0D, self._metadata_indexes)]
         summary = RecordBuilder()
         offsets = []
         for opcode, records in groups:
@@ -229,6 +305,12 @@ def bag_metadata(file_name: str, topics: Iterable[tuple[TopicEntry, int]], start
             'custom_data': {}, 'ros_distro': ROS_DISTRO}
 
 
+def params_attachment(yaml_text: str, log_ns: int) -> Attachment:
+    """The run's parameter file as the MCAP attachment ``params.yaml`` (log time ``log_ns``)."""
+    return Attachment(create_time=time.time_ns(), log_time=log_ns, name=PARAMS_FILE,
+                      media_type=PARAMS_MEDIA_TYPE, data=yaml_text.encode('utf-8'))
+
+
 def dump_yaml(data: Any) -> str:
     """YAML text of ``data`` in block style, keys in their order."""
     return yaml.safe_dump(data, default_flow_style=False, sort_keys=False)
@@ -248,7 +330,7 @@ class BagWriter:
     Parameters
     ----------
     path
-        Bag folder to create (it may exist if empty); the data file is ``<path>/<name>.mcap``.
+        Bag folder to create (it may exist if empty); the data file is ``<path>/<name>_0.mcap``.
     params_yaml
         The run's parameter file (YAML text), written to ``<path>/params.yaml``.
     chunk_bytes
@@ -256,7 +338,11 @@ class BagWriter:
     flush_interval_s
         Age (s, by ``clock``) at which the open chunk is written out: the most a crash loses.
     compression
-        Chunk compression: ``''`` (none, rosbag2's default) or ``'zstd'``.
+        Chunk compression: ``'zstd'`` (default; about 4x smaller) or ``'none'`` (also ``''``).
+    reorder_window_s
+        Log-time span (s) behind the newest message within which a due chunk keeps back what
+        came in the last half ``flush_interval_s``, so that late messages still land in
+        log-time order (0: none; see :class:`McapStream`).
     clock
         Monotonic time source (s) the chunk age is measured with; tests pass a fake one.
     """
@@ -264,10 +350,14 @@ class BagWriter:
     def __init__(self, path: str | os.PathLike[str], *, params_yaml: str | None = None,
                  chunk_bytes: int = DEFAULT_CHUNK_BYTES,
                  flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
-                 compression: str = '', clock: Callable[[], float] = time.monotonic) -> None:
+                 compression: str = 'zstd', reorder_window_s: float = 0.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         path = Path(path)
-        if compression not in ('', 'zstd'):
-            raise BagError(f"{path}: compression must be '' or 'zstd', got {compression!r}")
+        if compression not in COMPRESSIONS and compression != '':
+            raise BagError(f"{path}: compression must be 'zstd' or 'none', got {compression!r}")
+        if not isinstance(reorder_window_s, (int, float)) or not 0 <= reorder_window_s < 3600:
+            raise BagError(f'{path}: reorder_window_s must be in [0, 3600) s, got '
+                           f'{reorder_window_s!r}')
         if not callable(clock):
             raise BagError(f'{path}: clock must be a callable returning seconds, got {clock!r}')
         if not chunk_bytes > 0 or not flush_interval_s > 0:
@@ -282,14 +372,17 @@ class BagWriter:
         if not path.resolve().name:
             raise BagError(f'{path}: a bag needs a folder name')
         self.path = path
-        self.file_name = f'{path.resolve().name}.mcap'
+        self.file_name = data_file_name(path.resolve().name)
         try:
             path.mkdir(parents=True, exist_ok=True)
             self._file = (path / self.file_name).open('xb')
         except OSError as err:
             raise BagError(f'{path}: cannot create the bag: {err}') from err
         self._store = get_typestore(Stores.ROS2_JAZZY)
-        self._stream = McapStream(self._file, chunk_bytes, flush_interval_s, compression, clock)
+        self._stream = McapStream(self._file, chunk_bytes, flush_interval_s,
+                                  COMPRESSIONS.get(compression, ''), clock,
+                                  int(round(reorder_window_s * 1e9)))
+        self._params: str | None = None
         self._topics: dict[str, TopicEntry] = {}
         self._channel_of: dict[str, int] = {}
         self._schema_of: dict[str, int] = {}
@@ -328,18 +421,23 @@ class BagWriter:
         self._channel_of[topic] = cid
         self._write_metadata()
 
-    def write(self, topic: str, t_ns: int, data: bytes | bytearray | memoryview) -> None:
-        """Append one message: ``data`` is its serialized CDR (as on the wire), ``t_ns`` >= 0."""
+    def write(self, topic: str, t_ns: int, data: bytes | bytearray | memoryview,
+              publish_ns: int | None = None) -> None:
+        """Append one message: ``data`` is its serialized CDR (as on the wire).
+
+        ``t_ns`` (>= 0) is its log time, ``publish_ns`` its publish time (default ``t_ns``).
+        """
         try:
             cid = self._channel_of[topic]
         except KeyError:
             self._check_open()
             raise BagError(f'{self.path}: unknown topic {topic!r} (add_topic it first)') from None
         try:
-            self._stream.add_message(cid, t_ns, data)
+            self._stream.add_message(cid, t_ns, data, publish_ns)
         except (struct.error, TypeError) as err:
-            raise BagError(f'{self.path}: bad message for {topic}: t_ns={t_ns!r} (int ns >= 0), '
-                           f'data of type {type(data).__name__} (bytes): {err}') from err
+            raise BagError(f'{self.path}: bad message for {topic}: t_ns={t_ns!r}, publish_ns='
+                           f'{publish_ns!r} (int ns >= 0), data of type {type(data).__name__} '
+                           f'(bytes): {err}') from err
 
     def flush(self) -> None:
         """Write out the open chunk now and flush the file to the OS."""
@@ -357,6 +455,7 @@ class BagWriter:
         if not isinstance(yaml_text, str):
             raise BagError(f'{self.path}: params must be YAML text, got {type(yaml_text)}')
         write_atomic(self.path / PARAMS_FILE, yaml_text)
+        self._params = yaml_text
 
     # -- state
     @property
@@ -401,6 +500,8 @@ class BagWriter:
         self._channel_of = {}
         try:
             self._stream.flush()
+            if self._params is not None:
+                self._stream.add_attachment(params_attachment(self._params, self._stream.t_min))
             self._stream.finish(dump_yaml(self._metadata()))
         finally:
             self._file.close()

@@ -34,7 +34,7 @@ def written(tmp_path: Path) -> tuple[Path, dict[str, list[bytes]]]:
 def _copy_with(src: Path, dst: Path, data: bytes) -> Path:
     """A copy of bag ``src`` (folder ``run1``) whose .mcap holds ``data``."""
     shutil.copytree(src, dst)
-    (dst / 'run1.mcap').write_bytes(data)
+    (dst / 'run1_0.mcap').write_bytes(data)
     return dst
 
 
@@ -69,7 +69,7 @@ def test_read_messages_and_bag_info(written) -> None:
 
 def test_the_reader_gives_bag_order_raw_bytes_and_decoded_messages(written) -> None:
     path, raws = written
-    for where in (path, path / 'run1.mcap'):
+    for where in (path, bag.mcap_file(path)):
         reader = BagReader(where)
         assert reader.indexed and not reader.truncated and reader.topics == TOPICS
         got = list(reader.messages())
@@ -78,7 +78,7 @@ def test_the_reader_gives_bag_order_raw_bytes_and_decoded_messages(written) -> N
         link = [m.msg.position[0] for m in got if m.topic == itf.TOPIC_LINK_ENCODER]
         assert link == [0.001 * k for k in range(N)]
     bare = path.parent / 'bare.mcap'                    # a bare file, no metadata.yaml
-    shutil.copy(path / 'run1.mcap', bare)
+    shutil.copy(bag.mcap_file(path), bare)
     assert [m.raw for m in BagReader(bare).messages([itf.TOPIC_CLOCK])] == raws[itf.TOPIC_CLOCK]
 
 
@@ -124,7 +124,7 @@ def test_sqlite3_bags_read_too(tmp_path: Path) -> None:
 # ----------------------------------------------------------------------------- completeness
 def test_one_completeness_check_for_cut_footerless_and_complete_files(written, tmp_path) -> None:
     path, raws = written
-    data = (path / 'run1.mcap').read_bytes()
+    data = (bag.mcap_file(path)).read_bytes()
     assert data[-FOOTER_BYTES] == 0x02                   # the footer record
     cases = {'complete': data, 'cut': data[:len(data) // 2],
              # both magics there, the footer gone: a check of the magic bytes alone passes it
@@ -132,10 +132,10 @@ def test_one_completeness_check_for_cut_footerless_and_complete_files(written, t
              'no_head': b'\x00' * len(MCAP_MAGIC) + data[len(MCAP_MAGIC):]}
     for name, content in cases.items():
         case = _copy_with(path, tmp_path / name, content)
-        complete = bag.mcap_is_complete(case / 'run1.mcap')
+        complete = bag.mcap_is_complete(case / 'run1_0.mcap')
         assert complete == (name == 'complete'), name
         if name == 'no_head':
-            with pytest.raises(BagError, match='no_head/run1.mcap: truncated or corrupt MCAP'):
+            with pytest.raises(BagError, match='no_head/run1_0.mcap: truncated or corrupt MCAP'):
                 BagReader(case)
         else:
             reader = BagReader(case)
@@ -152,19 +152,19 @@ def test_one_completeness_check_for_cut_footerless_and_complete_files(written, t
     assert info.value.partial and info.value.messages_read == len(got) == bags.total(raws)
     assert [(m.topic, m.log_time_ns, m.raw) for m in got] == _in_bag_order(raws)
     assert bag.reindex(tmp_path / 'no_footer').repaired
-    assert bag.mcap_is_complete(tmp_path / 'no_footer' / 'run1.mcap')
+    assert bag.mcap_is_complete(bag.mcap_file(tmp_path / 'no_footer'))
 
 
 def test_a_cut_file_is_read_up_to_the_break_with_a_partial_error(written, tmp_path) -> None:
     path, raws = written
-    data = (path / 'run1.mcap').read_bytes()
-    chunks = _chunk_indexes(path / 'run1.mcap')
+    data = (bag.mcap_file(path)).read_bytes()
+    chunks = _chunk_indexes(bag.mcap_file(path))
     cut_at = chunks[len(chunks) // 2].chunk_start_offset + 100      # inside a chunk
     case = _copy_with(path, tmp_path / 'cut', data[:cut_at])
     reader = BagReader(case)
     assert reader.mode == 'stream' and reader.truncated
     got = []
-    with pytest.raises(BagError, match=r'cut/run1\.mcap: truncated or corrupt MCAP: read '
+    with pytest.raises(BagError, match=r'cut/run1_0\.mcap: truncated or corrupt MCAP: read '
                                        r'\d+ messages, the last at log time .* s before the data '
                                        r'broke off.*bag_reindex') as info:
         got.extend(reader.messages())
@@ -176,31 +176,35 @@ def test_a_cut_file_is_read_up_to_the_break_with_a_partial_error(written, tmp_pa
 
 
 # ----------------------------------------------------------------------------- chunk CRCs
-def test_the_crc_check_catches_a_flipped_byte_in_a_chunk(written, tmp_path) -> None:
-    path, raws = written
-    data = bytearray((path / 'run1.mcap').read_bytes())
-    chunks = _chunk_indexes(path / 'run1.mcap')
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_the_crc_check_catches_a_flipped_byte_in_a_chunk(tmp_path, compression) -> None:
+    path = tmp_path / compression / 'run1'
+    raws = bags.write_bag(path, compression=compression, chunk_bytes=3000)
+    # plain chunks: the CRC tells; zstd ones: the decompression or the CRC
+    why = 'CRC mismatch' if compression == 'none' else '(CRC mismatch|data does not decompress)'
+    data = bytearray((bag.mcap_file(path)).read_bytes())
+    chunks = _chunk_indexes(bag.mcap_file(path))
     assert len(chunks) > 5
     bad = chunks[len(chunks) // 2]
     data[bad.chunk_start_offset + bad.chunk_length - 10] ^= 0x01     # in a message's payload
     case = _copy_with(path, tmp_path / 'flipped', bytes(data))
-    assert bag.mcap_is_complete(case / 'run1.mcap')     # complete: only the CRC tells
+    assert bag.mcap_is_complete(case / 'run1_0.mcap')     # complete: only the CRC tells
     before = sum(1 for _, t, _ in _in_bag_order(raws) if t < bad.message_start_time)
     reader = BagReader(case)
     got = []
-    with pytest.raises(BagError, match=rf'flipped/run1\.mcap: corrupt MCAP: reading failed after '
+    with pytest.raises(BagError, match=rf'flipped/run1_0\.mcap: corrupt MCAP: reading failed after '
                                        rf'\d+ messages.*chunk at byte {bad.chunk_start_offset}: '
-                                       r'ValueError: chunk CRC mismatch') as info:
+                                       rf'ValueError: chunk {why}') as info:
         got.extend(reader.messages())
     assert info.value.partial and info.value.messages_read == len(got) >= before
     assert [(m.topic, m.log_time_ns, m.raw) for m in got] == _in_bag_order(raws)[:len(got)]
-    with pytest.raises(BagError, match=f'chunk at byte {bad.chunk_start_offset}.*CRC mismatch'):
+    with pytest.raises(BagError, match=f'chunk at byte {bad.chunk_start_offset}.*{why}'):
         list(reader.raw_chunks())
-    with pytest.raises(BagError, match='CRC mismatch') as info:     # the strict reader too
+    with pytest.raises(BagError, match=why) as info:     # the strict reader too
         list(bag.read_messages(case))
     assert info.value.partial
-    (case / 'run1.mcap').write_bytes(bytes(data[:-FOOTER_BYTES]))   # read record by record
-    with pytest.raises(BagError, match='truncated or corrupt MCAP.*CRC') as info:
+    (case / 'run1_0.mcap').write_bytes(bytes(data[:-FOOTER_BYTES]))   # read record by record
+    with pytest.raises(BagError, match='truncated or corrupt MCAP.*(CRC|ecompress|orrupt)') as info:
         list(BagReader(case).messages())
     assert info.value.messages_read >= before
 
@@ -272,10 +276,10 @@ def test_bad_reader_inputs_raise_bag_errors(tmp_path: Path, written) -> None:
         bag.bag_info(broken)
     missing = tmp_path / 'missing'
     shutil.copytree(path, missing)
-    (missing / 'run1.mcap').rename(missing / 'other.mcap')
-    with pytest.raises(BagError, match='run1.mcap .*missing'):
+    (missing / 'run1_0.mcap').rename(missing / 'other.mcap')
+    with pytest.raises(BagError, match='run1_0.mcap .*missing'):
         bag.bag_info(missing)
-    with pytest.raises(BagError, match='run1.mcap .*missing'):
+    with pytest.raises(BagError, match='run1_0.mcap .*missing'):
         BagReader(missing)
     with pytest.raises(BagError, match=r"no topic /nope; it has \['/clock', "):
         bag.read_messages(path, ['/nope', itf.TOPIC_CLOCK])

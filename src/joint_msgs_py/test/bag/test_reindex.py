@@ -24,15 +24,15 @@ TOPICS, N, TS = bags.TOPICS, bags.N, bags.TS
 def test_reindex_recovers_a_prefix_wherever_the_file_is_cut(tmp_path: Path) -> None:
     path = tmp_path / 'full'
     raws = bags.write_bag(path, chunk_bytes=3000)
-    data = (path / 'full.mcap').read_bytes()
-    with (path / 'full.mcap').open('rb') as f:
+    data = bag.mcap_file(path).read_bytes()
+    with bag.mcap_file(path).open('rb') as f:
         chunks = make_reader(f).get_summary().chunk_indexes
     assert len(chunks) > 10
     step = len(data) // 17 + 1
     for cut in sorted({9, 100, *range(200, len(data), step), len(data) - 40, len(data) - 1}):
         case = tmp_path / f'cut{cut}'
         shutil.copytree(path, case)
-        (case / 'full.mcap').write_bytes(data[:cut])
+        (case / 'full_0.mcap').write_bytes(data[:cut])
         with pytest.raises(BagError, match='truncated'):
             bag.read_messages(case)
         if cut == 9:
@@ -70,8 +70,8 @@ def test_reindex_rebuilds_lost_or_corrupt_metadata(tmp_path: Path) -> None:
 def test_bag_reindex_console_script(tmp_path: Path) -> None:
     path = tmp_path / 'run1'
     raws = bags.write_bag(path, chunk_bytes=3000)
-    data = (path / 'run1.mcap').read_bytes()
-    (path / 'run1.mcap').write_bytes(data[:len(data) // 2])
+    data = bag.mcap_file(path).read_bytes()
+    bag.mcap_file(path).write_bytes(data[:len(data) // 2])
     exe = Path(sys.executable).with_name('bag_reindex')
     run = [str(exe)] if exe.exists() else [sys.executable, '-m', 'joint_msgs_py.bag.reindex']
     ok = subprocess.run([*run, str(path)], capture_output=True, text=True, timeout=60)
@@ -95,3 +95,57 @@ def test_bad_reindex_inputs_raise_bag_errors(tmp_path: Path) -> None:
     (two / 'b.mcap').write_bytes(b'')
     with pytest.raises(BagError, match=r"expected one .mcap file to reindex, found \['a.mcap', "):
         bag.reindex(two)
+
+
+def _in_chunk(file: Path, chunk) -> list[tuple[int, int]]:
+    """``(channel id, log time)`` of every message its message indexes list for ``chunk``."""
+    with file.open('rb') as f:
+        out = []
+        for cid, offset in chunk.message_index_offsets.items():
+            f.seek(offset + 11)                 # opcode, length, channel id
+            n = int.from_bytes(f.read(4), 'little') // 16
+            entries = f.read(16 * n)
+            out += [(cid, int.from_bytes(entries[16 * i:16 * i + 8], 'little')) for i in range(n)]
+    return out
+
+
+def test_a_damaged_chunk_is_dropped_and_reported_and_the_rest_kept(tmp_path: Path) -> None:
+    """8 bytes flipped in a complete file's chunk data: repaired, the loss counted and dated."""
+    path = tmp_path / 'run1'
+    raws = bags.write_bag(path, chunk_bytes=3000)          # zstd chunks (the default)
+    file = bag.mcap_file(path)
+    with file.open('rb') as f:
+        summary = make_reader(f).get_summary()
+    bad = summary.chunk_indexes[len(summary.chunk_indexes) // 2]
+    assert bad.compression == 'zstd'
+    lost = _in_chunk(file, bad)
+    data = bytearray(file.read_bytes())
+    at = bad.chunk_start_offset + bad.chunk_length - bad.compressed_size // 2
+    data[at:at + 8] = bytes(b ^ 0xFF for b in data[at:at + 8])
+    file.write_bytes(bytes(data))
+    assert bag.mcap_is_complete(file)                       # complete: only the check tells
+    exe = Path(sys.executable).with_name('bag_reindex')
+    run = [str(exe)] if exe.exists() else [sys.executable, '-m', 'joint_msgs_py.bag.reindex']
+    out = subprocess.run([*run, str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert f'chunk at byte {bad.chunk_start_offset} is damaged' in out.stderr
+    assert f'{len(lost)} messages lost, log time {bad.message_start_time * 1e-9:.6f}' in out.stderr
+    assert f'dropped 1 damaged chunk(s) with {len(lost)} messages' in out.stdout
+    kept = bags.total(raws) - len(lost)
+    # the .mcap and metadata.yaml agree, and hold every message of the intact chunks
+    info = bag.bag_info(path)
+    with file.open('rb') as f:
+        stats = make_reader(f, validate_crcs=True).get_summary().statistics
+    assert info.message_count == stats.message_count == kept
+    got: dict[str, list[bytes]] = {t: [] for t in TOPICS}
+    for m in bag.BagReader(path).messages():
+        got[m.topic].append(m.raw)
+    assert sum(map(len, got.values())) == kept
+    with file.open('rb') as f:
+        channels = {c.id: c.topic for c in make_reader(f).get_summary().channels.values()}
+    gone = {(channels[cid], t_ns) for cid, t_ns in lost}
+    for topic in TOPICS:
+        want = [r for k, r in enumerate(raws[topic]) if (topic, k * 1_000_000) not in gone]
+        assert got[topic] == want, topic
+    again = bag.reindex(path)                               # now intact: nothing to do
+    assert not again.repaired and again.lost == () and again.info.message_count == kept

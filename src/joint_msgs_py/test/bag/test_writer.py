@@ -41,7 +41,7 @@ def test_metadata_yaml_is_rosbag2_v9_mcap(written) -> None:
     info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['version'] == 9
     assert info['storage_identifier'] == 'mcap'
-    assert info['relative_file_paths'] == ['run1.mcap']
+    assert info['relative_file_paths'] == ['run1_0.mcap']
     assert info['message_count'] == bags.total(raws)
     assert info['duration']['nanoseconds'] == (N - 1) * 1_000_000
     by_name = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
@@ -86,7 +86,7 @@ def test_anyreader_reads_counts_types_values(written) -> None:
 
 def test_mcap_layout_schemas_channels_summary(written) -> None:
     path, raws = written
-    with (path / 'run1.mcap').open('rb') as f:
+    with bag.mcap_file(path).open('rb') as f:
         reader = make_reader(f, validate_crcs=True)
         assert reader.get_header().profile == 'ros2'
         summary = reader.get_summary()
@@ -118,13 +118,13 @@ def test_mcap_layout_schemas_channels_summary(written) -> None:
         (meta,) = list(reader.iter_metadata())
         assert meta.name == 'rosbag2'
         assert yaml.safe_load(meta.metadata['serialized_metadata'])['version'] == 9
-    with (path / 'run1.mcap').open('rb') as f:   # sequential read with every CRC checked
+    with bag.mcap_file(path).open('rb') as f:   # sequential read with every CRC checked
         assert sum(1 for _ in StreamReader(f, validate_crcs=True).records) > 0
 
 
 def test_zstd_chunks_and_small_chunks(tmp_path: Path) -> None:
     raws = bags.write_bag(tmp_path / 'z', compression='zstd', chunk_bytes=4096)
-    with (tmp_path / 'z' / 'z.mcap').open('rb') as f:
+    with bag.mcap_file(tmp_path / 'z').open('rb') as f:
         summary = make_reader(f).get_summary()
     assert len(summary.chunk_indexes) > 5
     assert {c.compression for c in summary.chunk_indexes} == {'zstd'}

@@ -10,11 +10,11 @@ never sees the plant's true state.
 
 Fault management (``reaction:=true``, started so by ``run_graph --reaction on``): the node also
 reads the link encoder and the torque sensor (the inputs of the motor-position estimate) and
-the supervisor's latched action (``/joint/fdi/action``) and runs the controller in the mode the
-action asks for (:func:`joint_sim.controller.controller_mode_step`), from its next cycle on:
-normal, tolerant (theta_m from q and tau_J), safe-stop braking, then off -- a command with the
-drive disabled (:func:`joint_msgs_py.interface.command_off_msg`).  Each mode change is logged and
-published as a ``joint_controller/mode`` status on ``/diagnostics``.
+every change of the supervisor's action (``/joint/fdi/action/history``) and runs the
+controller in the mode the action asks for (:func:`joint_sim.controller.controller_mode_step`),
+from its next cycle on: normal, tolerant (theta_m from q and tau_J), safe-stop braking, then
+off -- a command with the drive disabled (:func:`joint_msgs_py.interface.command_off_msg`).
+Each mode change is logged and published as a ``joint_controller/mode`` status on ``/diagnostics``.
 """
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ class ControllerNode(Node):
         self.jp = declare_joint_params(self)
         observers = declare_observers(self)
         self.reaction = declare(self, 'reaction', False, 'follow the fault-management action '
-                                '(/joint/fdi/action); also reads q and tau_J')
+                                '(/joint/fdi/action/history); also reads q and tau_J')
         if not isinstance(self.reaction, bool):
             raise ParameterError(f'reaction must be true or false, got {self.reaction!r}')
         self.inputs = REACTION_INPUTS if self.reaction else CONTROL_INPUTS
@@ -100,9 +100,10 @@ class ControllerNode(Node):
             controller_mode_step(self.ck, 0.0, self.dt, np.zeros(N_MEAS), new_mode_state(),
                                  self.cmd)
             # a stream: the action reaches the next cycle, not the executor's next round of
-            # the other entities
-            stream_subscription(self, itf.String, itf.TOPIC_FDI_ACTION, self._on_action,
-                                itf.QOS_FDI_ACTION)
+            # the other entities; every change, in order (its history topic: the state topic
+            # could skip a short-lived one)
+            stream_subscription(self, itf.String, itf.TOPIC_FDI_ACTION_HISTORY, self._on_action,
+                                itf.QOS_HISTORY)
             self.pub_diag = self.create_publisher(itf.DiagnosticArray, itf.TOPIC_DIAGNOSTICS,
                                                   itf.QOS_STREAM)
             self.counts[itf.TOPIC_DIAGNOSTICS] = 0

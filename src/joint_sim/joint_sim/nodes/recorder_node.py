@@ -5,13 +5,22 @@ subscriptions (:func:`joint_msgs_py.node_tools.stream_subscription`): the proces
 StreamExecutor empties all of them every ``poll_period_s`` in one round, without an executor
 dispatch or a wait per message.
 
-Log time: each message is stamped when it is taken (at most one poll period after it arrived).
-While /clock is recorded, that is the newest /clock stamp taken so far (the plant time; 0 before
-the first), read from the recorded bytes themselves -- no /clock subscription of rclpy's time
-source, which would cost a dispatch per period; otherwise the node clock (system time, or sim
-time with ``use_sim_time:=true``).  The signal's own time is its ``header.stamp``.  The bag
-layer (``joint_msgs_py.bag``) writes a chunk out at least every 0.25 s, so a killed recorder
-leaves a bag that ``bag_reindex`` repairs.  On SIGINT/SIGTERM the node takes what the middleware
+Log time = the message's sample time: its ``header.stamp`` (a Clock's ``clock``), read from the
+recorded bytes (:class:`joint_msgs_py.bag.SampleTimes`), so a 1 kHz topic has 1 kHz log times
+and viewers that plot by log time (Foxglove, PlotJuggler) and ``ros2 bag play`` see each sample
+at its own time.  A message without a stamp (std_msgs/String topics such as /joint/faults/active,
+/joint/fdi/verdict, /joint/ready, or a zero stamp) gets the run's time when it is taken: while
+/clock is recorded the newest /clock stamp taken so far (the plant time; 0 before the first) --
+no /clock subscription of rclpy's time source, which would cost a dispatch per period --
+otherwise the node clock (system time, or sim time with ``use_sim_time:=true``).  The MCAP
+publish time equals the log time (rosbag2 writes the receive time as log time and the earlier
+send time as publish time; a publish time after the log time is what ``pymcap-cli doctor``
+warns about), and the MCAP ``sequence`` is the recorder's take count, which keeps the order in
+which the messages came.  Chunks are zstd-compressed (parameter ``compression``), each sorted by
+log time; ``reorder_window_s`` lets a chunk wait for slightly late messages (see
+:class:`joint_msgs_py.bag.writer.McapStream`).  The bag layer (``joint_msgs_py.bag``) writes a
+message out at most 0.25 s after it came, so a killed recorder leaves a bag that ``bag_reindex``
+repairs.  On SIGINT/SIGTERM the node takes what the middleware
 already holds (the drain hook of :func:`joint_msgs_py.node_tools.run`), closes the bag, prints
 ``recorded <topic> <count>`` per topic and writes ``<bag>/record_summary.yaml``.
 """
@@ -34,7 +43,8 @@ from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 import yaml
 
 from joint_msgs_py import interface
-from joint_msgs_py.bag import BagError, BagWriter
+from joint_msgs_py.bag import BagError, BagWriter, SampleTimes
+from joint_msgs_py.bag.writer import COMPRESSIONS
 from joint_msgs_py.node_tools import Component, run_many, stream_subscription
 
 DISCOVERY_PERIOD_S = 0.5
@@ -43,6 +53,7 @@ DISCOVERY_EXCLUDED = ('/rosout', '/parameter_events')
 DRAIN_LIMIT = interface.QOS_RECORDER_DEPTH   # messages taken per poll at most
 DRAIN_IDLE_S = 0.5      # at the end: record until no stream message came for this long [s]
 DRAIN_LIMIT_S = 8.0     # ... and for this long at most [s]
+REORDER_WINDOW_MAX_S = 2.0
 
 
 def _msg_class(msgtype: str) -> type:
@@ -74,13 +85,25 @@ class RecorderNode(Node):
             'every subscription emptied in one round (0: each message at once; log-time '
             'resolution vs. CPU)', floating_point_range=[
                 FloatingPointRange(from_value=0.0, to_value=0.1)])
+        compression = declare('compression', 'zstd', 'chunk compression of the bag: '
+                              f'{" or ".join(COMPRESSIONS)} (zstd: about 4x smaller)')
+        reorder_s = declare(
+            'reorder_window_s', 0.2, 'log-time span (s) behind the newest message within which '
+            'a chunk waits (at most its 0.25 s) for late messages, so that chunks stay in '
+            'log-time order (0: no wait)', floating_point_range=[
+                FloatingPointRange(from_value=0.0, to_value=REORDER_WINDOW_MAX_S)])
         if not bag_path:
             raise BagError('parameter bag_path is required (the bag folder to create)')
+        if compression not in COMPRESSIONS:
+            raise BagError(f'parameter compression must be one of {", ".join(COMPRESSIONS)}, '
+                           f'got {compression!r}')
         try:
             params_yaml = Path(params_file).read_text() if params_file else None
         except OSError as err:
             raise BagError(f'params_file {params_file}: {err}') from err
-        self._bag = BagWriter(bag_path, params_yaml=params_yaml)
+        self._bag = BagWriter(bag_path, params_yaml=params_yaml, compression=compression,
+                              reorder_window_s=reorder_s)
+        self._times = SampleTimes()
         self._subs: list = []
         self._clock_ns: int | None = None   # the newest /clock stamp taken (log time)
         self._volatile: set[str] = set()    # topics whose messages are a stream
@@ -102,6 +125,7 @@ class RecorderNode(Node):
         try:
             cls = _msg_class(msgtype)
             self._bag.add_topic(topic, msgtype, offered)
+            self._times.add_topic(topic, msgtype)
         except (ImportError, AttributeError, BagError) as err:
             self._skipped.add(topic)
             self.get_logger().warning(f'not recording {topic} ({msgtype}): {err}')
@@ -112,7 +136,8 @@ class RecorderNode(Node):
             self._volatile.add(topic)
         self._subs.append((sub, topic))
 
-    def _log_time_ns(self) -> int:
+    def _run_time_ns(self) -> int:
+        """The run's time now: the newest /clock stamp while /clock is recorded, else the clock."""
         if self._clock_ns is not None or interface.TOPIC_CLOCK in self._bag.topics:
             return self._clock_ns or 0
         return self.get_clock().now().nanoseconds
@@ -120,10 +145,10 @@ class RecorderNode(Node):
     def _write(self, topic: str, data: bytes) -> None:
         if topic == interface.TOPIC_CLOCK:
             try:
-                self._clock_ns = interface.cdr_stamp_ns(data)
+                self._clock_ns = max(self._clock_ns or 0, interface.cdr_stamp_ns(data))
             except interface.InterfaceError:
-                pass        # recorded as it came; the log time stays
-        self._bag.write(topic, self._log_time_ns(), data)
+                pass        # recorded as it came; the run's time stays
+        self._bag.write(topic, self._times.log_time(topic, data, self._run_time_ns()), data)
         if topic in self._volatile:
             self._streamed += 1
 
