@@ -25,7 +25,8 @@ EXECUTABLES = {
                   'fdi_calibrate', 'fdi_table', 'fdi_benchmark', 'campaign', 'campaign_report',
                   'supervisor', 'fdi_reaction_benchmark', 'fdi_isolability',
                   'campaign_reisolate', 'campaign_twins'},
-    'joint_bringup': {'run_graph', 'graph_benchmark', 'fdi_node_benchmark', 'joint_container'},
+    'joint_bringup': {'run_graph', 'graph_benchmark', 'fdi_node_benchmark', 'joint_container',
+                      'graph_picture', 'param_probe'},
 }
 BUILD_TIMEOUT_S = 240.0
 TEST_TIMEOUT_S = 120.0

@@ -28,6 +28,8 @@ setup(
             'graph_benchmark = joint_bringup.graph_benchmark:main',
             'fdi_node_benchmark = joint_bringup.node_benchmark:main',
             'joint_container = joint_bringup.container:main',
+            'graph_picture = joint_bringup.graph_picture:main',
+            'param_probe = joint_bringup.param_probe:main',
         ],
     },
 )
