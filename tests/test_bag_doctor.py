@@ -68,6 +68,9 @@ def test_doctor_finds_nothing_wrong_in_the_main_jobs_bag(main_bag: Path) -> None
     assert all(f['severity'] == 'info' for f in findings)
     assert code == 0 and summary['errors'] == summary['warnings'] == 0
     assert summary['complete'] and summary['messages'] == bag_info(main_bag).message_count
+    # the start-up handshake is not recorded: its lone tiny chunks during a first start (the
+    # kernels compiled) made the median chunk small (SMALL_CHUNKS)
+    assert itf.TOPIC_READY not in bag_info(main_bag).topics
 
 
 def test_doctor_reports_a_damaged_chunk(main_bag: Path, tmp_path: Path) -> None:

@@ -5,11 +5,14 @@ subscriptions (:func:`joint_msgs_py.node_tools.stream_subscription`): the proces
 StreamExecutor empties all of them every ``poll_period_s`` in one round, without an executor
 dispatch or a wait per message.
 
+The start-up handshake ``/joint/ready`` is not recorded (:data:`NOT_RECORDED`; name it in
+``topics`` to record it).
+
 Log time = the message's sample time: its ``header.stamp`` (a Clock's ``clock``), read from the
 recorded bytes (:class:`joint_msgs_py.bag.SampleTimes`), so a 1 kHz topic has 1 kHz log times
 and viewers that plot by log time (Foxglove, PlotJuggler) and ``ros2 bag play`` see each sample
 at its own time.  A message without a stamp (std_msgs/String topics such as /joint/faults/active,
-/joint/fdi/verdict, /joint/ready, or a zero stamp) gets the run's time when it is taken: while
+/joint/fdi/verdict, or a zero stamp) gets the run's time when it is taken: while
 /clock is recorded the newest /clock stamp taken so far (the plant time; 0 before the first) --
 no /clock subscription of rclpy's time source, which would cost a dispatch per period --
 otherwise the node clock (system time, or sim time with ``use_sim_time:=true``).  The MCAP
@@ -49,7 +52,11 @@ from joint_msgs_py.node_tools import Component, run_many, stream_subscription
 
 DISCOVERY_PERIOD_S = 0.5
 #: never picked up by discovery (name them in ``topics`` to record them anyway)
-DISCOVERY_EXCLUDED = ('/rosout', '/parameter_events')
+#: graph plumbing, not recorded unless named in ``topics``: the start-up handshake, whose
+#: announcements repeat every 0.25 s until the run starts (during a first start that compiles
+#: the kernels, a minute of lone tiny chunks: pymcap-cli doctor's SMALL_CHUNKS)
+NOT_RECORDED = (interface.TOPIC_READY,)
+DISCOVERY_EXCLUDED = ('/rosout', '/parameter_events', *NOT_RECORDED)
 DRAIN_LIMIT = interface.QOS_RECORDER_DEPTH   # messages taken per poll at most
 DRAIN_IDLE_S = 0.5      # at the end: record until no stream message came for this long [s]
 DRAIN_LIMIT_S = 8.0     # ... and for this long at most [s]
@@ -74,8 +81,9 @@ class RecorderNode(Node):
             return self.declare_parameter(name, default, ParameterDescriptor(
                 description=text, read_only=True, **extra)).value
         bag_path = declare('bag_path', '', 'bag folder to create (must not exist or be empty)')
-        topics = declare('topics', list(interface.TOPIC_TYPES),
-                         'topics to record (default: every topic of joint_msgs_py.interface)')
+        topics = declare('topics', [t for t in interface.TOPIC_TYPES if t not in NOT_RECORDED],
+                         'topics to record (default: every topic of joint_msgs_py.interface '
+                         'but the start-up handshake /joint/ready)')
         self._discover = declare('discover', True, 'also record every other topic that appears '
                                  f'in the graph (polled every {DISCOVERY_PERIOD_S} s)')
         params_file = declare('params_file', '', "path of the run's parameter file, stored as "
