@@ -161,18 +161,12 @@ def faults_from_bag(path: str | Path) -> list:
 
     The last one is the run's ground truth of what was injected when (every schedule holds
     all faults, past and future, with their times).  Read from the schedule's history topic
-    (every revision) when the bag has it, else from the state topic (older bags, where that
-    one carried the history).
+    (every revision) when the bag has messages on it, else from the state topic (older bags,
+    where that one carried the history).
     """
     from joint_faults.schedule import Schedule
-    p = Path(path)
-    if not p.exists():
-        raise BagDataError(f'{p}: no such bag')
-    try:
-        recorded = bag_info(p).topics
-    except BagError as err:
-        raise BagDataError(str(err)) from err
-    topic = itf.TOPIC_FAULTS_HISTORY if itf.TOPIC_FAULTS_HISTORY in recorded \
+    both = (itf.TOPIC_FAULTS, itf.TOPIC_FAULTS_HISTORY)
+    msgs = list(_messages(path, lambda t: t in both))
+    topic = itf.TOPIC_FAULTS_HISTORY if any(m[0] == itf.TOPIC_FAULTS_HISTORY for m in msgs) \
         else itf.TOPIC_FAULTS
-    return [(t, Schedule.from_yaml(msg.data))
-            for _topic, t, msg in _messages(path, lambda t: t == topic)]
+    return [(t, Schedule.from_yaml(msg.data)) for top, t, msg in msgs if top == topic]
